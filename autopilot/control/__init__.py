@@ -1,0 +1,1 @@
+"""Controllers and their building blocks; pure code (no sockets, clocks or files)."""

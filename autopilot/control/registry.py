@@ -1,0 +1,27 @@
+"""Controllers by name, for each model they are designed for (model names are the simulator's,
+as strings: the autopilot never imports the simulator)."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from .base import Controller
+from .hover import FlappingHoverController, SixDofHoverController
+
+_FACTORIES: dict[tuple[str, str], Callable[[], Controller]] = {
+    ("hover", "flapping_attitude"): FlappingHoverController,
+    ("hover", "six_dof"): SixDofHoverController,
+}
+
+
+def controller_names(model_name: str) -> list[str]:
+    return sorted(name for name, model in _FACTORIES if model == model_name)
+
+
+def make_controller(name: str, model_name: str) -> Controller:
+    """A fresh controller ``name`` for the model ``model_name``; ValueError if none."""
+    try:
+        return _FACTORIES[(name, model_name)]()
+    except KeyError:
+        raise ValueError(f"no controller {name!r} for model {model_name!r}; available: "
+                         f"{controller_names(model_name)}") from None

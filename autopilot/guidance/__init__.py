@@ -1,0 +1,1 @@
+"""Reference signals and (later) modes and missions; pure code."""

@@ -1,0 +1,223 @@
+"""Reference trajectories and time-varying state bounds as sums of smooth signals of time.
+
+Every signal returns its value and first two time derivatives, exactly (the controllers of both
+papers need the reference's derivatives, Assumption 1 of the 2018 paper). A trajectory is a set
+of named channels; each channel is a sum of terms described as data:
+``[{"kind": "constant", "value": -10.0}, {"kind": "sine", "amplitude": 2.5, ...}]``.
+
+The terms cover both papers' scenarios (RECONSTRUCTED there, see each spec):
+
+* ``filtered_square``: the 2018 paper's square wave smoothed by a critically damped
+  second-order prefilter (spec cja2018 section 5), in closed form;
+* ``smooth_ramp``: X_d = v (t - tau (1 - e^(-t/tau))), the 2023 cave scenario's start;
+* ``gaussian``: h exp(-((t - c)/w)^2), the cave's floor and ceiling bumps;
+* ``sine``: offset + A sin(w t + phase); ``constant``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from autopilot.control.base import Bounds, Reference
+
+REF_CHANNELS = ("pos_n_m", "pos_e_m", "pos_d_m", "phi_rad", "theta_rad", "psi_rad")
+BOUND_CHANNELS = REF_CHANNELS + ("flap_a_rad", "flap_b_rad")
+
+
+@dataclass(frozen=True)
+class Constant:
+    value: float
+
+    def eval(self, t_s: float) -> tuple[float, float, float]:
+        return self.value, 0.0, 0.0
+
+
+@dataclass(frozen=True)
+class Sine:
+    amplitude: float
+    freq_radps: float
+    phase_rad: float = 0.0
+    offset: float = 0.0
+
+    def eval(self, t_s):
+        arg = self.freq_radps * t_s + self.phase_rad
+        a, w = self.amplitude, self.freq_radps
+        return self.offset + a * math.sin(arg), a * w * math.cos(arg), -a * w * w * math.sin(arg)
+
+
+@dataclass(frozen=True)
+class Gaussian:
+    height: float
+    center_s: float
+    width_s: float
+
+    def eval(self, t_s):
+        s = (t_s - self.center_s) / self.width_s
+        g = self.height * math.exp(-s * s)
+        w = self.width_s
+        return g, g * (-2.0 * s / w), g * (4.0 * s * s - 2.0) / (w * w)
+
+
+@dataclass(frozen=True)
+class SmoothRamp:
+    """v (t - tau (1 - e^(-t/tau))) for t >= 0: starts at rest, reaches speed v."""
+
+    speed: float
+    tau_s: float
+
+    def eval(self, t_s):
+        e = math.exp(-t_s / self.tau_s)
+        v, tau = self.speed, self.tau_s
+        return v * (t_s - tau * (1.0 - e)), v * (1.0 - e), v * e / tau
+
+
+@dataclass(frozen=True)
+class FilteredSquare:
+    """A square wave of +-amplitude and ``period_s`` (high first, from t = 0), through
+    omega^2 / (s + omega)^2 with zero initial state; closed form, exact derivatives."""
+
+    amplitude: float
+    period_s: float
+    omega_f_radps: float
+
+    def eval(self, t_s):
+        if t_s < 0.0:
+            return 0.0, 0.0, 0.0
+        half = 0.5 * self.period_s
+        w = self.omega_f_radps
+        k_now = int(t_s // half)
+        # switches older than 60/w contribute below e^-60; skip them
+        k_first = max(0, k_now - int(60.0 / (w * half)) - 1)
+        y = self.amplitude if k_now % 2 == 0 else -self.amplitude
+        yd = ydd = 0.0
+        for k in range(k_first, k_now + 1):
+            jump = self.amplitude if k == 0 else (2.0 * self.amplitude * (-1.0 if k % 2 else 1.0))
+            tau = t_s - k * half
+            e = math.exp(-w * tau)
+            y -= jump * (1.0 + w * tau) * e
+            yd += jump * w * w * tau * e
+            ydd += jump * w * w * e * (1.0 - w * tau)
+        return y, yd, ydd
+
+
+@dataclass(frozen=True)
+class SignalSum:
+    terms: tuple
+
+    def eval(self, t_s):
+        y = yd = ydd = 0.0
+        for term in self.terms:
+            a, b, c = term.eval(t_s)
+            y += a
+            yd += b
+            ydd += c
+        return y, yd, ydd
+
+
+_KINDS: dict[str, tuple[type, tuple[str, ...], dict[str, float]]] = {
+    "constant": (Constant, ("value",), {}),
+    "sine": (Sine, ("amplitude", "freq_radps"), {"phase_rad": 0.0, "offset": 0.0}),
+    "gaussian": (Gaussian, ("height", "center_s", "width_s"), {}),
+    "smooth_ramp": (SmoothRamp, ("speed", "tau_s"), {}),
+    "filtered_square": (FilteredSquare, ("amplitude", "period_s", "omega_f_radps"), {}),
+}
+_POSITIVE = {"width_s", "tau_s", "period_s", "omega_f_radps"}
+
+
+def signal_from_spec(terms: Any, where: str = "signal") -> SignalSum:
+    """Build a channel from its data description (a number, or a list of term tables).
+
+    Raises ValueError naming ``where``, the term and the problem: unknown kind or parameter,
+    missing parameter, non-finite or non-positive value.
+    """
+    if isinstance(terms, (int, float)) and not isinstance(terms, bool):
+        terms = [{"kind": "constant", "value": terms}]
+    if not isinstance(terms, list):
+        raise ValueError(f"{where}: expected a number or a list of terms, got {terms!r}")
+    built = []
+    for i, term in enumerate(terms):
+        at = f"{where}[{i}]"
+        if not isinstance(term, dict) or "kind" not in term:
+            raise ValueError(f"{at}: expected a table with a 'kind' key, got {term!r}")
+        kind = term["kind"]
+        if kind not in _KINDS:
+            raise ValueError(f"{at}: unknown kind {kind!r}; known: {sorted(_KINDS)}")
+        cls, required, optional = _KINDS[kind]
+        params = {k: v for k, v in term.items() if k != "kind"}
+        unknown = sorted(set(params) - set(required) - set(optional))
+        if unknown:
+            raise ValueError(f"{at}: unknown key(s) {unknown} for kind {kind!r}; expected "
+                             f"{list(required) + list(optional)}")
+        missing = [k for k in required if k not in params]
+        if missing:
+            raise ValueError(f"{at}: missing key(s) {missing} for kind {kind!r}")
+        values = {**optional, **params}
+        for k, v in values.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"{at}.{k}: expected a number, got {v!r}")
+            if not math.isfinite(v):
+                raise ValueError(f"{at}.{k}: expected a finite number, got {v!r}")
+            if k in _POSITIVE and v <= 0:
+                raise ValueError(f"{at}.{k}: expected a positive number, got {v!r}")
+        built.append(cls(**{k: float(v) for k, v in values.items()}))
+    return SignalSum(tuple(built))
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Named reference channels (missing ones are zero) and optional bounds per state."""
+
+    channels: dict[str, SignalSum]
+    bounds: dict[str, tuple[SignalSum, SignalSum]]
+
+    def __post_init__(self):
+        for name in self.channels:
+            if name not in REF_CHANNELS:
+                raise ValueError(f"unknown reference channel {name!r}; known: {REF_CHANNELS}")
+        for name in self.bounds:
+            if name not in BOUND_CHANNELS:
+                raise ValueError(f"unknown bound channel {name!r}; known: {BOUND_CHANNELS}")
+
+    def at(self, t_s: float) -> Reference:
+        vals = np.zeros((3, len(REF_CHANNELS)))
+        for i, name in enumerate(REF_CHANNELS):
+            if name in self.channels:
+                vals[:, i] = self.channels[name].eval(t_s)
+        return Reference(pos_ned_m=vals[0, :3], vel_ned_mps=vals[1, :3],
+                         acc_ned_mps2=vals[2, :3], euler_rad=vals[0, 3:],
+                         euler_rate_radps=vals[1, 3:], euler_acc_radps2=vals[2, 3:],
+                         bounds=self.bounds_at(t_s))
+
+    def bounds_at(self, t_s: float) -> Bounds | None:
+        if not self.bounds:
+            return None
+        names = tuple(self.bounds)
+        lo = np.array([self.bounds[n][0].eval(t_s)[:2] for n in names])
+        hi = np.array([self.bounds[n][1].eval(t_s)[:2] for n in names])
+        return Bounds(names=names, lo=lo[:, 0], hi=hi[:, 0], lo_rate=lo[:, 1],
+                      hi_rate=hi[:, 1])
+
+
+def trajectory_from_spec(reference: dict, constraints: dict, where: str) -> Trajectory:
+    """Build a Trajectory from the data of a scenario's ``[reference]`` and ``[constraints]``."""
+    channels = {}
+    for name, terms in reference.items():
+        if name not in REF_CHANNELS:
+            raise ValueError(f"{where}: reference.{name}: unknown channel; expected one of "
+                             f"{list(REF_CHANNELS)}")
+        channels[name] = signal_from_spec(terms, f"{where}: reference.{name}")
+    bounds = {}
+    for name, box in constraints.items():
+        at = f"{where}: constraints.{name}"
+        if name not in BOUND_CHANNELS:
+            raise ValueError(f"{at}: unknown channel; expected one of {list(BOUND_CHANNELS)}")
+        if not isinstance(box, dict) or set(box) != {"lo", "hi"}:
+            raise ValueError(f"{at}: expected a table with exactly the keys 'lo' and 'hi', "
+                             f"got {box!r}")
+        bounds[name] = (signal_from_spec(box["lo"], f"{at}.lo"),
+                        signal_from_spec(box["hi"], f"{at}.hi"))
+    return Trajectory(channels=channels, bounds=bounds)

@@ -1,0 +1,208 @@
+"""In-process closed loop: a model and any controller meeting the contract, no sockets.
+
+The loop is the SITL's without the network: at each control instant the controller sees the
+plant's state in NED/FRD and the reference, returns a command, and the plant integrates one
+control period under it (zero-order hold). The result carries every sample and an exit status.
+Batch-aware: a plant with a batch state steps all members, and the controller sees the batch.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from autopilot.control.base import Controller, Reference
+from autopilot.guidance.reference import BOUND_CHANNELS, REF_CHANNELS, Trajectory
+
+from .plant import Plant
+
+
+class ExitStatus(Enum):
+    COMPLETED = "completed: the run reached its duration"
+    NONFINITE_STATE = "stopped: the state became non-finite"
+    ATTITUDE_LIMIT = "stopped: roll or pitch reached 90 deg (Euler kinematics singular)"
+    CONTROLLER_ERROR = "stopped: the controller raised an error"
+    BAD_COMMAND = "stopped: the controller returned a non-finite or mis-shaped command"
+
+
+VEHICLE_CHANNELS = {  # bound / reference channel -> (VehicleState field, index)
+    "pos_n_m": ("pos_ned_m", 0), "pos_e_m": ("pos_ned_m", 1), "pos_d_m": ("pos_ned_m", 2),
+    "phi_rad": ("euler_rad", 0), "theta_rad": ("euler_rad", 1), "psi_rad": ("euler_rad", 2),
+    "flap_a_rad": ("flap_rad", 0), "flap_b_rad": ("flap_rad", 1),
+}
+
+
+@dataclass
+class RunResult:
+    """Every sample of a closed-loop run, at the control instants ``t_s`` (K,).
+
+    ``x`` (K, [B,] n) is the state when the command was computed, ``u_cmd`` / ``u_applied``
+    (K, [B,] m) the command and the actuator positions over the following period, ``ref``
+    the reference channels (K, 6), ``bounds_lo/hi`` (K, nb) over ``bound_names``, ``dist``
+    (K, nd) the true disturbance, ``diag`` the controller's internals (K, ...).
+    """
+
+    scenario: str
+    controller: str
+    seed: int
+    t_s: np.ndarray
+    x: np.ndarray
+    x_final: np.ndarray
+    u_cmd: np.ndarray
+    u_applied: np.ndarray
+    ref: np.ndarray
+    bound_names: tuple[str, ...]
+    bounds_lo: np.ndarray
+    bounds_hi: np.ndarray
+    dist: np.ndarray
+    diag: dict[str, np.ndarray]
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    dist_names: tuple[str, ...]
+    ned: dict[str, np.ndarray]
+    exit: ExitStatus
+    message: str = ""
+    wall_s: float = 0.0
+    ref_names: tuple[str, ...] = REF_CHANNELS
+
+    @property
+    def sim_s(self) -> float:
+        return float(self.t_s[-1] - self.t_s[0]) if len(self.t_s) > 1 else 0.0
+
+    def vehicle(self, channel: str) -> np.ndarray:
+        """A NED/FRD channel (``"pos_d_m"``, ``"phi_rad"``, ``"flap_a_rad"``...), (K, [B])."""
+        fld, i = VEHICLE_CHANNELS[channel]
+        return self.ned[fld][..., i]
+
+    def constraint_margins(self) -> dict[str, dict[str, float]]:
+        """Per bounded channel: the smallest distance to the nearer bound (negative = violated),
+        its time, and the total time spent outside the bounds."""
+        out = {}
+        dt = np.diff(self.t_s, append=self.t_s[-1] + (self.t_s[-1] - self.t_s[-2]
+                                                      if len(self.t_s) > 1 else 0.0))
+        for i, name in enumerate(self.bound_names):
+            v = self.vehicle(name)
+            lo, hi = self.bounds_lo[:, i], self.bounds_hi[:, i]
+            if v.ndim > 1:
+                lo, hi, dt_b = lo[:, None], hi[:, None], dt[:, None]
+            else:
+                dt_b = dt
+            margin = np.minimum(v - lo, hi - v)
+            k = int(np.unravel_index(np.argmin(margin), margin.shape)[0])
+            out[name] = {"min_margin": float(np.min(margin)), "at_s": float(self.t_s[k]),
+                         "violated_s": float(np.sum(dt_b * (margin < 0)))}
+        return out
+
+    def save_npz(self, path: str | Path) -> Path:
+        """Write every array to ``path`` atomically (a crash leaves the old file or none)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays = {"t_s": self.t_s, "x": self.x, "x_final": self.x_final, "u_cmd": self.u_cmd,
+                  "u_applied": self.u_applied, "ref": self.ref, "bounds_lo": self.bounds_lo,
+                  "bounds_hi": self.bounds_hi, "dist": self.dist,
+                  "state_names": np.array(self.state_names),
+                  "input_names": np.array(self.input_names),
+                  "dist_names": np.array(self.dist_names),
+                  "ref_names": np.array(self.ref_names),
+                  "bound_names": np.array(self.bound_names, dtype=str),
+                  "exit": np.array(self.exit.name), "message": np.array(self.message),
+                  "scenario": np.array(self.scenario), "controller": np.array(self.controller),
+                  "seed": np.array(self.seed)}
+        arrays.update({f"diag/{k}": v for k, v in self.diag.items()})
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez_compressed(f, **arrays)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+
+def run_closed_loop(plant: Plant, controller: Controller, trajectory: Trajectory,
+                    duration_s: float, control_period_us: int, *, scenario: str = "",
+                    controller_name: str = "", seed: int = 0,
+                    progress: Callable[[float], None] | None = None) -> RunResult:
+    """Run ``controller`` on ``plant`` for ``duration_s`` at one command per control period.
+
+    The run stops early, with its exit status and a message, when the state becomes
+    non-finite, roll or pitch reaches 90 deg, or the controller raises or returns a bad
+    command; the samples up to then are kept.
+    """
+    if control_period_us % plant.plant_dt_us:
+        raise ValueError(f"control period {control_period_us} us is not a multiple of the "
+                         f"plant step {plant.plant_dt_us} us")
+    n_steps = int(round(duration_s * 1e6 / control_period_us))
+    model = plant.model
+    wall0 = time.perf_counter()
+    ts, xs, u_cmds, u_apps, refs, los, his, dists = [], [], [], [], [], [], [], []
+    diags: dict[str, list] = {}
+    status, message = ExitStatus.COMPLETED, ""
+    bound_names = tuple(trajectory.bounds)
+    shape_u = plant.batch_shape + (model.n_input,)
+
+    controller.reset(plant.t_s, plant.vehicle_state())
+    for k in range(n_steps):
+        t_s = plant.t_s
+        ref: Reference = trajectory.at(t_s)
+        try:
+            cmd, diag = controller.update(t_s, plant.vehicle_state(), ref)
+        except Exception as exc:  # a controller's failure ends the run, with its reason
+            status, message = ExitStatus.CONTROLLER_ERROR, f"t = {t_s:.4f} s: {exc!r}"
+            break
+        u = np.asarray(cmd.u, dtype=float)
+        if u.shape != shape_u or not np.all(np.isfinite(u)):
+            status = ExitStatus.BAD_COMMAND
+            message = f"t = {t_s:.4f} s: command {u!r}, expected finite shape {shape_u}"
+            break
+        ts.append(t_s)
+        xs.append(plant.x)
+        u_cmds.append(u)
+        u_apps.append(plant.u_applied)
+        refs.append(np.concatenate([ref.pos_ned_m, ref.euler_rad]))
+        if ref.bounds is not None:
+            los.append(ref.bounds.lo)
+            his.append(ref.bounds.hi)
+        dists.append(plant.disturbance_now())
+        for name, value in diag.values.items():
+            diags.setdefault(name, []).append(np.asarray(value, dtype=float))
+        plant.step(u, control_period_us)
+        if not np.all(np.isfinite(plant.x)):
+            status, message = ExitStatus.NONFINITE_STATE, f"t = {plant.t_s:.4f} s"
+            break
+        tilt = np.abs(model.to_vehicle_ned(plant.x)["euler_rad"][..., :2])
+        if np.any(tilt >= 0.5 * np.pi - 1e-3):
+            status, message = ExitStatus.ATTITUDE_LIMIT, f"t = {plant.t_s:.4f} s"
+            break
+        if progress is not None and k % max(1, n_steps // 100) == 0:
+            progress((k + 1) / n_steps)
+    if progress is not None:
+        progress(1.0)
+
+    n = len(xs)
+    x = np.array(xs) if n else np.empty((0,) + plant.x.shape)
+    nb = len(bound_names)
+    return RunResult(
+        scenario=scenario, controller=controller_name, seed=seed,
+        t_s=np.array(ts),
+        x=x, x_final=plant.x.copy(),
+        u_cmd=np.array(u_cmds).reshape((n,) + shape_u),
+        u_applied=np.array(u_apps).reshape((n,) + shape_u),
+        ref=np.array(refs).reshape(n, len(REF_CHANNELS)),
+        bound_names=bound_names,
+        bounds_lo=np.array(los).reshape(n, nb), bounds_hi=np.array(his).reshape(n, nb),
+        dist=np.array(dists).reshape(n, model.n_dist),
+        diag={k: np.array(v) for k, v in diags.items()},
+        state_names=model.state_names, input_names=model.input_names,
+        dist_names=model.dist_names, ned=model.to_vehicle_ned(x), exit=status,
+        message=message, wall_s=time.perf_counter() - wall0)
