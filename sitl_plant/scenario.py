@@ -130,8 +130,9 @@ def _period_us(rate_hz: float, where: str) -> int:
     return int(round(period))
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a scenario by name (a file in ``sitl_plant/scenarios/``) or by path."""
+def load_scenario(name_or_path: str | Path, seed: int | None = None) -> Scenario:
+    """Load a scenario by name (a file in ``sitl_plant/scenarios/``) or by path; ``seed``
+    replaces the file's seed (it drives every random disturbance)."""
     path = Path(name_or_path)
     if not path.suffix:
         path = SCENARIO_DIR / f"{name_or_path}.toml"
@@ -143,7 +144,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
     try:
-        return _build(data, str(path))
+        return _build(data, str(path), seed)
     except ScenarioError:
         raise
     except ValueError as exc:  # from the signal, profile and model builders
@@ -151,7 +152,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ScenarioError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
 
 
-def _build(data: dict, src: str) -> Scenario:
+def _build(data: dict, src: str, seed_override: int | None) -> Scenario:
     _finite_tree(data, src)
     _check_keys(data, src, {"scenario", "plant"},
                 {"disturbance", "reference", "constraints"})
@@ -169,7 +170,7 @@ def _build(data: dict, src: str) -> Scenario:
     if control_us % plant_us:
         raise ScenarioError(f"{w}.plant_rate_hz: the plant step ({plant_us} us) must divide the "
                             f"control period ({control_us} us) exactly")
-    seed = sc.get("seed", 0)
+    seed = sc.get("seed", 0) if seed_override is None else seed_override
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ScenarioError(f"{w}.seed: expected a non-negative integer, got {seed!r}")
     controller = _string(sc.get("controller", "hover"), f"{w}.controller")

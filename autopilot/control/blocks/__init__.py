@@ -1,0 +1,1 @@
+"""Pure-math building blocks of the papers' controllers (no clocks, sockets, files or prints)."""

@@ -1,0 +1,251 @@
+"""Disturbance observers: first-order nonlinear DO and second-order SODO with the error term.
+
+For a loop ``dx/dt = f_nom(x, u) + d`` with measured x and known nominal dynamics f_nom
+(evaluated with the inputs actually applied), both observers estimate the lumped term d.
+
+First-order nonlinear DO. Source: R. Li, M. Chen, Q. Wu, Chin. J. Aeronaut. 31(11), 2018,
+observers (35), (36), (45); spec ``paper-cja2018-flapping-ppc.md`` Section 4.2 (form
+RECONSTRUCTED, "standard nonlinear DO of Chen's group")::
+
+    d_hat = xi + Lambda x,        dxi/dt = -Lambda (f_nom + d_hat)
+    => d(d_hat)/dt = Lambda (d - d_hat);   reset: xi(0) = -Lambda x(0), so d_hat(0) = 0.
+
+SODO. Source: H. Ma, M. Chen, Q. Wu, IEEE/CAA J. Autom. Sinica 2023, observers (31), (51), (65)
+and Remark 6 (an error term e in the observer); spec ``paper-ma2023-spa-sodo.md`` Section 7
+(structure FOUND, equations RECONSTRUCTED)::
+
+    d_hat     = zeta1 + kappa1 x,   dzeta1/dt = -kappa1 (f_nom + d_hat) + d_dot_hat + e
+    d_dot_hat = zeta2 + kappa2 x,   dzeta2/dt = -kappa2 (f_nom + d_hat)
+    => errors obey d(d~)/dt = -kappa1 d~ + d~_dot - e,  d(d~_dot)/dt = -kappa2 d~ + d_ddot,
+       poles s^2 + kappa1 s + kappa2; with a constant e the steady d_dot_hat is d_dot - e.
+
+Gains are diagonal: a scalar or an array broadcastable to (..., n), applied elementwise.
+The classes step with explicit Euler (implementation choice; keep dt * Lambda < 1 and
+dt * kappa1 < 1). Calling order in a control tick: ``estimate(x)`` -> control law ->
+``step(dt_s, x, f_nom(x, u_applied)[, e])``, which advances the internal state from t to t + dt.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from autopilot.control.blocks import _validate
+
+
+def do_estimate(xi, x, gain):
+    """First-order DO estimate ``d_hat = xi + Lambda x``.
+
+    Parameters
+    ----------
+    xi : array_like, shape (..., n)
+        Observer state [unit of dx/dt].
+    x : array_like, shape (..., n)
+        Measured state.
+    gain : float or array_like, broadcastable to (..., n)
+        Lambda (> 0) [1/s].
+
+    Returns
+    -------
+    ndarray, shape (..., n)
+        d_hat [unit of dx/dt].
+    """
+    return np.asarray(xi, dtype=float) + gain * np.asarray(x, dtype=float)
+
+
+def do_rate(xi, x, f_nom, gain):
+    """First-order DO state derivative ``dxi/dt = -Lambda (f_nom + d_hat)``.
+
+    Parameters
+    ----------
+    xi, x : array_like, shape (..., n)
+        Observer state and measured state.
+    f_nom : array_like, shape (..., n)
+        Nominal dynamics f_nom(x, u) with the applied input [unit of dx/dt].
+    gain : float or array_like, broadcastable to (..., n)
+        Lambda (> 0) [1/s].
+
+    Returns
+    -------
+    ndarray, shape (..., n)
+        dxi/dt.
+    """
+    return -gain * (np.asarray(f_nom, dtype=float) + do_estimate(xi, x, gain))
+
+
+def sodo_estimates(zeta1, zeta2, x, kappa1, kappa2):
+    """SODO estimates ``d_hat = zeta1 + kappa1 x`` and ``d_dot_hat = zeta2 + kappa2 x``.
+
+    Parameters
+    ----------
+    zeta1, zeta2 : array_like, shape (..., n)
+        Observer states.
+    x : array_like, shape (..., n)
+        Measured state.
+    kappa1, kappa2 : float or array_like, broadcastable to (..., n)
+        Observer gains (> 0) [1/s] and [1/s^2].
+
+    Returns
+    -------
+    tuple of ndarray, each shape (..., n)
+        (d_hat [unit of dx/dt], d_dot_hat [unit of dx/dt per s]).
+    """
+    x = np.asarray(x, dtype=float)
+    return np.asarray(zeta1, dtype=float) + kappa1 * x, np.asarray(zeta2, dtype=float) + kappa2 * x
+
+
+def sodo_rates(zeta1, zeta2, x, f_nom, error, kappa1, kappa2):
+    """SODO state derivatives (see the module docstring).
+
+    Parameters
+    ----------
+    zeta1, zeta2, x : array_like, shape (..., n)
+        Observer states and measured state.
+    f_nom : array_like, shape (..., n)
+        Nominal dynamics with the applied input [unit of dx/dt].
+    error : array_like, broadcastable to (..., n)
+        Tracking error e of the loop (e2, e4 or e5 in the paper); 0 gives the plain SODO.
+    kappa1, kappa2 : float or array_like, broadcastable to (..., n)
+        Observer gains (> 0).
+
+    Returns
+    -------
+    tuple of ndarray, each shape (..., n)
+        (dzeta1/dt, dzeta2/dt).
+    """
+    d_hat, d_dot_hat = sodo_estimates(zeta1, zeta2, x, kappa1, kappa2)
+    innovation = np.asarray(f_nom, dtype=float) + d_hat
+    return -kappa1 * innovation + d_dot_hat + error, -kappa2 * innovation
+
+
+class DisturbanceObserver:
+    """First-order nonlinear disturbance observer, explicit Euler.
+
+    Parameters
+    ----------
+    gain : float or array_like, broadcastable to (..., n)
+        Lambda (> 0) [1/s], diagonal.
+    """
+
+    def __init__(self, gain):
+        self.gain = _validate.positive("gain", gain)
+        self._xi: np.ndarray | None = None
+
+    @property
+    def xi(self) -> np.ndarray:
+        """Observer state, shape (..., n) (a copy). Raises RuntimeError before :meth:`reset`."""
+        return self._state().copy()
+
+    def reset(self, x0) -> None:
+        """Start from a zero estimate at state ``x0`` (shape (..., n), finite): xi = -Lambda x0."""
+        x0 = _validate.finite("x0", x0)
+        shape = np.broadcast_shapes(x0.shape, self.gain.shape)
+        self._xi = np.broadcast_to(-self.gain * x0, shape).copy()
+
+    def estimate(self, x) -> np.ndarray:
+        """Disturbance estimate d_hat at the measured state ``x`` (finite, shape set at reset)."""
+        xi = self._state()
+        x = _validate.same_shape("x", _validate.finite("x", x), xi.shape)
+        return do_estimate(xi, x, self.gain)
+
+    def step(self, dt_s: float, x, f_nom) -> None:
+        """Advance xi over [t, t + dt_s] with explicit Euler.
+
+        Parameters
+        ----------
+        dt_s : float
+            Step [s]; finite and > 0.
+        x : array_like, shape (..., n)
+            Measured state at t.
+        f_nom : array_like, shape (..., n)
+            Nominal dynamics at t with the input applied over the step.
+
+        Raises
+        ------
+        ValueError
+            On non-finite inputs, dt_s <= 0 or a shape other than the one given at reset.
+        RuntimeError
+            Before :meth:`reset`.
+        """
+        dt_s = float(_validate.positive("dt_s", dt_s))
+        xi = self._state()
+        x = _validate.same_shape("x", _validate.finite("x", x), xi.shape)
+        f_nom = _validate.finite("f_nom", f_nom)
+        rate = _validate.same_shape("xi rate", do_rate(xi, x, f_nom, self.gain), xi.shape)
+        self._xi = xi + dt_s * rate
+
+    def _state(self) -> np.ndarray:
+        if self._xi is None:
+            raise RuntimeError("DisturbanceObserver used before reset(x0)")
+        return self._xi
+
+
+class SecondOrderDisturbanceObserver:
+    """Second-order disturbance observer (SODO) with the tracking-error term, explicit Euler.
+
+    Parameters
+    ----------
+    kappa1 : float or array_like, broadcastable to (..., n)
+        Gain of the d estimate (> 0) [1/s], diagonal.
+    kappa2 : float or array_like, broadcastable to (..., n)
+        Gain of the d_dot estimate (> 0) [1/s^2], diagonal. kappa1 = 2 w, kappa2 = w^2 puts a
+        double pole at -w.
+    """
+
+    def __init__(self, kappa1, kappa2):
+        self.kappa1 = _validate.positive("kappa1", kappa1)
+        self.kappa2 = _validate.positive("kappa2", kappa2)
+        self._zeta: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def zeta(self) -> tuple[np.ndarray, np.ndarray]:
+        """Observer states (zeta1, zeta2), each shape (..., n) (copies)."""
+        z1, z2 = self._state()
+        return z1.copy(), z2.copy()
+
+    def reset(self, x0) -> None:
+        """Start from zero estimates at ``x0``: zeta1 = -kappa1 x0, zeta2 = -kappa2 x0."""
+        x0 = _validate.finite("x0", x0)
+        shape = np.broadcast_shapes(x0.shape, self.kappa1.shape, self.kappa2.shape)
+        self._zeta = (np.broadcast_to(-self.kappa1 * x0, shape).copy(),
+                      np.broadcast_to(-self.kappa2 * x0, shape).copy())
+
+    def estimate(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """Estimates (d_hat, d_dot_hat) at the measured state ``x`` (finite, shape set at reset)."""
+        z1, z2 = self._state()
+        x = _validate.same_shape("x", _validate.finite("x", x), z1.shape)
+        return sodo_estimates(z1, z2, x, self.kappa1, self.kappa2)
+
+    def step(self, dt_s: float, x, f_nom, error=0.0) -> None:
+        """Advance (zeta1, zeta2) over [t, t + dt_s] with explicit Euler.
+
+        Parameters
+        ----------
+        dt_s : float
+            Step [s]; finite and > 0.
+        x : array_like, shape (..., n)
+            Measured state at t.
+        f_nom : array_like, shape (..., n)
+            Nominal dynamics at t with the input applied over the step.
+        error : array_like, broadcastable to (..., n)
+            Tracking error e of the loop at t (Remark 6 term); default 0.
+
+        Raises
+        ------
+        ValueError
+            On non-finite inputs, dt_s <= 0 or a shape other than the one given at reset.
+        RuntimeError
+            Before :meth:`reset`.
+        """
+        dt_s = float(_validate.positive("dt_s", dt_s))
+        z1, z2 = self._state()
+        x = _validate.same_shape("x", _validate.finite("x", x), z1.shape)
+        f_nom = _validate.finite("f_nom", f_nom)
+        error = _validate.finite("error", error)
+        r1, r2 = sodo_rates(z1, z2, x, f_nom, error, self.kappa1, self.kappa2)
+        self._zeta = (z1 + dt_s * _validate.same_shape("zeta1 rate", r1, z1.shape),
+                      z2 + dt_s * _validate.same_shape("zeta2 rate", r2, z2.shape))
+
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._zeta is None:
+            raise RuntimeError("SecondOrderDisturbanceObserver used before reset(x0)")
+        return self._zeta
