@@ -25,7 +25,17 @@ class Profile(Protocol):
 
 
 def _vec(name: str, value, dim: int) -> np.ndarray:
-    a = np.broadcast_to(np.asarray(value, dtype=float), (dim,)).copy()
+    """A parameter as a vector over the channels: a number, or one number per channel."""
+    items = value if isinstance(value, (list, tuple, np.ndarray)) else [value]
+    if any(isinstance(v, (bool, str)) or not isinstance(v, (int, float, np.number))
+           for v in items):
+        raise ValueError(f"disturbance parameter {name!r}: expected a number or a list of "
+                         f"numbers, got {value!r}")
+    try:
+        a = np.broadcast_to(np.asarray(value, dtype=float), (dim,)).copy()
+    except ValueError:
+        raise ValueError(f"disturbance parameter {name!r}: expected 1 or {dim} values, got "
+                         f"{value!r}") from None
     if not np.all(np.isfinite(a)):
         raise ValueError(f"disturbance parameter {name!r} must be finite, got {value!r}")
     return a
@@ -59,8 +69,9 @@ class Sinusoid:
         return len(self.amplitude)
 
     def sample(self, t_s):
-        t = np.asarray(t_s, dtype=float)[:, None]
-        return self.offset + self.amplitude * np.sin(self.freq_radps * t + self.phase_rad)
+        arg = np.multiply.outer(t_s, self.freq_radps)
+        arg += self.phase_rad
+        return self.offset + self.amplitude * np.sin(arg)
 
 
 @dataclass(frozen=True)

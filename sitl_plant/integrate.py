@@ -2,7 +2,8 @@
 
 The step is written once, in plain Python over 1-D arrays, and compiled with numba around the
 model's component-first ``rates`` (the single source of the model's math). A batch steps each
-member through the same compiled step, so a batch run equals the single runs exactly.
+member through the same compiled step (in parallel threads), so a batch run equals the single
+runs exactly.
 
 Disturbances enter as samples: ``d_samples[2k]``, ``[2k+1]``, ``[2k+2]`` hold the disturbance at
 the start, middle and end of substep k, so RK4 keeps its 4th order on time-varying
@@ -13,15 +14,21 @@ each substep after the slew limit has moved them toward the command.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Callable
 
 import numba
 import numpy as np
 
 
+@lru_cache(maxsize=64)
+def _half_steps(h_s: float, n_sub: int) -> np.ndarray:
+    return 0.5 * h_s * np.arange(2 * n_sub + 1)
+
+
 def substep_times_s(t0_s: float, h_s: float, n_sub: int) -> np.ndarray:
     """The 2 n_sub + 1 instants at which ``d_samples`` are taken."""
-    return t0_s + 0.5 * h_s * np.arange(2 * n_sub + 1)
+    return t0_s + _half_steps(h_s, n_sub)
 
 
 @dataclass(frozen=True)
@@ -72,13 +79,13 @@ def compile_stepper(rates: Callable) -> Stepper:
     def batch(t0_s, x, u_cmd, u_act, lo, hi, rate, d_samples, p, h_s, n_sub):
         x_out = np.empty_like(x)
         u_out = np.empty_like(u_act)
-        for i in range(x.shape[0]):
+        for i in numba.prange(x.shape[0]):  # members are independent: one thread each
             xi, ui = one_c(t0_s, x[i], u_cmd[i], u_act[i], lo, hi, rate, d_samples[:, i, :],
                            p, h_s, n_sub)
             x_out[i] = xi
             u_out[i] = ui
         return x_out, u_out
 
-    stepper = Stepper(one=one_c, batch=numba.njit(batch), py_one=one)
+    stepper = Stepper(one=one_c, batch=numba.njit(parallel=True)(batch), py_one=one)
     _STEPPERS[rates] = stepper
     return stepper

@@ -7,6 +7,7 @@ Actuator limits are applied here, never by a controller.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -93,7 +94,9 @@ class Plant:
         if u_cmd.shape != self.u_applied.shape:
             raise ValueError(f"{self.model.name}: command shape {u_cmd.shape}, expected "
                              f"{self.u_applied.shape}")
-        if not np.all(np.isfinite(u_cmd)):
+        finite = (all(map(math.isfinite, u_cmd)) if u_cmd.ndim == 1  # cheapest for one
+                  else bool(np.isfinite(u_cmd).all()))
+        if not finite:
             raise ValueError(f"{self.model.name}: non-finite actuator command {u_cmd}")
         n_sub = duration_us // self.plant_dt_us
         h_s = self.plant_dt_us * 1e-6

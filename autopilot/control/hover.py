@@ -177,7 +177,7 @@ class SixDofHoverController:
         spsi, cpsi = np.sin(ref.euler_rad[..., 2]), np.cos(ref.euler_rad[..., 2])
         phi_d = np.arcsin(np.clip(axis[..., 0] * spsi - axis[..., 1] * cpsi, -1.0, 1.0))
         theta_d = np.arctan2(axis[..., 0] * cpsi + axis[..., 1] * spsi, axis[..., 2])
-        euler_d = np.stack([phi_d, theta_d, ref.euler_rad[..., 2]], -1)
+        euler_d = np.stack(np.broadcast_arrays(phi_d, theta_d, ref.euler_rad[..., 2]), -1)
         # thrust along the actual shaft axis R e3
         shaft = np.stack([np.cos(phi) * np.sin(theta) * np.cos(psi) + np.sin(phi) * np.sin(psi),
                           np.cos(phi) * np.sin(theta) * np.sin(psi) - np.sin(phi) * np.cos(psi),
