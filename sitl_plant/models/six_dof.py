@@ -149,10 +149,10 @@ def rates(t_s, x, u, d, p):
     my = p.k_beta_nm_per_rad * a + p.h_mr_m * t_mr * sa
     mz = p.l_tr_m * t_tr - rotor_torque_nm(t_mr, p)
     ixx, iyy, izz = p.ixx_kgm2, p.iyy_kgm2, p.izz_kgm2
-    # omega_dot = J^-1 (M - omega x J omega), J diagonal
-    dp = (mx - (iyy * qr * rr - izz * rr * qr)) / ixx + d[Disturbance.D2_P_RADPS2]
-    dq = (my - (izz * rr * pr - ixx * pr * rr)) / iyy + d[Disturbance.D2_Q_RADPS2]
-    dr = (mz - (ixx * pr * qr - iyy * qr * pr)) / izz + d[Disturbance.D2_R_RADPS2]
+    # omega_dot = J^-1 (M - omega x J omega), J diagonal: Euler's equations
+    dp = (mx + (iyy - izz) * qr * rr) / ixx + d[Disturbance.D2_P_RADPS2]
+    dq = (my + (izz - ixx) * rr * pr) / iyy + d[Disturbance.D2_Q_RADPS2]
+    dr = (mz + (ixx - iyy) * pr * qr) / izz + d[Disturbance.D2_R_RADPS2]
 
     dphi = pr + sphi * sth / cth * qr + cphi * sth / cth * rr
     dtheta = cphi * qr - sphi * rr

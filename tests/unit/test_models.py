@@ -209,3 +209,21 @@ def test_autopilot_nominal_model_defaults_match_the_plant_defaults(gains_type, p
             assert inertia[("ixx_kgm2", "iyy_kgm2", "izz_kgm2").index(f.name)] == getattr(params, f.name)
         else:
             assert getattr(gains, f.name) == getattr(params, f.name), f.name
+
+
+def test_six_dof_rotation_follows_eulers_equations(rng):
+    # GIVEN no rotor force or moment (zero thrusts, flat disc, no rotor drag) and random rates
+    p = replace(sd.SixDofParams(), d_q_nm=0.0)
+    x = np.zeros(sd.MODEL.n_state)
+    omega = rng.standard_normal(3)
+    x[[sd.State.P_RADPS, sd.State.Q_RADPS, sd.State.R_RADPS]] = omega
+    xd = _xdot(sd.MODEL, p, x, np.zeros(sd.MODEL.n_input))
+    pr, qr, rr = omega
+    ixx, iyy, izz = p.ixx_kgm2, p.iyy_kgm2, p.izz_kgm2
+    # THEN I omega_dot = (I_other - I_third) * product of the other rates, as in every textbook
+    expected = [(iyy - izz) * qr * rr / ixx, (izz - ixx) * rr * pr / iyy,
+                (ixx - iyy) * pr * qr / izz]
+    got = xd[[sd.State.P_RADPS, sd.State.Q_RADPS, sd.State.R_RADPS]]
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+    # and the rotational energy is conserved
+    assert np.dot(omega * [ixx, iyy, izz], got) == pytest.approx(0.0, abs=1e-9)
