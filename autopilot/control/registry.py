@@ -14,6 +14,11 @@ _FACTORIES: dict[tuple[str, str], Callable[[], Controller]] = {
 }
 
 
+def registered() -> list[tuple[str, str]]:
+    """Every (controller name, model name) pair."""
+    return sorted(_FACTORIES)
+
+
 def controller_names(model_name: str) -> list[str]:
     return sorted(name for name, model in _FACTORIES if model == model_name)
 

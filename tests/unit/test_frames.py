@@ -1,0 +1,31 @@
+"""Quaternion conventions at the MAVLink boundary."""
+
+import numpy as np
+
+from autopilot.mavlink.frames import euler_from_quat_wxyz, quat_wxyz_from_euler
+
+
+def _rotation_zyx(phi, theta, psi):
+    c, s = np.cos, np.sin
+    return np.array([
+        [c(theta) * c(psi), s(phi) * s(theta) * c(psi) - c(phi) * s(psi),
+         c(phi) * s(theta) * c(psi) + s(phi) * s(psi)],
+        [c(theta) * s(psi), s(phi) * s(theta) * s(psi) + c(phi) * c(psi),
+         c(phi) * s(theta) * s(psi) - s(phi) * c(psi)],
+        [-s(theta), s(phi) * c(theta), c(phi) * c(theta)]])
+
+
+def _rotation_of(q):
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def test_quaternion_is_the_body_to_ned_rotation_and_round_trips(rng):
+    euler = rng.uniform([-1.5, -1.4, -3.1], [1.5, 1.4, 3.1], size=(200, 3))
+    q = quat_wxyz_from_euler(euler)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-12)
+    for e, qi in zip(euler[:20], q[:20]):
+        np.testing.assert_allclose(_rotation_of(qi), _rotation_zyx(*e), atol=1e-12)
+    np.testing.assert_allclose(euler_from_quat_wxyz(q), euler, atol=1e-9)
