@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .base import ActuatorCmd, Diag, Reference, VehicleState, require_finite
+from .nominal import FlappingNominalModel
 
 
 def _euler_rates_matrix_inv(phi, theta):
@@ -35,23 +36,9 @@ def _euler_rates_matrix_inv(phi, theta):
 
 
 @dataclass(frozen=True)
-class FlappingHoverGains:
-    """Nominal model (defaults = spec cja2018 section 2, RECONSTRUCTED) and gains (OURS)."""
+class FlappingHoverGains(FlappingNominalModel):
+    """Gains (OURS) on top of the nominal model (spec cja2018 section 2, RECONSTRUCTED)."""
 
-    g_mps2: float = 9.81
-    mass_kg: float = 8.2
-    flap_tau_s: float = 0.05
-    z_col_n_per_rad: float = 800.0
-    n_col_radps2_per_rad: float = -15.0
-    n_ped_radps2_per_rad: float = 100.0
-    l_a_ps2: float = 8.0
-    l_b_ps2: float = 166.0
-    m_a_ps2: float = 82.6
-    m_b_ps2: float = -4.0
-    a_lat: float = 0.05
-    a_lon: float = 0.80
-    b_lat: float = 0.85
-    b_lon: float = 0.05
     kp_z_ps2: float = 4.0
     kd_z_ps: float = 4.0
     kp_att_ps2: tuple[float, float, float] = (100.0, 100.0, 25.0)

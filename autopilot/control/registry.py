@@ -6,11 +6,15 @@ from __future__ import annotations
 from typing import Callable
 
 from .base import Controller
+from .backstepping import BacksteppingController
 from .hover import FlappingHoverController, SixDofHoverController
+from .ppc_nn import PpcNnController
 
 _FACTORIES: dict[tuple[str, str], Callable[[], Controller]] = {
     ("hover", "flapping_attitude"): FlappingHoverController,
     ("hover", "six_dof"): SixDofHoverController,
+    ("ppc_nn", "flapping_attitude"): PpcNnController,
+    ("backstepping", "flapping_attitude"): BacksteppingController,
 }
 
 
