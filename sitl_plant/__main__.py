@@ -12,23 +12,8 @@ import numpy as np
 from autopilot.control.registry import make_controller
 
 from .closed_loop import ExitStatus, RunResult, run_closed_loop
+from .progress import make_progress
 from .scenario import ScenarioError, load_scenario, scenario_names
-
-
-def make_progress(label: str):
-    """A progress callback: a live percentage on a terminal, a line per quarter otherwise."""
-    shown = {-1}
-
-    def progress(fraction: float) -> None:
-        pct = round(100.0 * fraction)
-        if sys.stderr.isatty():
-            sys.stderr.write(f"\r  {label} {pct:3d} %" + ("\n" if fraction >= 1.0 else ""))
-        elif pct % 25 == 0 and pct not in shown:
-            shown.add(pct)
-            sys.stderr.write(f"  {label} {pct:3d} %\n")
-        sys.stderr.flush()
-
-    return progress
 
 
 def summarise(result: RunResult, channels: list[str]) -> str:

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .base import ActuatorCmd, Diag, Reference, VehicleState, require_finite
-from .nominal import FlappingNominalModel
+from .nominal import FlappingNominalModel, SixDofNominalModel
 
 
 def _euler_rates_matrix_inv(phi, theta):
@@ -102,23 +102,9 @@ class FlappingHoverController:
 
 
 @dataclass(frozen=True)
-class SixDofHoverGains:
-    """Nominal model (defaults = spec ma2023 ``medium600``, RECONSTRUCTED) and gains (OURS,
-    loop bandwidths after the spec's section 9)."""
+class SixDofHoverGains(SixDofNominalModel):
+    """Gains (OURS, loop bandwidths after spec ma2023 section 9) on top of the nominal model."""
 
-    g_mps2: float = 9.81
-    mass_kg: float = 600.0
-    inertia_kgm2: tuple[float, float, float] = (160.0, 560.0, 470.0)
-    h_mr_m: float = 1.0
-    h_tr_m: float = 0.5
-    l_tr_m: float = 4.4
-    k_beta_nm_per_rad: float = 6000.0
-    c_q_m_per_sqrtn: float = 0.0021
-    d_q_nm: float = 150.0
-    tau_a_s: float = 0.12
-    tau_b_s: float = 0.10
-    a_lon_rad: float = 0.30
-    b_lat_rad: float = 0.28
     kp_pos_ps2: tuple[float, float, float] = (1.0, 1.0, 1.2)
     kd_pos_ps: tuple[float, float, float] = (2.0, 2.0, 2.5)
     ki_pos_ps3: tuple[float, float, float] = (0.2, 0.2, 0.3)
@@ -179,7 +165,7 @@ class SixDofHoverController:
         omega = x.omega_frd_radps
         m_d = (inertia * (-np.asarray(g.k_rate_ps) * (omega - omega_d))
                + np.cross(omega, inertia * omega))
-        torque = g.c_q_m_per_sqrtn * t_mr * np.sqrt(np.abs(t_mr)) + g.d_q_nm
+        torque = g.rotor_torque_nm(t_mr)
         t_tr = (m_d[..., 2] + torque) / g.l_tr_m
         k_f = g.k_beta_nm_per_rad + g.h_mr_m * t_mr
         a_d = m_d[..., 1] / k_f

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class FlappingNominalModel:
@@ -29,3 +31,27 @@ class FlappingNominalModel:
     a_lon: float = 0.80
     b_lat: float = 0.85
     b_lon: float = 0.05
+
+
+@dataclass(frozen=True)
+class SixDofNominalModel:
+    """The controller's nominal copy of the 6-DOF model (spec ma2023 section 3, ``medium600``,
+    RECONSTRUCTED; defaults equal the plant's ``SixDofParams``)."""
+
+    g_mps2: float = 9.81
+    mass_kg: float = 600.0
+    inertia_kgm2: tuple[float, float, float] = (160.0, 560.0, 470.0)
+    h_mr_m: float = 1.0
+    h_tr_m: float = 0.5
+    l_tr_m: float = 4.4
+    k_beta_nm_per_rad: float = 6000.0
+    c_q_m_per_sqrtn: float = 0.0021
+    d_q_nm: float = 150.0
+    tau_a_s: float = 0.12
+    tau_b_s: float = 0.10
+    a_lon_rad: float = 0.30
+    b_lat_rad: float = 0.28
+
+    def rotor_torque_nm(self, t_mr_n):
+        """Main-rotor reaction torque Q_mr = C_Q T^1.5 + D_Q (as the plant, odd below 0)."""
+        return self.c_q_m_per_sqrtn * t_mr_n * np.sqrt(np.abs(t_mr_n)) + self.d_q_nm

@@ -9,12 +9,16 @@ from .base import Controller
 from .backstepping import BacksteppingController
 from .hover import FlappingHoverController, SixDofHoverController
 from .ppc_nn import PpcNnController
+from .safe_sodo import VARIANTS as SAFE_SODO_VARIANTS
+from .safe_sodo import SafeSodoController
 
 _FACTORIES: dict[tuple[str, str], Callable[[], Controller]] = {
     ("hover", "flapping_attitude"): FlappingHoverController,
     ("hover", "six_dof"): SixDofHoverController,
     ("ppc_nn", "flapping_attitude"): PpcNnController,
     ("backstepping", "flapping_attitude"): BacksteppingController,
+    **{(name, "six_dof"): (lambda gains=gains: SafeSodoController(gains()))
+       for name, gains in SAFE_SODO_VARIANTS.items()},
 }
 
 

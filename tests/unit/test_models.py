@@ -6,7 +6,7 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from autopilot.control.hover import FlappingHoverGains, SixDofHoverGains
+from autopilot.control.nominal import FlappingNominalModel, SixDofNominalModel
 from sitl_plant.integrate import compile_stepper
 from sitl_plant.models import flapping_attitude as fa
 from sitl_plant.models import six_dof as sd
@@ -199,7 +199,7 @@ def test_compiled_step_equals_its_python_source(model, params, rng):
 
 
 @pytest.mark.parametrize("gains_type,params_type", [
-    (FlappingHoverGains, fa.FlappingAttitudeParams), (SixDofHoverGains, sd.SixDofParams)])
+    (FlappingNominalModel, fa.FlappingAttitudeParams), (SixDofNominalModel, sd.SixDofParams)])
 def test_autopilot_nominal_model_defaults_match_the_plant_defaults(gains_type, params_type):
     # the flight software keeps its own copy of the nominal model; it must start equal
     gains, params = gains_type(), params_type()
