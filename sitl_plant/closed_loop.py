@@ -8,6 +8,7 @@ Batch-aware: a plant with a batch state steps all members, and the controller se
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 import time
@@ -151,17 +152,18 @@ def run_closed_loop(plant: Plant, controller: Controller, trajectory: Trajectory
     bound_names = tuple(trajectory.bounds)
     shape_u = plant.batch_shape + (model.n_input,)
 
-    controller.reset(plant.t_s, plant.vehicle_state())
+    state = plant.vehicle_state()
+    controller.reset(plant.t_s, state)
     for k in range(n_steps):
         t_s = plant.t_s
         ref: Reference = trajectory.at(t_s)
         try:
-            cmd, diag = controller.update(t_s, plant.vehicle_state(), ref)
+            cmd, diag = controller.update(t_s, state, ref)
         except Exception as exc:  # a controller's failure ends the run, with its reason
             status, message = ExitStatus.CONTROLLER_ERROR, f"t = {t_s:.4f} s: {exc!r}"
             break
         u = np.asarray(cmd.u, dtype=float)
-        if u.shape != shape_u or not np.all(np.isfinite(u)):
+        if u.shape != shape_u or not math.isfinite(u.sum()):
             status = ExitStatus.BAD_COMMAND
             message = f"t = {t_s:.4f} s: command {u!r}, expected finite shape {shape_u}"
             break
@@ -169,19 +171,19 @@ def run_closed_loop(plant: Plant, controller: Controller, trajectory: Trajectory
         xs.append(plant.x)
         u_cmds.append(u)
         u_apps.append(plant.u_applied)
-        refs.append(np.concatenate([ref.pos_ned_m, ref.euler_rad]))
+        refs.append((ref.pos_ned_m, ref.euler_rad))
         if ref.bounds is not None:
             los.append(ref.bounds.lo)
             his.append(ref.bounds.hi)
-        dists.append(plant.disturbance_now())
         for name, value in diag.values.items():
             diags.setdefault(name, []).append(np.asarray(value, dtype=float))
         plant.step(u, control_period_us)
-        if not np.all(np.isfinite(plant.x)):
+        dists.append(plant.last_disturbance)
+        if not math.isfinite(plant.x.sum()):  # any NaN or inf makes the sum non-finite
             status, message = ExitStatus.NONFINITE_STATE, f"t = {plant.t_s:.4f} s"
             break
-        tilt = np.abs(model.to_vehicle_ned(plant.x)["euler_rad"][..., :2])
-        if np.any(tilt >= 0.5 * np.pi - 1e-3):
+        state = plant.vehicle_state()
+        if np.abs(state.euler_rad[..., :2]).max() >= 0.5 * np.pi - 1e-3:
             status, message = ExitStatus.ATTITUDE_LIMIT, f"t = {plant.t_s:.4f} s"
             break
         if progress is not None and k % max(1, n_steps // 100) == 0:
@@ -198,7 +200,7 @@ def run_closed_loop(plant: Plant, controller: Controller, trajectory: Trajectory
         x=x, x_final=plant.x.copy(),
         u_cmd=np.array(u_cmds).reshape((n,) + shape_u),
         u_applied=np.array(u_apps).reshape((n,) + shape_u),
-        ref=np.array(refs).reshape(n, len(REF_CHANNELS)),
+        ref=np.array([np.concatenate(r) for r in refs]).reshape(n, len(REF_CHANNELS)),
         bound_names=bound_names,
         bounds_lo=np.array(los).reshape(n, nb), bounds_hi=np.array(his).reshape(n, nb),
         dist=np.array(dists).reshape(n, model.n_dist),

@@ -77,6 +77,9 @@ class Plant:
         """The true state in NED/FRD, as a controller would measure it."""
         return VehicleState(**self.model.to_vehicle_ned(self.x))
 
+    last_disturbance: np.ndarray | None = None
+    """The true disturbance at the start of the last step, ``(nd,)``."""
+
     def disturbance_now(self) -> np.ndarray:
         """The disturbance at the current time, ``(nd,)``."""
         return self.disturbance.sample(np.array([self.t_s]))[0]
@@ -101,6 +104,7 @@ class Plant:
         n_sub = duration_us // self.plant_dt_us
         h_s = self.plant_dt_us * 1e-6
         d = self.disturbance.sample(substep_times_s(self.t_s, h_s, n_sub))
+        self.last_disturbance = d[0]
         lim = self.limits
         if self.x.ndim == 1:
             self.x, self.u_applied = self._stepper.one(

@@ -181,12 +181,13 @@ class Trajectory:
         for name in self.bounds:
             if name not in BOUND_CHANNELS:
                 raise ValueError(f"unknown bound channel {name!r}; known: {BOUND_CHANNELS}")
+        zero = SignalSum(())
+        object.__setattr__(self, "_ordered", tuple(self.channels.get(n, zero) for n in REF_CHANNELS))
+        object.__setattr__(self, "_bound_names", tuple(self.bounds))
 
     def at(self, t_s: float) -> Reference:
-        vals = np.zeros((3, len(REF_CHANNELS)))
-        for i, name in enumerate(REF_CHANNELS):
-            if name in self.channels:
-                vals[:, i] = self.channels[name].eval(t_s)
+        """The reference and (if any) the bounds at ``t_s``."""
+        vals = np.array([s.eval(t_s) for s in self._ordered]).T  # (3, 6): value, rate, accel
         return Reference(pos_ned_m=vals[0, :3], vel_ned_mps=vals[1, :3],
                          acc_ned_mps2=vals[2, :3], euler_rad=vals[0, 3:],
                          euler_rate_radps=vals[1, 3:], euler_acc_radps2=vals[2, 3:],
@@ -195,11 +196,9 @@ class Trajectory:
     def bounds_at(self, t_s: float) -> Bounds | None:
         if not self.bounds:
             return None
-        names = tuple(self.bounds)
-        lo = np.array([self.bounds[n][0].eval(t_s)[:2] for n in names])
-        hi = np.array([self.bounds[n][1].eval(t_s)[:2] for n in names])
-        return Bounds(names=names, lo=lo[:, 0], hi=hi[:, 0], lo_rate=lo[:, 1],
-                      hi_rate=hi[:, 1])
+        rows = [lo.eval(t_s)[:2] + hi.eval(t_s)[:2] for lo, hi in self.bounds.values()]
+        b = np.array(rows).T  # (4, nb): lo, lo rate, hi, hi rate
+        return Bounds(names=self._bound_names, lo=b[0], hi=b[2], lo_rate=b[1], hi_rate=b[3])
 
 
 def trajectory_from_spec(reference: dict, constraints: dict, where: str) -> Trajectory:

@@ -212,14 +212,14 @@ def default_limits(params: FlappingAttitudeParams) -> ActuatorLimits:
 
 def to_vehicle_ned(x: np.ndarray) -> dict[str, np.ndarray]:
     """NED/FRD view of a state ``(..., n)``; the model has no horizontal motion (north = east = 0)."""
-    zeros = np.zeros(x.shape[:-1])
-    return dict(
-        pos_ned_m=np.stack([zeros, zeros, x[..., State.POS_D_M]], axis=-1),
-        vel_ned_mps=np.stack([zeros, zeros, x[..., State.VEL_D_MPS]], axis=-1),
-        euler_rad=x[..., State.PHI_RAD:State.PSI_RAD + 1],
-        omega_frd_radps=x[..., State.P_RADPS:State.R_RADPS + 1],
-        flap_rad=x[..., State.FLAP_A_RAD:State.FLAP_B_RAD + 1],
-    )
+    pos = np.zeros(x.shape[:-1] + (3,))
+    vel = np.zeros(x.shape[:-1] + (3,))
+    pos[..., 2] = x[..., State.POS_D_M]
+    vel[..., 2] = x[..., State.VEL_D_MPS]
+    return dict(pos_ned_m=pos, vel_ned_mps=vel,
+                euler_rad=x[..., State.PHI_RAD:State.PSI_RAD + 1],
+                omega_frd_radps=x[..., State.P_RADPS:State.R_RADPS + 1],
+                flap_rad=x[..., State.FLAP_A_RAD:State.FLAP_B_RAD + 1])
 
 
 MODEL = Model(
