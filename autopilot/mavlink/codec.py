@@ -1,0 +1,107 @@
+"""The project dialect's generated codec: pymavlink's generator run on ``dialect.xml`` at first
+import, never written by hand.
+
+The generated module is cached per dialect/pymavlink version under ``$HELI_SITL_CACHE`` (default
+``~/.cache/heli-sitl``); generation writes to a temporary name and renames, so two processes
+starting at once never see a half-written module. ``make_codec(sysid, compid)`` returns the
+generated ``MAVLink`` object (MAVLink 2) over an in-memory buffer: ``pack``/``parse_buffer``
+without any socket (the node owns the sockets).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import importlib.util
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from types import ModuleType
+
+import pymavlink
+from pymavlink.generator import mavgen
+
+DIALECT_XML = Path(__file__).with_name("dialect.xml")
+_INCLUDES = ("development.xml", "common.xml", "standard.xml", "minimal.xml")
+_MODULE_NAME = "heli_sitl_dialect"
+
+
+def _cache_dir() -> Path:
+    return Path(os.environ.get("HELI_SITL_CACHE", Path.home() / ".cache" / "heli-sitl"))
+
+
+def _generate(target: Path) -> None:
+    pymavlink_xml = Path(pymavlink.__file__).parent / "dialects" / "v20"
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for name in _INCLUDES:  # mavgen resolves includes next to the including file
+            shutil.copy(pymavlink_xml / name, tmp / name)
+        xml = tmp / "heli_sitl.xml"
+        shutil.copy(DIALECT_XML, xml)
+        out = tmp / "generated.py"
+        opts = mavgen.Opts(str(out), wire_protocol=mavgen.mavparse.PROTOCOL_2_0,
+                           language="Python3", validate=True, strict_units=False)
+        log = io.StringIO()
+        with contextlib.redirect_stdout(log):  # the generator narrates every step
+            ok = mavgen.mavgen(opts, [str(xml)])
+        if not ok:
+            raise RuntimeError(f"pymavlink's generator rejected {DIALECT_XML}:\n{log.getvalue()}")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, part = tempfile.mkstemp(dir=target.parent, suffix=".part")
+        os.close(fd)
+        shutil.copy(out, part)
+        os.replace(part, target)
+
+
+def _load() -> ModuleType:
+    key = hashlib.sha256(DIALECT_XML.read_bytes()
+                         + pymavlink.__version__.encode()).hexdigest()[:16]
+    target = _cache_dir() / f"{_MODULE_NAME}_{key}.py"
+    if not target.exists():
+        _generate(target)
+    spec = importlib.util.spec_from_file_location(_MODULE_NAME, target)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+dialect = _load()
+"""The generated module: message classes (``dialect.MAVLink_heli_rotor_state_message``), enums
+(``dialect.MAV_CMD_NAV_TAKEOFF``), and the ``MAVLink`` codec class."""
+
+
+class _Buffer:
+    """The file-like object the generated codec writes packed bytes to."""
+
+    def __init__(self):
+        self.chunks: list[bytes] = []
+
+    def write(self, data: bytes) -> None:
+        self.chunks.append(bytes(data))
+
+    def take(self) -> bytes:
+        data, self.chunks = b"".join(self.chunks), []
+        return data
+
+
+def make_codec(sysid: int, compid: int):
+    """A MAVLink 2 codec for ``sysid``/``compid``: ``codec.<message>_encode(...)`` builds a
+    message, ``codec.pack(msg)``... see pymavlink; ``codec.parse_buffer(data)`` returns the
+    decoded messages or None. ``codec.file`` is an in-memory buffer (``take()`` empties it)."""
+    codec = dialect.MAVLink(_Buffer(), srcSystem=sysid, srcComponent=compid)
+    codec.robust_parsing = True  # count and skip bad bytes instead of raising
+    return codec
+
+
+def parse(codec, data: bytes) -> tuple[list, int]:
+    """Decode a datagram: the good messages, and how many bad frames (wrong CRC, truncated,
+    unknown id, junk) were skipped and should be counted."""
+    good, bad = [], 0
+    for msg in codec.parse_buffer(data) or ():
+        if msg.get_type() == "BAD_DATA":
+            bad += 1
+        else:
+            good.append(msg)
+    return good, bad
