@@ -27,3 +27,27 @@ def euler_from_quat_wxyz(q: np.ndarray) -> np.ndarray:
     pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return np.stack([roll, pitch, yaw], axis=-1)
+
+
+EARTH_RADIUS_M = 6_378_137.0  # WGS-84 equatorial radius (local flat-earth map around the origin)
+
+
+def geodetic_from_ned(ned_m: np.ndarray, origin_lat_deg: float, origin_lon_deg: float,
+                      origin_alt_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Latitude, longitude [deg] and altitude AMSL [m] of NED points ``(..., 3)`` around an
+    origin (equirectangular map; error below 1 mm over the few km a SITL flight covers)."""
+    ned = np.asarray(ned_m, dtype=float)
+    lat = origin_lat_deg + np.degrees(ned[..., 0] / EARTH_RADIUS_M)
+    lon = origin_lon_deg + np.degrees(ned[..., 1] / (EARTH_RADIUS_M
+                                                      * np.cos(np.radians(origin_lat_deg))))
+    return lat, lon, origin_alt_m - ned[..., 2]
+
+
+def ned_from_geodetic(lat_deg, lon_deg, alt_m, origin_lat_deg: float, origin_lon_deg: float,
+                      origin_alt_m: float) -> np.ndarray:
+    """Inverse of ``geodetic_from_ned``: NED ``(..., 3)`` [m] of geodetic points."""
+    north = np.radians(np.asarray(lat_deg, dtype=float) - origin_lat_deg) * EARTH_RADIUS_M
+    east = (np.radians(np.asarray(lon_deg, dtype=float) - origin_lon_deg) * EARTH_RADIUS_M
+            * np.cos(np.radians(origin_lat_deg)))
+    down = origin_alt_m - np.asarray(alt_m, dtype=float)
+    return np.stack(np.broadcast_arrays(north, east, down), axis=-1)

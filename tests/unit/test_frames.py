@@ -29,3 +29,15 @@ def test_quaternion_is_the_body_to_ned_rotation_and_round_trips(rng):
     for e, qi in zip(euler[:20], q[:20]):
         np.testing.assert_allclose(_rotation_of(qi), _rotation_zyx(*e), atol=1e-12)
     np.testing.assert_allclose(euler_from_quat_wxyz(q), euler, atol=1e-9)
+
+
+def test_geodetic_and_ned_round_trip_and_scale():
+    from autopilot.mavlink.frames import geodetic_from_ned, ned_from_geodetic
+    origin = (47.397742, 8.545594, 488.0)
+    ned = np.array([[20.0, -35.0, -10.0], [0.0, 0.0, 0.0], [1500.0, 800.0, 5.0]])
+    lat, lon, alt = geodetic_from_ned(ned, *origin)
+    np.testing.assert_allclose(ned_from_geodetic(lat, lon, alt, *origin), ned, atol=1e-9)
+    assert alt[0] == 498.0
+    # one degree of latitude is about 111.3 km
+    assert ned_from_geodetic(origin[0] + 1.0, origin[1], origin[2], *origin)[0] == \
+        np.radians(1.0) * 6_378_137.0
