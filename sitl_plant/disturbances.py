@@ -17,6 +17,8 @@ from typing import Protocol
 
 import numpy as np
 
+from autopilot.spec_check import check_keys
+
 
 class Profile(Protocol):
     dim: int
@@ -185,13 +187,7 @@ def make_profile(name: str, dim: int, rng: np.random.Generator, **params) -> Pro
     - ``cja2018``, ``ma2023``: scale (default 1)
     """
     def take(required: tuple[str, ...], optional: dict[str, object]) -> dict:
-        unknown = set(params) - set(required) - set(optional)
-        if unknown:
-            raise ValueError(f"disturbance profile {name!r}: unknown parameter(s) "
-                             f"{sorted(unknown)}; expected {list(required) + list(optional)}")
-        missing = [k for k in required if k not in params]
-        if missing:
-            raise ValueError(f"disturbance profile {name!r}: missing parameter(s) {missing}")
+        check_keys(params, f"disturbance profile {name!r}", required, optional)
         return {**optional, **params}
 
     if name == "none":

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.guidance.reference import Trajectory, trajectory_from_spec
+from autopilot.spec_check import check_keys, number
 
 from .disturbances import PROFILE_NAMES, Profile, combine, make_profile
 from .models import Model, get_model
@@ -29,8 +30,6 @@ from .models.six_dof import PRESETS as SIX_DOF_PRESETS
 from .plant import Plant
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
-UNITS = {"s", "ms", "us", "hz", "khz", "m", "km", "ft", "mps", "mps2", "rad", "deg", "radps",
-         "degps", "radps2", "kg", "g", "n", "nm", "kgm2", "ps", "ps2", "pm"}
 PRESETS = {"flapping_attitude": {}, "six_dof": SIX_DOF_PRESETS}
 
 
@@ -68,39 +67,18 @@ class Scenario:
                      self.limits, self.plant_dt_us, self.disturbance)
 
 
-def _unit_of(key: str) -> tuple[str, str] | None:
-    stem, _, unit = key.rpartition("_")
-    return (stem, unit) if stem and unit in UNITS else None
-
-
 def _check_keys(table: Any, where: str, required: set[str], optional: set[str]) -> None:
-    if not isinstance(table, dict):
-        raise ScenarioError(f"{where}: expected a table, got {table!r}")
-    allowed = required | optional
-    for key in table:
-        if key in allowed:
-            continue
-        got = _unit_of(key)
-        if got:
-            for exp in sorted(allowed):
-                want = _unit_of(exp)
-                if want and want[0] == got[0]:
-                    raise ScenarioError(f"{where}.{key}: wrong unit {got[1]!r}; expected key "
-                                        f"{exp!r} (unit {want[1]!r})")
-        raise ScenarioError(f"{where}.{key}: unknown key; expected one of {sorted(allowed)}")
-    missing = sorted(required - set(table))
-    if missing:
-        raise ScenarioError(f"{where}: missing key(s) {missing}")
+    try:
+        check_keys(table, where, required, optional)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
 def _number(value: Any, where: str, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{where}: expected a number, got {value!r}")
-    if not math.isfinite(value):
-        raise ScenarioError(f"{where}: expected a finite number, got {value!r}")
-    if positive and value <= 0:
-        raise ScenarioError(f"{where}: expected a positive number, got {value!r}")
-    return float(value)
+    try:
+        return number(value, where, positive)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
 def _string(value: Any, where: str, choices=None) -> str:

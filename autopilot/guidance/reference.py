@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.control.base import Bounds, Reference
+from autopilot.spec_check import check_keys, number
 
 REF_CHANNELS = ("pos_n_m", "pos_e_m", "pos_d_m", "phi_rad", "theta_rad", "psi_rad")
 BOUND_CHANNELS = REF_CHANNELS + ("flap_a_rad", "flap_b_rad")
@@ -148,21 +149,10 @@ def signal_from_spec(terms: Any, where: str = "signal") -> SignalSum:
             raise ValueError(f"{at}: unknown kind {kind!r}; known: {sorted(_KINDS)}")
         cls, required, optional = _KINDS[kind]
         params = {k: v for k, v in term.items() if k != "kind"}
-        unknown = sorted(set(params) - set(required) - set(optional))
-        if unknown:
-            raise ValueError(f"{at}: unknown key(s) {unknown} for kind {kind!r}; expected "
-                             f"{list(required) + list(optional)}")
-        missing = [k for k in required if k not in params]
-        if missing:
-            raise ValueError(f"{at}: missing key(s) {missing} for kind {kind!r}")
+        check_keys(params, f"{at} ({kind})", required, optional)
         values = {**optional, **params}
         for k, v in values.items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ValueError(f"{at}.{k}: expected a number, got {v!r}")
-            if not math.isfinite(v):
-                raise ValueError(f"{at}.{k}: expected a finite number, got {v!r}")
-            if k in _POSITIVE and v <= 0:
-                raise ValueError(f"{at}.{k}: expected a positive number, got {v!r}")
+            values[k] = number(v, f"{at}.{k}", positive=k in _POSITIVE)
         built.append(cls(**{k: float(v) for k, v in values.items()}))
     return SignalSum(tuple(built))
 

@@ -43,8 +43,8 @@ def test_step_sinusoid_constant_and_sum():
 
 
 @pytest.mark.parametrize("name,params,message", [
-    ("sinusoid", {"amplitude": 1.0}, "missing parameter"),
-    ("sinusoid", {"amplitude": 1.0, "freq_radps": 1.0, "gain": 2}, "unknown parameter"),
+    ("sinusoid", {"amplitude": 1.0}, "missing key"),
+    ("sinusoid", {"amplitude": 1.0, "freq_radps": 1.0, "gain": 2}, "gain: unknown key"),
     ("constant", {"value": float("nan")}, "must be finite"),
     ("gusts", {"rms": 1.0, "corner_radps": -1.0}, "corner_radps"),
     ("cja2018", {}, "has 6 channels"),

@@ -81,7 +81,7 @@ def test_a_good_file_loads(tmp_path):
     ('amplitude = 0.1', 'amplitude = inf', "disturbance[0].amplitude", "finite"),
     ('amplitude = 0.1', 'amplitude = "0.1"', "disturbance[0]", "expected a number"),
     ('amplitude = 0.1', 'amplitude = [0.1, 0.2]', "disturbance[0]", "expected 1 or 8 values"),
-    ('freq_radps = 1.0', 'freq_radps = 1.0\ngain = 2.0', "disturbance[0]", "unknown parameter"),
+    ('freq_radps = 1.0', 'freq_radps = 1.0\ngain = 2.0', "disturbance[0]", "gain: unknown key"),
     ('plant_rate_hz = 1000.0', 'plant_rate_hz = 300.0', "scenario.plant_rate_hz", "whole-microsecond"),
     ('plant_rate_hz = 1000.0', 'plant_rate_hz = 400.0', "scenario.plant_rate_hz", "divide"),
     ('preset = "light95"', 'preset = "heavy"', "plant.preset", "not one of"),
