@@ -1,0 +1,55 @@
+"""The autopilot's UDP links: answer whoever spoke, default remote before that, clear errors."""
+
+import socket
+import time
+
+import pytest
+
+from autopilot.udp import LinkError, UdpLink
+
+
+def _free_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_a_link_sends_to_its_default_remote_until_a_peer_speaks_then_to_the_peer():
+    remote = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    remote.bind(("127.0.0.1", 0))
+    remote.settimeout(2.0)
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    peer.settimeout(2.0)
+    port = _free_port()
+    link = UdpLink("gcs", ("127.0.0.1", port), remote.getsockname())
+    try:
+        link.send(b"hello", now_s=0.0)
+        assert remote.recv(100) == b"hello"
+        peer.sendto(b"ping", ("127.0.0.1", port))
+        deadline = time.monotonic() + 2.0
+        got = []
+        while not got and time.monotonic() < deadline:
+            got = link.receive(now_s=1.0)
+        assert got and got[0][0] == b"ping"
+        link.send(b"reply", now_s=1.5)
+        assert peer.recv(100) == b"reply"
+        # a peer silent for longer than the timeout is dropped: back to the default remote
+        link.send(b"again", now_s=100.0)
+        assert remote.recv(100) == b"again"
+    finally:
+        link.close()
+        remote.close()
+        peer.close()
+
+
+def test_a_port_in_use_is_a_clear_error_naming_it():
+    port = _free_port()
+    first = UdpLink("api", ("127.0.0.1", port), None)
+    try:
+        with pytest.raises(LinkError, match=f"UDP port {port} .*already in use"):
+            UdpLink("api", ("127.0.0.1", port), None)
+    finally:
+        first.close()
