@@ -11,7 +11,6 @@ warm-up excluded; median of ``--repeats`` runs.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 
@@ -20,6 +19,11 @@ import numpy as np
 from autopilot.control.registry import make_controller
 from sitl_plant.closed_loop import run_closed_loop
 from sitl_plant.scenario import load_scenario
+
+try:
+    from .report import print_table, write_json
+except ImportError:  # run as a script
+    from report import print_table, write_json
 
 CASES = [("cja2018_flapping", "ppc_nn"), ("cja2018_flapping", "backstepping"),
          ("ma2023_cave", "safe_sodo"), ("ma2023_cave", "safe_sodo_rbp")]
@@ -49,7 +53,7 @@ def loop_speed(scenario: str, controller: str, sim_s: float, batch: int) -> floa
     return res.sim_s * batch / res.wall_s
 
 
-def main(argv=None) -> int:
+def main(argv=None) -> list[dict]:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sim-s", type=float, default=2.0, help="simulated seconds per run")
@@ -58,9 +62,6 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
     rows = []
-    print(f"| scenario | controller | control rate | update [us] | 1 heli: sim-s/wall-s | "
-          f"{args.batch} helis: heli-s/wall-s |")
-    print("|---|---|---|---|---|---|")
     for scenario, controller in CASES:
         sc = load_scenario(scenario)
         loop_speed(scenario, controller, 0.05, 1)  # compile the plant kernel
@@ -69,17 +70,17 @@ def main(argv=None) -> int:
                                 for _ in range(args.repeats))
         many = statistics.median(loop_speed(scenario, controller, args.sim_s / 10, args.batch)
                                  for _ in range(args.repeats))
-        rate = 1e6 / sc.control_period_us
-        rows.append({"scenario": scenario, "controller": controller, "control_rate_hz": rate,
-                     "update_us": cost, "one_sim_s_per_wall_s": one,
-                     f"batch{args.batch}_heli_s_per_wall_s": many})
-        print(f"| {scenario} | {controller} | {rate:.0f} Hz | {cost:.0f} | {one:.1f} | "
-              f"{many:.0f} |", flush=True)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rows, f, indent=2)
-    return 0
+        rows.append({"scenario": scenario, "controller": controller,
+                     "control_rate_hz": 1e6 / sc.control_period_us, "update_us": cost,
+                     "one_sim_s_per_wall_s": one, "batch_heli_s_per_wall_s": many,
+                     "batch": args.batch})
+    print_table([("scenario", "scenario", "s"), ("controller", "controller", "s"),
+                 ("control rate [Hz]", "control_rate_hz", ".0f"), ("update [us]", "update_us", ".0f"),
+                 ("1 heli: sim-s / wall-s", "one_sim_s_per_wall_s", ".1f"),
+                 (f"{args.batch} helis: heli-s / wall-s", "batch_heli_s_per_wall_s", ".0f")], rows)
+    write_json(args.json, rows)
+    return rows
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    main()

@@ -11,13 +11,17 @@ control rate). Median of ``--repeats`` runs; compile time excluded.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 
 import numpy as np
 
 from sitl_plant.scenario import load_scenario
+
+try:
+    from .report import print_table, write_json
+except ImportError:  # run as a script
+    from report import print_table, write_json
 
 CASES = [  # scenario, plant step [us], control period [us] (None: the scenario's)
     ("cja2018_flapping", 200, None), ("cja2018_flapping", 1000, 4000),
@@ -41,15 +45,13 @@ def _speed(scenario: str, plant_dt_us: int, period_us: int | None, batch: int,
     return n * period_us * 1e-6 * batch / wall
 
 
-def main(argv=None) -> int:
+def main(argv=None) -> list[dict]:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--sim-s", type=float, default=20.0, help="simulated seconds per run (one helicopter)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
     rows = []
-    print("| scenario | plant rate | control rate | 1 heli: sim-s / wall-s | 1000 helis: heli-s / wall-s |")
-    print("|---|---|---|---|---|")
     for scenario, dt_us, period_us in CASES:
         sc = load_scenario(scenario)
         period_us = period_us or sc.control_period_us
@@ -57,17 +59,16 @@ def main(argv=None) -> int:
                                 for _ in range(args.repeats))
         many = statistics.median(_speed(scenario, dt_us, period_us, 1000, args.sim_s / 20)
                                  for _ in range(args.repeats))
-        row = {"scenario": scenario, "model": sc.model.name, "plant_rate_hz": 1e6 / dt_us,
-               "control_rate_hz": 1e6 / period_us, "one_sim_s_per_wall_s": one,
-               "batch1000_heli_s_per_wall_s": many}
-        rows.append(row)
-        print(f"| {scenario} ({sc.model.name}) | {1e6 / dt_us:.0f} Hz | "
-              f"{1e6 / period_us:.0f} Hz | {one:.0f} | {many:.0f} |", flush=True)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rows, f, indent=2)
-    return 0
+        rows.append({"scenario": f"{scenario} ({sc.model.name})", "plant_rate_hz": 1e6 / dt_us,
+                     "control_rate_hz": 1e6 / period_us, "one_sim_s_per_wall_s": one,
+                     "batch1000_heli_s_per_wall_s": many})
+    print_table([("scenario", "scenario", "s"), ("plant rate [Hz]", "plant_rate_hz", ".0f"),
+                 ("control rate [Hz]", "control_rate_hz", ".0f"),
+                 ("1 heli: sim-s / wall-s", "one_sim_s_per_wall_s", ".0f"),
+                 ("1000 helis: heli-s / wall-s", "batch1000_heli_s_per_wall_s", ".0f")], rows)
+    write_json(args.json, rows)
+    return rows
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    main()

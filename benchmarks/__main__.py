@@ -1,0 +1,56 @@
+"""``python -m benchmarks``: run every benchmark and write one JSON file and a Markdown report.
+
+    python -m benchmarks [--quick] [--out benchmarks/results]
+
+``--quick`` shortens every run (under a minute: a regression guard, not a measurement to quote
+for targets). Figures are medians of repeated runs; each benchmark's docstring says what it
+measures. Not a test: nothing here asserts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+from . import closed_loop_speed, plant_speed
+
+SUITE = {  # name -> (module, full arguments, quick arguments)
+    "plant": (plant_speed, ["--sim-s", "20", "--repeats", "3"], ["--sim-s", "2", "--repeats", "1"]),
+    "closed_loop": (closed_loop_speed, ["--sim-s", "2", "--repeats", "3"],
+                    ["--sim-s", "0.5", "--repeats", "1", "--batch", "100"]),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default="benchmarks/results")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = {"machine": platform.platform(), "python": sys.version.split()[0],
+               "quick": args.quick, "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "runs": {}}
+    report = [f"# heli-sitl benchmarks{' (quick)' if args.quick else ''}", ""]
+    for name, (module, full, quick) in SUITE.items():
+        print(f"## {name}", flush=True)
+        text = io.StringIO()
+        with contextlib.redirect_stdout(text):
+            rows = module.main(quick if args.quick else full)
+        print(text.getvalue(), flush=True)
+        results["runs"][name] = rows
+        report += [f"## {name}", "", text.getvalue().strip(), ""]
+    (out / "benchmarks.json").write_text(json.dumps(results, indent=2))
+    (out / "benchmarks.md").write_text("\n".join(report) + "\n")
+    print(f"wrote {out / 'benchmarks.json'} and {out / 'benchmarks.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
