@@ -1,0 +1,340 @@
+"""The autopilot's one declarative parameter table, the store that validates and persists it, and
+the cross-field rules.
+
+Every parameter is one ``P`` row: name (at most 16 ASCII characters, MAVLink's ``param_id``
+limit, with a subsystem prefix), default, range ``[lo, hi]``, unit, group, description, type
+(``"float"`` or ``"int"``) and a stable index. Stable indices are never reused: a retired
+parameter moves to ``RETIRED`` with its index. On the wire every parameter travels as
+MAV_PARAM_TYPE_REAL32 (the one encoding every client reads the same way, checklist item 12); an
+``"int"`` parameter is a float that must be integral. Its PARAM_VALUE ``param_index`` is its
+position in ``TABLE`` (sorted by stable index, so the two agree while nothing is retired).
+
+What is *not* a parameter: the vehicle identity (``--identity generic|px4|ardupilot``, the
+``autopilot`` field and custom_mode layout of the heartbeat, PX4's SYS_AUTOSTART counterpart),
+the model, the scenario and the instance are start-up options of the process: changing them
+means another vehicle, not a tuning.
+
+CTL_CONTROLLER is an index into ``CONTROLLERS[model]`` (a fixed, documented list per model,
+index 0 = the model's default), so it stays a number like every other parameter; the
+``--controller NAME`` start-up option is turned into that index with ``controller_index``.
+
+    flapping_attitude: 0 ppc_nn, 1 backstepping, 2 hover
+    six_dof:           0 safe_sodo, 1 safe_sodo_nospa, 2 safe_sodo_nosodo, 3 safe_sodo_rbp,
+                       4 safe_sodo_nopred, 5 hover
+
+Persistence: ``ParamStore(path=...)`` loads the file at start and rewrites it after every
+accepted change, atomically (write a temporary file in the same folder, flush, fsync, rename
+over the old one, fsync the folder): a crash at any point leaves the old file or the new one,
+never half of each. The file is text, one ``NAME VALUE`` line per parameter that differs from
+its default, ``#`` comments allowed. Loading never raises: a line that does not parse, an
+unknown name or a value the table refuses is reported (``ParamStore.load_problems`` and the
+``logging`` warning) and skipped, entry by entry; the other entries still load.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+NAME_MAX = 16  # MAVLink param_id is char[16], no terminator needed at 16
+
+
+@dataclass(frozen=True)
+class P:
+    """One parameter: see the module docstring. ``lo``/``hi`` are inclusive, in ``unit``."""
+
+    name: str
+    default: float
+    lo: float
+    hi: float
+    unit: str
+    group: str
+    description: str
+    type: str = "float"
+    index: int = -1
+
+
+CONTROLLERS: dict[str, tuple[str, ...]] = {
+    "flapping_attitude": ("ppc_nn", "backstepping", "hover"),
+    "six_dof": ("safe_sodo", "safe_sodo_nospa", "safe_sodo_nosodo", "safe_sodo_rbp",
+                "safe_sodo_nopred", "hover"),
+}
+"""CTL_CONTROLLER's meaning per model: index -> controller name (registry names). Append only."""
+
+_N_CTL = max(len(v) for v in CONTROLLERS.values())
+
+TABLE: tuple[P, ...] = (
+    P("CTL_RATE_HZ", 250, 200, 2000, "Hz", "control",
+      "Control loop rate; one plant step per control period in lockstep", "int", 0),
+    P("CTL_CONTROLLER", 0, 0, _N_CTL - 1, "", "control",
+      "Controller, an index into the model's list (params.CONTROLLERS); 0 = the model's "
+      "default", "int", 1),
+    P("MIS_TAKEOFF_ALT", 10.0, 0.5, 100.0, "m", "mission",
+      "Takeoff altitude above home when NAV_TAKEOFF carries none", "float", 2),
+    P("RTL_RETURN_ALT", 15.0, 2.0, 150.0, "m", "rtl",
+      "Altitude above home at which return to launch flies home", "float", 3),
+    P("MPC_XY_CRUISE", 5.0, 0.5, 20.0, "m/s", "position",
+      "Horizontal cruise speed in missions, goto and return", "float", 4),
+    P("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s", "position",
+      "Maximum climb rate", "float", 5),
+    P("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "m/s", "position",
+      "Maximum descent rate", "float", 6),
+    P("NAV_ACC_RAD", 2.0, 0.5, 50.0, "m", "mission",
+      "Waypoint acceptance radius when the item gives none", "float", 7),
+    P("COM_OF_LOSS_T", 1.0, 0.2, 30.0, "s", "commander",
+      "Offboard setpoint loss timeout; then the vehicle holds", "float", 8),
+    P("LND_SPEED", 0.7, 0.2, 3.0, "m/s", "land",
+      "Descent speed of the final landing phase", "float", 9),
+    P("COM_DISARM_LAND", 2.0, -1.0, 20.0, "s", "commander",
+      "Disarm this long after landing is detected; negative disables auto-disarm", "float",
+      10),
+)
+"""Sorted by stable index. Add new parameters at the end with the next index."""
+
+RETIRED: tuple[tuple[int, str], ...] = ()
+"""(stable index, name) of retired parameters: their indices are never reused."""
+
+_BY_NAME = {p.name: p for p in TABLE}
+
+
+class ParamRejected(ValueError):
+    """A value or name the table refuses. ``kind`` is one of ``UNKNOWN``, ``OUT_OF_RANGE``,
+    ``WRONG_TYPE``, ``NOT_FINITE``; the message says why, in words a user can act on."""
+
+    UNKNOWN, OUT_OF_RANGE, WRONG_TYPE, NOT_FINITE = ("unknown", "out_of_range", "wrong_type",
+                                                     "not_finite")
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+
+
+class ParamNotPersisted(OSError):
+    """The value was applied in memory but the file could not be rewritten."""
+
+
+def _f32(x: float) -> float:
+    return float(np.float32(x))
+
+
+def validate(spec: P, value: float) -> float:
+    """The value ``spec`` accepts for ``value`` (a float, as it travels as REAL32), or
+    ``ParamRejected``. Bounds are compared after rounding to float32 on both sides, so a bound
+    sent back by a client (e.g. 0.7 as float32 0.699999988) is still in range."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParamRejected(ParamRejected.WRONG_TYPE,
+                            f"{spec.name}: {value!r} is not a number") from None
+    if not math.isfinite(v):
+        raise ParamRejected(ParamRejected.NOT_FINITE, f"{spec.name}: {v} is not finite")
+    if spec.type == "int" and v != round(v):
+        raise ParamRejected(ParamRejected.WRONG_TYPE,
+                            f"{spec.name}: {v:g} is not an integer")
+    if not _f32(spec.lo) <= _f32(v) <= _f32(spec.hi):
+        raise ParamRejected(ParamRejected.OUT_OF_RANGE,
+                            f"{spec.name}: {v:g} outside [{spec.lo:g}, {spec.hi:g}] {spec.unit}"
+                            .rstrip())
+    return float(round(v)) if spec.type == "int" else v
+
+
+class ParamStore:
+    """The parameter values, validated against ``table`` and persisted to ``path`` (or kept in
+    memory only when ``path`` is None).
+
+    ``load_problems`` lists what the start-up load refused (one string per entry).
+    """
+
+    def __init__(self, table: tuple[P, ...] = TABLE, path: str | os.PathLike | None = None):
+        self.table = table
+        self._spec = {p.name: p for p in table}
+        self._index = {p.name: i for i, p in enumerate(table)}
+        self._values = {p.name: float(p.default) for p in table}
+        self.path = None if path is None else Path(path)
+        self.load_problems: list[str] = []
+        if self.path is not None and self.path.exists():
+            self._load()
+
+    # -- lookup ------------------------------------------------------------------------------
+    def __contains__(self, name: str) -> bool:
+        return name in self._spec
+
+    def __len__(self) -> int:
+        return len(self.table)
+
+    def names(self) -> list[str]:
+        return [p.name for p in self.table]
+
+    def spec(self, name: str) -> P:
+        try:
+            return self._spec[name]
+        except KeyError:
+            raise ParamRejected(ParamRejected.UNKNOWN, f"no parameter {name!r}") from None
+
+    def index_of(self, name: str) -> int:
+        """The PARAM_VALUE ``param_index`` of ``name`` (0 .. len - 1)."""
+        self.spec(name)
+        return self._index[name]
+
+    def name_at(self, index: int) -> str:
+        if not 0 <= index < len(self.table):
+            raise ParamRejected(ParamRejected.UNKNOWN,
+                                f"no parameter at index {index} (0..{len(self.table) - 1})")
+        return self.table[index].name
+
+    def get(self, name: str) -> float:
+        """The current value (an integral float for an ``"int"`` parameter)."""
+        self.spec(name)
+        return self._values[name]
+
+    def get_int(self, name: str) -> int:
+        return int(self.get(name))
+
+    def values(self) -> dict[str, float]:
+        return dict(self._values)
+
+    # -- change ------------------------------------------------------------------------------
+    def validate(self, name: str, value: float) -> float:
+        """The value that ``set`` would store, or ``ParamRejected``; changes nothing."""
+        return validate(self.spec(name), value)
+
+    def set(self, name: str, value: float) -> float:
+        """Validate, apply and persist; returns the applied value. Raises ``ParamRejected``
+        (nothing changed) or ``ParamNotPersisted`` (applied, but the file kept its old
+        content)."""
+        v = self.validate(name, value)
+        old = self._values[name]
+        self._values[name] = v
+        if self.path is not None and v != old:
+            try:
+                self.save()
+            except OSError as e:
+                raise ParamNotPersisted(f"{name} applied but not saved to {self.path}: {e}") from e
+        return v
+
+    # -- persistence -------------------------------------------------------------------------
+    def save(self) -> None:
+        """Rewrite the file atomically (temporary file, fsync, rename, fsync of the folder)."""
+        if self.path is None:
+            return
+        lines = ["# heli-sitl parameters that differ from their defaults: NAME VALUE\n"]
+        for p in self.table:
+            v = self._values[p.name]
+            if v != p.default:
+                lines.append(f"{p.name} {int(v) if p.type == 'int' else repr(v)}\n")
+        folder = self.path.parent
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{self.path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w", encoding="ascii") as f:
+                f.writelines(lines)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, self.path)
+        except BaseException:
+            with _suppress_oserror():
+                os.unlink(tmp)
+            raise
+        with _suppress_oserror():  # make the rename itself durable (not possible everywhere)
+            dfd = os.open(folder, os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
+
+    def _load(self) -> None:
+        try:
+            text = self.path.read_text(encoding="ascii", errors="replace")
+        except OSError as e:
+            self._problem(f"{self.path}: cannot read ({e}); defaults used")
+            return
+        for lineno, raw in enumerate(text.splitlines(), 1):
+            line = raw.split("#", 1)[0].strip()
+            if not line:
+                continue
+            where = f"{self.path}:{lineno}"
+            parts = line.split()
+            if len(parts) != 2:
+                self._problem(f"{where}: cannot parse {raw.strip()!r}; ignored")
+                continue
+            name, text_value = parts
+            try:
+                value = float(text_value)
+            except ValueError:
+                self._problem(f"{where}: {name} value {text_value!r} is not a number; ignored")
+                continue
+            try:
+                self._values[name] = self.validate(name, value)
+            except ParamRejected as e:
+                self._problem(f"{where}: {e}; ignored")
+
+    def _problem(self, text: str) -> None:
+        self.load_problems.append(text)
+        log.warning("parameter file: %s", text)
+
+
+class _suppress_oserror:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        return kind is not None and issubclass(kind, OSError)
+
+
+def table_markdown(table: tuple[P, ...] = TABLE) -> str:
+    """The table as Markdown, for the docs (generated, so it never drifts from the code)."""
+    rows = ["| index | name | type | default | range | unit | group | description |",
+            "|---|---|---|---|---|---|---|---|"]
+    rows += [f"| {p.index} | {p.name} | {p.type} | {p.default:g} | {p.lo:g} .. {p.hi:g} | "
+             f"{p.unit} | {p.group} | {p.description} |" for p in table]
+    return "\n".join(rows) + "\n"
+
+
+# -- controllers and cross-field rules --------------------------------------------------------
+def controller_index(model_name: str, controller: str) -> int:
+    """CTL_CONTROLLER's value for a controller name (the ``--controller`` option)."""
+    names = CONTROLLERS.get(model_name)
+    if names is None:
+        raise ValueError(f"no controller list for model {model_name!r}; models: "
+                         f"{sorted(CONTROLLERS)}")
+    if controller not in names:
+        raise ValueError(f"controller {controller!r} is not available for {model_name!r}; "
+                         f"available: {list(names)}")
+    return names.index(controller)
+
+
+def controller_name(store: ParamStore, model_name: str) -> str:
+    """The controller CTL_CONTROLLER selects for ``model_name`` (ValueError if out of list)."""
+    names = CONTROLLERS.get(model_name, ())
+    i = store.get_int("CTL_CONTROLLER")
+    if not 0 <= i < len(names):
+        raise ValueError(f"CTL_CONTROLLER {i} has no controller for {model_name!r} "
+                         f"(0..{len(names) - 1}: {list(names)})")
+    return names[i]
+
+
+def check(store: ParamStore, model_name: str | None = None) -> list[str]:
+    """Cross-field rules: the problems, in words (empty = consistent). Arming is refused while
+    this is non-empty."""
+    problems = []
+    g = store.get
+    if g("LND_SPEED") > g("MPC_Z_VEL_MAX_DN"):
+        problems.append(f"LND_SPEED {g('LND_SPEED'):g} m/s exceeds MPC_Z_VEL_MAX_DN "
+                        f"{g('MPC_Z_VEL_MAX_DN'):g} m/s")
+    if model_name is not None:
+        names = CONTROLLERS.get(model_name)
+        if names is None:
+            problems.append(f"no controller list for model {model_name!r}")
+        elif not 0 <= store.get_int("CTL_CONTROLLER") < len(names):
+            problems.append(f"CTL_CONTROLLER {store.get_int('CTL_CONTROLLER')} has no "
+                            f"controller for {model_name} (0..{len(names) - 1}: "
+                            f"{', '.join(names)})")
+    return problems
