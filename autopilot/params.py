@@ -96,6 +96,17 @@ TABLE: tuple[P, ...] = (
     P("COM_DISARM_LAND", 2.0, -1.0, 20.0, "s", "commander",
       "Disarm this long after landing is detected; negative disables auto-disarm", "float",
       10),
+    P("MPC_ACC_HOR", 2.0, 0.2, 10.0, "m/s^2", "position",
+      "Horizontal acceleration of the reference shaper", "float", 11),
+    P("MPC_ACC_VERT", 2.0, 0.2, 10.0, "m/s^2", "position",
+      "Vertical acceleration of the reference shaper", "float", 12),
+    P("MPC_JERK_MAX", 8.0, 0.5, 50.0, "m/s^3", "position",
+      "Jerk of the reference shaper", "float", 13),
+    P("MPC_YAWRAUTO_MAX", 45.0, 5.0, 360.0, "deg/s", "position",
+      "Yaw rate of the reference shaper", "float", 14),
+    P("H_RSC_RUNUP_TIME", 2.0, 0.0, 60.0, "s", "rotor",
+      "Rotor run-up time after arming, open loop to 80 % of hover trim (0 = none)", "float",
+      15),
 )
 """Sorted by stable index. Add new parameters at the end with the next index."""
 
@@ -169,6 +180,12 @@ class ParamStore:
 
     def __len__(self) -> int:
         return len(self.table)
+
+    def __getitem__(self, name: str) -> float:
+        """Mapping access (the vehicle core reads parameters this way); KeyError if unknown."""
+        if name not in self._spec:
+            raise KeyError(name)
+        return self._values[name]
 
     def names(self) -> list[str]:
         return [p.name for p in self.table]

@@ -126,3 +126,15 @@ def test_cross_field_rule_landing_speed_within_descent_limit():
 def test_generated_docs_list_every_parameter():
     text = params.table_markdown()
     assert all(f"| {p.name} |" in text for p in TABLE)
+
+
+def test_the_vehicle_reads_parameter_changes_through_the_store():
+    # GIVEN the store the node hands to the vehicle core, WHEN a parameter is set,
+    # THEN the vehicle's reader sees the new value (not the table default)
+    from autopilot.params import ParamStore
+    from autopilot.vehicle import ParamReader
+    store = ParamStore()
+    reader = ParamReader(store)
+    assert reader["MPC_XY_CRUISE"] == 5.0
+    store.set("MPC_XY_CRUISE", 7.5)
+    assert reader["MPC_XY_CRUISE"] == 7.5

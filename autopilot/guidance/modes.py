@@ -1,0 +1,410 @@
+"""Flight modes with a lifecycle (PX4 navigator style, without the pointer to the whole vehicle).
+
+Each mode has ``on_enter(ctx)``, ``on_step(ctx) -> ModeOutput`` and ``on_exit(ctx)``; the context
+is narrow: time, state, home, a parameter view, the mission sequencer, the offboard setpoints,
+the shaper's current reference and an ``emit(severity, text)`` for STATUSTEXT. A mode returns a
+``Target`` for the shaper (the usual case) and may override the attitude references (ALT_ATT),
+ask for another mode (``switch_to``), or ask to disarm (LAND after touchdown).
+
+Behaviour (numbers are parameters, declared with defaults in ``autopilot/params.py``):
+
+* HOLD: hold the position and heading where entered (the shaper's stopping point, so entering
+  at speed brakes smoothly), or a commanded position (reposition).
+* TAKEOFF: climb vertically to MIS_TAKEOFF_ALT above home (or the commanded altitude); within
+  TAKEOFF_TOL_M of it: "Takeoff complete", then HOLD (ALT_ATT for a model without horizontal
+  position).
+* LAND: descend at LND_SPEED above the entry point; touchdown when the vertical speed stays
+  below LAND_VZ_TOL_MPS, the vehicle descends no further than LAND_STILL_M, within
+  LAND_NEAR_GROUND_M of the home height, for COM_DISARM_LAND seconds: "Landed", disarm
+  (a negative COM_DISARM_LAND: "Landed" after 1 s, and it stays armed on the ground).
+* RTL: climb (never descend) to RTL_RETURN_ALT above home, fly home at cruise speed, then LAND.
+* MISSION: the sequencer (``mission.MissionSequencer``): acceptance radius NAV_ACC_RAD, hold
+  and loiter times, speed changes; each item reached is reported; at the end HOLD, LAND or RTL
+  as the last item says.
+* OFFBOARD: tracks the latest SET_POSITION_TARGET_LOCAL_NED (position, velocity or both per
+  axis, from the type_mask ignore bits); HOLD when setpoints stop for COM_OF_LOSS_T; entry is
+  refused before any fresh setpoint.
+* ALT_ATT: altitude hold (MIS_TAKEOFF_ALT when entered on the ground, else where entered; an
+  attitude setpoint's thrust moves it like PX4's ALTCTL stick) plus roll/pitch/yaw references
+  from a fresh SET_ATTITUDE_TARGET or else the scenario's attitude reference (time counted from
+  lift-off, so the paper's signals start in the air), else level at the entry heading.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+
+from autopilot.control.base import Reference, VehicleState
+from autopilot.guidance.mission import MissionSequencer
+from autopilot.guidance.mode_table import Mode
+from autopilot.guidance.reference import Trajectory
+from autopilot.guidance.setpoint_filter import Target
+
+# MAV_SEVERITY values
+SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 3, 4, 5, 6
+
+TAKEOFF_TOL_M = 0.5          # takeoff done within this height of the target
+LAND_VZ_TOL_MPS = 0.25       # touchdown: vertical speed below this
+LAND_STILL_M = 0.15          # ... and no further descent than this over the window
+LAND_NEAR_GROUND_M = 1.0     # ... within this height of home
+RTL_HOME_TOL_M = 1.0         # RTL: over home within this horizontal distance
+
+
+class ParamView(Protocol):
+    def __getitem__(self, name: str) -> float: ...
+
+
+# POSITION_TARGET_TYPEMASK bits
+PT_X_IGNORE, PT_Y_IGNORE, PT_Z_IGNORE = 1, 2, 4
+PT_VX_IGNORE, PT_VY_IGNORE, PT_VZ_IGNORE = 8, 16, 32
+PT_YAW_IGNORE, PT_YAW_RATE_IGNORE = 1024, 2048
+
+
+@dataclass(frozen=True)
+class PositionSetpoint:
+    """A validated SET_POSITION_TARGET_LOCAL_NED: NaN marks an ignored component."""
+
+    t_s: float
+    pos_ned_m: np.ndarray
+    vel_ned_mps: np.ndarray
+    yaw_rad: float | None
+    yaw_rate_radps: float | None
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """A validated SET_ATTITUDE_TARGET: ZYX Euler angles [rad], thrust 0..1 (None if ignored)."""
+
+    t_s: float
+    euler_rad: np.ndarray
+    thrust: float | None
+
+
+@dataclass
+class SetpointSource:
+    """The latest offboard setpoints (the vehicle fills it; modes read it)."""
+
+    position: PositionSetpoint | None = None
+    attitude: AttitudeSetpoint | None = None
+
+    def fresh_position(self, t_s: float, timeout_s: float) -> PositionSetpoint | None:
+        sp = self.position
+        return sp if sp is not None and t_s - sp.t_s <= timeout_s else None
+
+    def fresh_attitude(self, t_s: float, timeout_s: float) -> AttitudeSetpoint | None:
+        sp = self.attitude
+        return sp if sp is not None and t_s - sp.t_s <= timeout_s else None
+
+
+@dataclass
+class ModeContext:
+    """What a mode may see and do (nothing else of the vehicle)."""
+
+    t_s: float
+    state: VehicleState
+    home_ned_m: np.ndarray
+    params: ParamView
+    mission: MissionSequencer | None
+    setpoints: SetpointSource
+    reference: Reference                 # the shaper's reference now
+    stopping_point_ned_m: np.ndarray     # where the reference would brake to
+    has_position: bool                   # False for the altitude/attitude model
+    emit: Callable[[int, str], None]
+    reached: Callable[[int], None]       # report a mission item reached
+    attitude_reference: Trajectory | None = None
+
+
+@dataclass
+class ModeOutput:
+    target: Target
+    attitude: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # euler, rate, acc
+    switch_to: "Mode | FlightMode | None" = None  # a Mode, or a mode object to enter
+    disarm: bool = False
+
+
+class FlightMode:
+    """Base of every mode: the lifecycle; ``kind`` is its row in the mode table."""
+
+    kind: Mode
+
+    def on_enter(self, ctx: ModeContext) -> None: ...
+
+    def on_step(self, ctx: ModeContext) -> ModeOutput:
+        raise NotImplementedError
+
+    def on_exit(self, ctx: ModeContext) -> None: ...
+
+    def entry_problem(self, ctx: ModeContext) -> str | None:
+        """Why this mode cannot be entered now (None if it can)."""
+        return None
+
+
+def _yaw(ctx: ModeContext) -> float:
+    return float(ctx.reference.euler_rad[2])
+
+
+class Hold(FlightMode):
+    """Hold where entered, or at a commanded position (reposition)."""
+
+    kind = Mode.HOLD
+
+    def __init__(self, pos_ned_m=None, yaw_rad: float | None = None,
+                 speed_mps: float | None = None):
+        self._cmd = None if pos_ned_m is None else np.array(pos_ned_m, dtype=float)
+        self._cmd_yaw, self._speed = yaw_rad, speed_mps
+        self.pos_ned_m = np.zeros(3)
+        self.yaw_rad = 0.0
+
+    def on_enter(self, ctx):
+        here = ctx.stopping_point_ned_m
+        self.pos_ned_m = here.copy() if self._cmd is None else np.where(
+            np.isnan(self._cmd), here, self._cmd)
+        self.yaw_rad = _yaw(ctx) if self._cmd_yaw is None else self._cmd_yaw
+
+    def on_step(self, ctx):
+        return ModeOutput(Target(self.pos_ned_m, yaw_rad=self.yaw_rad, speed_mps=self._speed))
+
+
+class Takeoff(FlightMode):
+    """Vertical climb to the takeoff altitude above home, then HOLD (or ALT_ATT)."""
+
+    kind = Mode.TAKEOFF
+
+    def __init__(self, alt_m: float | None = None):
+        self.alt_m = alt_m
+        self.pos_ned_m = np.zeros(3)
+
+    def on_enter(self, ctx):
+        alt = ctx.params["MIS_TAKEOFF_ALT"] if self.alt_m is None else self.alt_m
+        self.alt_m = alt
+        self.pos_ned_m = np.array([ctx.state.pos_ned_m[0], ctx.state.pos_ned_m[1],
+                                   ctx.home_ned_m[2] - alt])
+        self.yaw_rad = _yaw(ctx)
+        ctx.emit(SEV_INFO, f"Takeoff to {alt:.1f} m")
+
+    def on_step(self, ctx):
+        out = ModeOutput(Target(self.pos_ned_m, yaw_rad=self.yaw_rad))
+        if abs(ctx.state.pos_ned_m[2] - self.pos_ned_m[2]) < TAKEOFF_TOL_M:
+            ctx.emit(SEV_INFO, "Takeoff complete")
+            # hold the takeoff point itself (not the stopping point of a still-climbing reference)
+            out.switch_to = (Hold(self.pos_ned_m, self.yaw_rad) if ctx.has_position
+                             else AltAtt(alt_m=self.alt_m))
+        return out
+
+
+class Land(FlightMode):
+    """Descend at LND_SPEED, detect touchdown, disarm."""
+
+    kind = Mode.LAND
+
+    def on_enter(self, ctx):
+        sp = ctx.stopping_point_ned_m
+        self.pos_ned_m = np.array([sp[0], sp[1], math.nan])  # vertical: velocity-controlled
+        self.yaw_rad = _yaw(ctx)
+        self._still_since_s: float | None = None
+        self._still_down_m = 0.0
+        self.landed = False
+        ctx.emit(SEV_INFO, "Landing")
+
+    def on_step(self, ctx):
+        speed = ctx.params["LND_SPEED"]
+        out = ModeOutput(Target(self.pos_ned_m, vel_ned_mps=np.array([0.0, 0.0, speed]),
+                                yaw_rad=self.yaw_rad, descent_mps=speed))
+        down, vz = float(ctx.state.pos_ned_m[2]), float(ctx.state.vel_ned_mps[2])
+        disarm_s = ctx.params["COM_DISARM_LAND"]
+        near = down > ctx.home_ned_m[2] - LAND_NEAR_GROUND_M
+        if near and abs(vz) < LAND_VZ_TOL_MPS:
+            if self._still_since_s is None:
+                self._still_since_s, self._still_down_m = ctx.t_s, down
+            elif down - self._still_down_m > LAND_STILL_M:  # still descending: restart
+                self._still_since_s, self._still_down_m = ctx.t_s, down
+            elif ctx.t_s - self._still_since_s >= (disarm_s if disarm_s > 0 else 1.0):
+                if not self.landed:
+                    self.landed = True
+                    ctx.emit(SEV_INFO, "Landed")
+                out.disarm = disarm_s >= 0  # negative COM_DISARM_LAND: stay armed on the ground
+        else:
+            self._still_since_s = None
+        return out
+
+
+class ReturnToLaunch(FlightMode):
+    """Climb to RTL_RETURN_ALT (never descend), fly home at cruise speed, then LAND."""
+
+    kind = Mode.RTL
+
+    def on_enter(self, ctx):
+        sp = ctx.stopping_point_ned_m
+        self.down_m = min(float(ctx.state.pos_ned_m[2]),
+                          float(ctx.home_ned_m[2] - ctx.params["RTL_RETURN_ALT"]))
+        self.climb_pos_ned_m = np.array([sp[0], sp[1], self.down_m])
+        self.phase = "climb"
+        self.yaw_rad = _yaw(ctx)
+        ctx.emit(SEV_INFO, f"Returning to launch at {ctx.home_ned_m[2] - self.down_m:.1f} m")
+
+    def on_step(self, ctx):
+        pos = ctx.state.pos_ned_m
+        if self.phase == "climb":
+            if abs(pos[2] - self.down_m) < TAKEOFF_TOL_M:
+                self.phase = "return"
+            return ModeOutput(Target(self.climb_pos_ned_m, yaw_rad=self.yaw_rad))
+        home = np.array([ctx.home_ned_m[0], ctx.home_ned_m[1], self.down_m])
+        out = ModeOutput(Target(home, yaw_rad=self.yaw_rad))
+        if (math.hypot(pos[0] - home[0], pos[1] - home[1]) < RTL_HOME_TOL_M
+                and math.hypot(ctx.state.vel_ned_mps[0], ctx.state.vel_ned_mps[1]) < 0.5):
+            ctx.emit(SEV_INFO, "Home reached, landing")
+            out.switch_to = Mode.LAND
+        return out
+
+
+class MissionMode(FlightMode):
+    """Fly the mission through the sequencer."""
+
+    kind = Mode.MISSION
+
+    def entry_problem(self, ctx):
+        if ctx.mission is None or not ctx.mission.items:
+            return "no mission uploaded"
+        if ctx.mission.done:
+            return "mission already finished; set the current item or start it again"
+        return None
+
+    def on_enter(self, ctx):
+        self._hold = ctx.stopping_point_ned_m.copy()
+        self.yaw_rad = _yaw(ctx)
+        ctx.emit(SEV_INFO, f"Mission started at item {ctx.mission.current}")
+
+    def on_step(self, ctx):
+        step = ctx.mission.step(ctx.t_s, ctx.state.pos_ned_m, ctx.state.vel_ned_mps)
+        for seq in step.reached:
+            ctx.reached(seq)
+            ctx.emit(SEV_INFO, f"Mission item {seq} reached")
+        if step.leg is not None:
+            self._hold = step.leg.pos_ned_m
+            if step.leg.yaw_rad is not None:
+                self.yaw_rad = step.leg.yaw_rad
+        out = ModeOutput(Target(self._hold, yaw_rad=self.yaw_rad,
+                                speed_mps=None if step.leg is None else step.leg.speed_mps))
+        if step.finished is not None:
+            ctx.emit(SEV_INFO, f"Mission finished: {step.finished}")
+            out.switch_to = Mode[step.finished]
+        return out
+
+
+class Offboard(FlightMode):
+    """Track external position/velocity setpoints; HOLD when they stop."""
+
+    kind = Mode.OFFBOARD
+
+    def entry_problem(self, ctx):
+        if ctx.setpoints.fresh_position(ctx.t_s, ctx.params["COM_OF_LOSS_T"]) is None:
+            return "no offboard setpoint received in the last COM_OF_LOSS_T seconds"
+        return None
+
+    def on_enter(self, ctx):
+        self.yaw_rad = _yaw(ctx)
+
+    def on_step(self, ctx):
+        sp = ctx.setpoints.fresh_position(ctx.t_s, ctx.params["COM_OF_LOSS_T"])
+        if sp is None:
+            ctx.emit(SEV_WARNING, "Offboard setpoints lost: holding")
+            return ModeOutput(Target(ctx.stopping_point_ned_m, yaw_rad=self.yaw_rad),
+                              switch_to=Mode.HOLD)
+        vel = np.nan_to_num(sp.vel_ned_mps, nan=0.0)
+        pos = sp.pos_ned_m.copy()
+        # an axis with neither position nor velocity holds where the reference is
+        unset = np.isnan(pos) & np.isnan(sp.vel_ned_mps)
+        pos[unset] = ctx.reference.pos_ned_m[unset]
+        if sp.yaw_rad is not None:
+            self.yaw_rad = sp.yaw_rad
+            return ModeOutput(Target(pos, vel_ned_mps=vel, yaw_rad=self.yaw_rad))
+        if sp.yaw_rate_radps is not None:
+            return ModeOutput(Target(pos, vel_ned_mps=vel, yaw_rate_radps=sp.yaw_rate_radps))
+        return ModeOutput(Target(pos, vel_ned_mps=vel, yaw_rad=self.yaw_rad))
+
+
+class AltAtt(FlightMode):
+    """Altitude hold plus roll/pitch/yaw references (the altitude/attitude model's mode)."""
+
+    kind = Mode.ALT_ATT
+    LIFTOFF_M = 1.0  # attitude references start this high above home
+
+    def __init__(self, alt_m: float | None = None):
+        self._alt_cmd = alt_m
+
+    def set_down(self, down_m: float) -> None:
+        """Change the held height (reposition with only an altitude)."""
+        self.down_m = float(down_m)
+
+    def on_enter(self, ctx):
+        down = float(ctx.state.pos_ned_m[2])
+        on_ground = down > ctx.home_ned_m[2] - self.LIFTOFF_M
+        if self._alt_cmd is not None:
+            self.down_m = ctx.home_ned_m[2] - self._alt_cmd
+        elif on_ground:
+            self.down_m = ctx.home_ned_m[2] - ctx.params["MIS_TAKEOFF_ALT"]
+        else:
+            self.down_m = float(ctx.stopping_point_ned_m[2])
+        self.yaw_rad = _yaw(ctx)
+        self.north_east = ctx.state.pos_ned_m[:2].copy()
+        self._t_last_s = ctx.t_s
+        self._airborne_since_s: float | None = None if on_ground else ctx.t_s
+        self._rp = np.array(ctx.reference.euler_rad[:2], dtype=float)
+        self._rp_rate = np.zeros(2)
+        self._rp_acc = np.zeros(2)
+
+    PREFILTER_RADPS = 10.0
+
+    def _prefilter(self, target_rad: np.ndarray, dt_s: float) -> None:
+        w = self.PREFILTER_RADPS
+        n = max(1, int(math.ceil(dt_s / 0.002)))  # sub-steps keep the explicit step stable
+        h = dt_s / n
+        for _ in range(n):
+            self._rp_acc = w * w * (target_rad - self._rp) - 2.0 * w * self._rp_rate
+            self._rp = self._rp + h * self._rp_rate
+            self._rp_rate = self._rp_rate + h * self._rp_acc
+        self._rp_acc = w * w * (target_rad - self._rp) - 2.0 * w * self._rp_rate
+
+    def on_step(self, ctx):
+        dt = max(ctx.t_s - self._t_last_s, 0.0)
+        self._t_last_s = ctx.t_s
+        timeout = ctx.params["COM_OF_LOSS_T"]
+        sp = ctx.setpoints.fresh_attitude(ctx.t_s, timeout)
+        if sp is not None and sp.thrust is not None:
+            # thrust 0.5 holds; 0 / 1 descend / climb at the shaper's limits (ALTCTL stick)
+            rate = (sp.thrust - 0.5) * 2.0 * ctx.params["MPC_Z_VEL_MAX_UP"]
+            self.down_m = min(self.down_m - rate * dt, float(ctx.home_ned_m[2]))
+        if self._airborne_since_s is None and (
+                ctx.state.pos_ned_m[2] < ctx.home_ned_m[2] - self.LIFTOFF_M):
+            self._airborne_since_s = ctx.t_s
+        pos = np.array([self.north_east[0], self.north_east[1], self.down_m])
+        zero = np.zeros(3)
+        if sp is not None:
+            # a setpoint is a step: smooth roll/pitch through a critically damped 2nd-order
+            # prefilter (the 2018 paper's omega_f), yaw through the shaper
+            self.yaw_rad = float(sp.euler_rad[2])
+            self._prefilter(np.asarray(sp.euler_rad[:2], dtype=float), dt)
+            euler = np.array([self._rp[0], self._rp[1], ctx.reference.euler_rad[2]])
+            rate = np.array([self._rp_rate[0], self._rp_rate[1], ctx.reference.euler_rate_radps[2]])
+            acc = np.array([self._rp_acc[0], self._rp_acc[1], ctx.reference.euler_acc_radps2[2]])
+            return ModeOutput(Target(pos, yaw_rad=self.yaw_rad), attitude=(euler, rate, acc))
+        self._prefilter(np.zeros(2), dt)
+        traj = ctx.attitude_reference
+        if traj is not None and self._airborne_since_s is not None:
+            r = traj.at(ctx.t_s - self._airborne_since_s)
+            return ModeOutput(Target(pos, yaw_rad=float(r.euler_rad[2])),
+                              attitude=(r.euler_rad, r.euler_rate_radps, r.euler_acc_radps2))
+        return ModeOutput(Target(pos, yaw_rad=self.yaw_rad),
+                          attitude=(np.array([0.0, 0.0, self.yaw_rad]), zero, zero))
+
+
+def make_mode(mode: Mode, **kwargs) -> FlightMode:
+    """A fresh mode object for a mode-table entry (kwargs: Hold pos/yaw/speed, Takeoff and
+    ALT_ATT alt_m)."""
+    cls = {Mode.HOLD: Hold, Mode.TAKEOFF: Takeoff, Mode.LAND: Land, Mode.RTL: ReturnToLaunch,
+           Mode.MISSION: MissionMode, Mode.OFFBOARD: Offboard, Mode.ALT_ATT: AltAtt}[mode]
+    return cls(**kwargs)

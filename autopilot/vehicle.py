@@ -1,0 +1,690 @@
+"""The pure vehicle core: modes, reference shaping and the controller, ticked at the control rate.
+
+``Vehicle.tick(t_us, state)`` is the whole flight software minus I/O: the node calls it with each
+HIL state (the plant's clock is the autopilot's clock) and sends the returned command. The
+command-side methods (arm, set_mode, takeoff, ...) are what the protocol layer calls; each
+returns ``(MAV_RESULT, reason)`` and never raises for bad input. Events (mode changes, takeoff
+complete, landed, mission items reached, refusals) queue as ``(MAV_SEVERITY, text)`` for
+STATUSTEXT (``drain_events``); mission items reached also queue as sequence numbers for
+MISSION_ITEM_REACHED (``drain_reached``).
+
+Conventions and choices (OURS):
+
+* Time: controller time is ``t_us * 1e-6``; the shaper steps by the difference of successive
+  ticks (clipped to [0, 0.05] s). The controller is built once (``make_controller``) and reset
+  at each arming.
+* Ground: the local frame's origin is on flat ground (down = 0 is the ground under home); "on
+  the ground" for the pre-arm check means within ``GROUND_TOL_M`` of that height and slower
+  than ``GROUND_SPEED_TOL_MPS``.
+* Disarmed output (``idle_command``): all inputs zero for both models, which is zero main- and
+  tail-rotor thrust and centred cyclic for ``six_dof`` and zero collective (no rotor lift in the
+  model), centred cyclic and pedal for ``flapping_attitude``.
+* Rotor run-up (as ArduPilot's heli RSC run-up): for H_RSC_RUNUP_TIME seconds after arming the
+  vehicle ramps its output open loop from idle to the nominal hover trim (``trim_command``,
+  from the autopilot's own nominal model), then resets the controller and starts the mode.
+  Why: the controllers' disturbance observers see the commanded input as the applied one; a
+  step from idle to hover thrust, which the actuators slew over ~0.2 s, winds them up (safe_sodo
+  diverges from a zero-thrust start). Commands during run-up are accepted and take effect after.
+* Ground contact (as PX4 freezes its integrators while "maybe landed"): while armed, the
+  vehicle within ``GROUND_CONTACT_M`` of the home height and not climbing, and the reference
+  also at the ground (before a takeoff starts; after touchdown, where LAND's reference keeps
+  going down), the controller is reset at every tick, so its observers and integrators do not
+  wind up against the ground reaction. ``ground_resets`` counts them. Known limit: safe_sodo
+  still loses attitude at lift-off in gusts (see the report / the xfail test).
+* Controller failure: an exception, or a non-finite or mis-shaped command, never escapes
+  ``tick``. It is counted and reported; the last good command is sent for this tick, the
+  controller is reset at the current state, and the vehicle switches to LAND if airborne (or
+  disarms if on the ground). Repeated failures in LAND keep the last good command (LAND is the
+  safest thing the guidance can do; the GCS sees the ERROR texts and the failure count).
+* Non-finite state: not passed to the controller; the last good command is held (idle when
+  disarmed) and the count ``bad_states`` grows.
+* Bounds: when the scenario gives a ``Trajectory`` with bounds, every reference, whatever mode
+  made it, carries ``bounds.bounds_at(t_s)`` so the safety protection shapes it.
+* The altitude/attitude model (``flapping_attitude``) has no horizontal position: the modes
+  that need one (the mode table's ``needs_position``) are refused with DENIED and a reason.
+
+Parameters read are ``_READ``, declared with their defaults in ``autopilot/params.py``; ``params`` may be any mapping
+(the node's parameter store); missing names take the default.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any, Mapping
+
+import numpy as np
+
+from autopilot.control.base import ActuatorCmd, Reference, VehicleState
+from autopilot.control.nominal import FlappingNominalModel, SixDofNominalModel
+from autopilot.control.registry import make_controller
+from autopilot.guidance import mission as msn
+from autopilot.guidance.mode_table import ROW, Mode
+from autopilot.guidance.modes import (
+    PT_VX_IGNORE,
+    PT_VY_IGNORE,
+    PT_VZ_IGNORE,
+    PT_X_IGNORE,
+    PT_Y_IGNORE,
+    PT_YAW_IGNORE,
+    PT_YAW_RATE_IGNORE,
+    PT_Z_IGNORE,
+    SEV_ERROR,
+    SEV_INFO,
+    SEV_WARNING,
+    AttitudeSetpoint,
+    FlightMode,
+    Hold,
+    ModeContext,
+    PositionSetpoint,
+    SetpointSource,
+    make_mode,
+)
+from autopilot.guidance.reference import Trajectory
+from autopilot.guidance.setpoint_filter import SetpointShaper, ShaperLimits
+from autopilot.mavlink.frames import euler_from_quat_wxyz
+from autopilot.params import TABLE as PARAM_TABLE
+from autopilot.snapshot import GeoOrigin, Snapshot
+
+# MAV_RESULT
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+# MAV_LANDED_STATE
+LANDED_UNDEFINED, ON_GROUND, IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 0, 1, 2, 3, 4
+# MISSION_STATE
+MISSION_NO_MISSION, MISSION_NOT_STARTED, MISSION_ACTIVE, MISSION_PAUSED, MISSION_COMPLETE = \
+    1, 2, 3, 4, 5
+# ATTITUDE_TARGET_TYPEMASK
+AT_THROTTLE_IGNORE, AT_ATTITUDE_IGNORE = 64, 128
+
+GROUND_TOL_M = 1.0
+GROUND_SPEED_TOL_MPS = 0.5
+AIRBORNE_M = 0.5  # above home height: in the air (landed-state report)
+GROUND_CONTACT_M = 0.05
+RUNUP_FRACTION = 0.8  # run-up ends at this fraction of hover trim: firmly on the ground
+
+_POSITIVE = ("LND_SPEED", "NAV_ACC_RAD", "COM_OF_LOSS_T", "MPC_XY_CRUISE",
+             "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_ACC_HOR", "MPC_ACC_VERT",
+             "MPC_JERK_MAX", "MPC_YAWRAUTO_MAX", "MIS_TAKEOFF_ALT")
+PARAMS = {p.name: p for p in PARAM_TABLE}
+_READ = _POSITIVE + ("COM_DISARM_LAND", "RTL_RETURN_ALT", "H_RSC_RUNUP_TIME")
+"""The parameters the vehicle core reads (declared, with defaults, in ``autopilot/params.py``)."""
+
+
+class ParamReader:
+    """A small read view over any mapping of parameter name -> value, with our defaults."""
+
+    def __init__(self, values: Mapping[str, Any] | None):
+        self._values = values if values is not None else {}
+
+    def __getitem__(self, name: str) -> float:
+        try:
+            return float(self._values[name])
+        except KeyError:  # a plain mapping without that name: the table's default
+            return float(PARAMS[name].default)
+
+    def problems(self) -> list[str]:
+        out = []
+        for name in _READ:
+            v = self[name]
+            if not math.isfinite(v):
+                out.append(f"parameter {name} is not finite")
+            elif name in _POSITIVE and v <= 0.0:
+                out.append(f"parameter {name} = {v} must be > 0")
+        if not 0.0 <= self["H_RSC_RUNUP_TIME"] <= 60.0:
+            out.append("parameter H_RSC_RUNUP_TIME must be in [0, 60] s")
+        if self["RTL_RETURN_ALT"] < 0.0:
+            out.append("parameter RTL_RETURN_ALT must be >= 0")
+        return out
+
+    def shaper_limits(self) -> ShaperLimits:
+        return ShaperLimits(cruise_mps=self["MPC_XY_CRUISE"], climb_mps=self["MPC_Z_VEL_MAX_UP"],
+                            descent_mps=self["MPC_Z_VEL_MAX_DN"], acc_hor_mps2=self["MPC_ACC_HOR"],
+                            acc_ver_mps2=self["MPC_ACC_VERT"], jerk_mps3=self["MPC_JERK_MAX"],
+                            yaw_rate_radps=math.radians(self["MPC_YAWRAUTO_MAX"]))
+
+
+INPUT_NAMES = {"six_dof": ("t_mr_n", "t_tr_n", "cyc_a", "cyc_b"),
+               "flapping_attitude": ("delta_lat_rad", "delta_lon_rad", "delta_col_rad",
+                                     "delta_ped_rad")}
+
+
+def idle_command(model_name: str) -> ActuatorCmd:
+    """The disarmed output (see the module docstring): all zero."""
+    names = INPUT_NAMES[model_name]
+    return ActuatorCmd(np.zeros(len(names)), names)
+
+
+def trim_command(model_name: str) -> ActuatorCmd:
+    """The nominal hover trim of the autopilot's own model copy (the run-up's end point):
+    six_dof: T_mr = m g, T_tr = Q_mr(m g) / L_tr, cyclic centred; flapping_attitude:
+    collective m g / Z_col, pedal cancelling its yaw coupling, cyclic centred."""
+    names = INPUT_NAMES[model_name]
+    if model_name == "six_dof":
+        m = SixDofNominalModel()
+        t_mr = m.mass_kg * m.g_mps2
+        u = np.array([t_mr, float(m.rotor_torque_nm(t_mr)) / m.l_tr_m, 0.0, 0.0])
+    else:
+        f = FlappingNominalModel()
+        col = f.mass_kg * f.g_mps2 / f.z_col_n_per_rad
+        u = np.array([0.0, 0.0, col, -f.n_col_radps2_per_rad * col / f.n_ped_radps2_per_rad])
+    return ActuatorCmd(u, names)
+
+
+class Vehicle:
+    """The vehicle core (see the module docstring).
+
+    Parameters
+    ----------
+    model_name : "six_dof" or "flapping_attitude"
+    controller_name : a name of ``controller_names(model_name)``
+    params : mapping name -> value (read at each use, so parameter changes take effect)
+    origin : geodetic anchor of the local NED frame
+    bounds : the scenario's trajectory whose bounds every reference carries, or None
+    attitude_reference : a trajectory whose roll/pitch/yaw channels ALT_ATT tracks (the
+        paper's attitude references), or None
+    """
+
+    def __init__(self, model_name: str, controller_name: str, params: Mapping[str, Any] | None,
+                 origin: GeoOrigin, bounds: Trajectory | None = None,
+                 attitude_reference: Trajectory | None = None):
+        if model_name not in INPUT_NAMES:
+            raise ValueError(f"unknown model {model_name!r}; known: {sorted(INPUT_NAMES)}")
+        self.model_name = model_name
+        self.controller_name = controller_name
+        self.controller = make_controller(controller_name, model_name)
+        self.params = ParamReader(params)
+        self.origin = origin
+        self.bounds = bounds if bounds is not None and bounds.bounds else None
+        self.attitude_reference = attitude_reference
+        self.has_position = model_name != "flapping_attitude"
+        self.armed = False
+        self.state: VehicleState | None = None
+        self.t_us = 0
+        self.home_ned_m = np.zeros(3)
+        self.mode: Mode = Mode.HOLD if self.has_position else Mode.ALT_ATT
+        self._mode_obj: FlightMode | None = None
+        self.shaper = SetpointShaper()
+        self.reference: Reference | None = None
+        self.diag: dict[str, np.ndarray] = {}
+        self.setpoints = SetpointSource()
+        self.mission_items: list[msn.MissionItem] = []
+        self.fence_items: list[msn.MissionItem] = []
+        self.sequencer: msn.MissionSequencer | None = None
+        self._mission_finished = False
+        self._events: deque[tuple[int, str]] = deque(maxlen=64)
+        self._limits_warned = False
+        self._refresh_limits()
+        self._reached: deque[int] = deque(maxlen=256)
+        self._last_cmd = idle_command(model_name)
+        self._t_prev_s: float | None = None
+        self.controller_errors = 0
+        self.bad_states = 0
+        self._runup_end_s: float | None = None  # set while the rotor runs up
+        self.ground_resets = 0
+        self._armed_at_s = 0.0
+
+    # ----- helpers -------------------------------------------------------------------------
+    @property
+    def t_s(self) -> float:
+        return self.t_us * 1e-6
+
+    def _emit(self, severity: int, text: str) -> None:
+        self._events.append((severity, text))
+
+    def _refuse(self, result: int, reason: str) -> tuple[int, str]:
+        self._emit(SEV_WARNING, reason)
+        return result, reason
+
+    def drain_events(self) -> list[tuple[int, str]]:
+        """Queued (MAV_SEVERITY, text) events, oldest first; the queue is emptied."""
+        out = list(self._events)
+        self._events.clear()
+        return out
+
+    def drain_reached(self) -> list[int]:
+        """Mission items reached since the last call (for MISSION_ITEM_REACHED)."""
+        out = list(self._reached)
+        self._reached.clear()
+        return out
+
+    def _airborne(self) -> bool:
+        return (self.state is not None
+                and float(self.state.pos_ned_m[2]) < self.home_ned_m[2] - AIRBORNE_M)
+
+    def alt_above_home_from_amsl(self, alt_amsl_m: float) -> float:
+        """For commands that carry AMSL altitudes (NAV_TAKEOFF param7, DO_REPOSITION)."""
+        return alt_amsl_m - (self.origin.alt_amsl_m - self.home_ned_m[2])
+
+    def _context(self) -> ModeContext:
+        ref = self.reference if self.reference is not None else self.shaper.reference()
+        return ModeContext(t_s=self.t_s, state=self.state, home_ned_m=self.home_ned_m,
+                           params=self.params, mission=self.sequencer, setpoints=self.setpoints,
+                           reference=ref, stopping_point_ned_m=self.shaper.stopping_point_ned_m(),
+                           has_position=self.has_position, emit=self._emit,
+                           reached=self._reached.append,
+                           attitude_reference=self.attitude_reference)
+
+    def _enter(self, mode: Mode, obj: FlightMode | None = None, announce: bool = True) -> None:
+        """Switch modes (on_exit / on_enter when armed; just record when disarmed)."""
+        running = self.armed and self._runup_end_s is None
+        if running and self._mode_obj is not None:
+            self._mode_obj.on_exit(self._context())
+        changed = mode is not self.mode
+        self.mode = mode
+        self._mode_obj = obj or make_mode(mode)
+        if running:  # during run-up the mode is entered when the run-up ends
+            self._mode_obj.on_enter(self._context())
+        if announce and changed:
+            self._emit(SEV_INFO, f"Mode {mode.value}")
+
+    def _mode_problem(self, mode: Mode, obj: FlightMode | None = None) -> str | None:
+        if ROW[mode].needs_position and not self.has_position:
+            return (f"mode {mode.value} needs horizontal position; the {self.model_name} model "
+                    f"has none (use ALT_ATT, TAKEOFF or LAND)")
+        if self.state is None:
+            return f"mode {mode.value}: no vehicle state received yet"
+        return (obj or make_mode(mode)).entry_problem(self._context())
+
+    # ----- the tick ------------------------------------------------------------------------
+    def tick(self, t_us: int, state: VehicleState) -> ActuatorCmd:
+        """Advance to ``t_us`` with the measured ``state``; the command to hold until the next
+        tick (the idle command while disarmed; see the module docstring)."""
+        t_s = int(t_us) * 1e-6
+        dt_s = 0.0 if self._t_prev_s is None else min(max(t_s - self._t_prev_s, 0.0), 0.05)
+        self._t_prev_s = t_s
+        self.t_us = int(t_us)
+        if not state.is_finite():
+            self.bad_states += 1
+            if self.bad_states in (1, 10, 100, 1000):
+                self._emit(SEV_ERROR, f"non-finite vehicle state ({self.bad_states} so far)")
+            return self._last_cmd if self.armed else idle_command(self.model_name)
+        self.state = state
+        if not self.armed:
+            self.reference = None
+            return idle_command(self.model_name)
+        if self._runup_end_s is not None:
+            if t_s < self._runup_end_s:
+                frac = (t_s - self._armed_at_s) / max(self._runup_end_s - self._armed_at_s, 1e-9)
+                u = trim_command(self.model_name).u * (RUNUP_FRACTION * min(max(frac, 0.0), 1.0))
+                self._last_cmd = ActuatorCmd(u, INPUT_NAMES[self.model_name])
+                return self._last_cmd
+            self._start_flight(t_s, state)
+        self._refresh_limits()
+        try:
+            out = self._mode_obj.on_step(self._context())
+        except Exception as exc:  # noqa: BLE001 - a guidance bug must not stop the loop
+            self._emit(SEV_ERROR, f"mode {self.mode.value} failed ({type(exc).__name__}: "
+                                  f"{exc})")
+            fallback = Mode.LAND if self.mode is not Mode.LAND else (
+                Mode.HOLD if self.has_position else Mode.ALT_ATT)
+            self._enter(fallback)
+            try:
+                out = self._mode_obj.on_step(self._context())
+            except Exception:  # noqa: BLE001
+                return self._last_cmd
+        bounds = self.bounds.bounds_at(t_s) if self.bounds is not None else None
+        ref = self.shaper.step(dt_s, out.target, bounds)
+        if out.attitude is not None:
+            euler, rate, acc = (np.asarray(a, dtype=float) for a in out.attitude)
+            ref = Reference(ref.pos_ned_m, ref.vel_ned_mps, ref.acc_ned_mps2, euler, rate, acc,
+                            bounds)
+        self.reference = ref
+        if self._ground_contact(state, ref):
+            try:
+                self.controller.reset(t_s, state)
+                self.ground_resets += 1
+            except Exception:  # noqa: BLE001 - reported by the update below if it persists
+                pass
+        cmd = self._run_controller(t_s, state, ref)
+        if out.disarm:
+            self._do_disarm("landed")
+            return idle_command(self.model_name)
+        if out.switch_to is not None and self.armed:
+            if self.mode is Mode.MISSION:
+                self._mission_finished = self.sequencer is not None and self.sequencer.done
+            if isinstance(out.switch_to, FlightMode):
+                self._enter(out.switch_to.kind, out.switch_to)
+            else:
+                self._enter(out.switch_to)
+        return cmd
+
+    def _refresh_limits(self) -> None:
+        """Shaper limits from the parameters at each tick (a PARAM_SET takes effect at once);
+        an invalid combination keeps the previous limits and says so once."""
+        try:
+            self.shaper.limits = self.params.shaper_limits()
+            self._limits_warned = False
+        except ValueError as exc:
+            if not self._limits_warned:
+                self._emit(SEV_WARNING, f"reference limits unchanged: {exc}")
+                self._limits_warned = True
+
+    def _ground_contact(self, state: VehicleState, ref: Reference) -> bool:
+        ground_d = self.home_ned_m[2]
+        return bool(state.pos_ned_m[2] > ground_d - GROUND_CONTACT_M
+                    and state.vel_ned_mps[2] > -0.1
+                    and ref.pos_ned_m[2] > ground_d - GROUND_CONTACT_M)
+
+    def _run_controller(self, t_s: float, state: VehicleState, ref: Reference) -> ActuatorCmd:
+        try:
+            cmd, diag = self.controller.update(t_s, state, ref)
+            u = np.asarray(cmd.u, dtype=float)
+            if u.shape != (len(INPUT_NAMES[self.model_name]),) or not np.all(np.isfinite(u)):
+                raise ValueError(f"bad command {u!r}")
+        except Exception as exc:  # noqa: BLE001 - a controller failure must not stop the loop
+            self.controller_errors += 1
+            self._emit(SEV_ERROR, f"controller {self.controller_name} failed "
+                                  f"({type(exc).__name__}: {exc}); count {self.controller_errors}")
+            try:
+                self.controller.reset(t_s, state)
+            except Exception:  # noqa: BLE001
+                pass
+            if self.mode is not Mode.LAND:
+                if self._airborne():
+                    self._emit(SEV_ERROR, "controller failure: LAND")
+                    self._enter(Mode.LAND)
+                else:
+                    self._do_disarm("controller failure on the ground")
+                    return idle_command(self.model_name)
+            return self._last_cmd
+        self.diag = diag.values
+        self._last_cmd = cmd
+        return cmd
+
+    # ----- snapshot ------------------------------------------------------------------------
+    def landed_state(self) -> int:
+        if self.state is None:
+            return LANDED_UNDEFINED
+        if not self.armed:
+            return ON_GROUND
+        if self.mode is Mode.TAKEOFF:
+            return LANDED_TAKEOFF
+        if self.mode is Mode.LAND:
+            return LANDED_LANDING if self._airborne() else ON_GROUND
+        return IN_AIR if self._airborne() else ON_GROUND
+
+    def mission_state(self) -> int:
+        if not self.mission_items:
+            return MISSION_NO_MISSION
+        if self._mission_finished:
+            return MISSION_COMPLETE
+        if self.mode is Mode.MISSION and self.armed:
+            return MISSION_ACTIVE
+        if self.sequencer is not None and self.sequencer.current > 0:
+            return MISSION_PAUSED
+        return MISSION_NOT_STARTED
+
+    def snapshot(self) -> Snapshot:
+        return Snapshot(t_us=self.t_us, state=self.state, armed=self.armed, mode=self.mode,
+                        landed_state=self.landed_state(), origin=self.origin,
+                        home_ned_m=self.home_ned_m.copy(),
+                        reference=self.reference if self.armed else None,
+                        mission_seq=(min(self.sequencer.current, len(self.mission_items) - 1)
+                                     if self.sequencer is not None and self.mission_items else 0),
+                        mission_total=len(self.mission_items),
+                        mission_state=self.mission_state(), controller=self.controller_name,
+                        diag=dict(self.diag), prearm_problems=tuple(self.prearm_problems()))
+
+    # ----- commands ------------------------------------------------------------------------
+    def prearm_problems(self) -> list[str]:
+        """In words, what blocks arming now (empty = armable)."""
+        if self.state is None:
+            return ["no vehicle state received"]
+        if not self.state.is_finite():
+            return ["vehicle state not finite"]
+        out = []
+        down = float(self.state.pos_ned_m[2])
+        speed = float(np.linalg.norm(self.state.vel_ned_mps))
+        if abs(down) > GROUND_TOL_M or speed > GROUND_SPEED_TOL_MPS:
+            out.append(f"not on the ground ({-down:.1f} m up, {speed:.1f} m/s)")
+        out += self.params.problems()
+        if self.mode in (Mode.LAND, Mode.RTL, Mode.TAKEOFF):
+            out.append(f"cannot arm in mode {self.mode.value}")
+        else:
+            # OFFBOARD without setpoints may arm (ArduPilot users arm in GUIDED, then take off):
+            # it holds until setpoints come (see arm)
+            problem = (None if self.mode is Mode.OFFBOARD and self.has_position else
+                       self._mode_problem(self.mode) if self.mode is not Mode.MISSION else
+                       None if self.mission_items else "no mission uploaded")
+            if problem:
+                out.append(f"cannot arm in mode {self.mode.value}: {problem}")
+        return out
+
+    def arm(self, force: bool = False) -> tuple[int, str]:
+        if self.armed:
+            return ACCEPTED, "already armed"
+        if self.state is None or not self.state.is_finite():
+            return self._refuse(DENIED, "Arming denied: no valid vehicle state")
+        problems = self.prearm_problems()
+        if problems and not force:
+            return self._refuse(DENIED, "Arming denied: " + "; ".join(problems))
+        try:
+            self.controller.reset(self.t_s, self.state)
+        except Exception as exc:  # noqa: BLE001
+            return self._refuse(FAILED, f"Arming failed: controller reset: {exc}")
+        pos = np.array(self.state.pos_ned_m, dtype=float)
+        in_air = -pos[2] > GROUND_TOL_M
+        # home is where the vehicle arms; armed in the air (forced), the ground below it
+        self.home_ned_m = np.array([pos[0], pos[1], 0.0]) if in_air else pos
+        self.armed = True
+        self._armed_at_s = self.t_s
+        runup_s = self.params["H_RSC_RUNUP_TIME"]
+        # a forced arm in the air skips the run-up (the rotor is evidently turning)
+        self._runup_end_s = self.t_s + runup_s if runup_s > 0 and not in_air else None
+        self._emit(SEV_INFO, "Armed" + (" (forced)" if problems else ""))
+        mode = self.mode
+        if (problems and self._mode_problem(mode)) or mode in (Mode.LAND, Mode.RTL):
+            mode = Mode.HOLD if self.has_position else Mode.ALT_ATT
+        elif mode is Mode.OFFBOARD and self._mode_problem(mode):
+            mode = Mode.HOLD
+            self._emit(SEV_INFO, "no offboard setpoints yet: holding")
+        self._mode_obj = None
+        self._enter(mode, announce=mode is not self.mode)
+        if self._runup_end_s is None:
+            self._start_flight(self.t_s, self.state, reset_controller=False)
+        else:
+            self._emit(SEV_INFO, f"Rotor run-up {runup_s:.1f} s")
+        return ACCEPTED, ""
+
+    def _start_flight(self, t_s: float, state: VehicleState,
+                      reset_controller: bool = True) -> None:
+        """End of the run-up (or arming without one): controller, shaper and mode start here."""
+        self._runup_end_s = None
+        if reset_controller:
+            self.controller.reset(t_s, state)
+        self._refresh_limits()
+        self.shaper.reset(state.pos_ned_m, float(state.euler_rad[2]))
+        self.reference = self.shaper.reference()
+        self._t_prev_s = t_s
+        if self.mode is Mode.MISSION and self.sequencer is not None:
+            self.sequencer.start(self.sequencer.current, self.home_ned_m, state.pos_ned_m)
+        self._mode_obj.on_enter(self._context())
+
+    def _do_disarm(self, why: str) -> None:
+        if self._mode_obj is not None and self._runup_end_s is None:
+            self._mode_obj.on_exit(self._context())
+        self._runup_end_s = None
+        self.armed = False
+        self.reference = None
+        self._emit(SEV_INFO, f"Disarmed ({why})")
+        self.mode = Mode.HOLD if self.has_position else Mode.ALT_ATT
+        self._mode_obj = None
+
+    def disarm(self, force: bool = False) -> tuple[int, str]:
+        if not self.armed:
+            return ACCEPTED, "already disarmed"
+        if self._airborne() and not force:
+            return self._refuse(DENIED, "Disarming denied: in the air (land first, or force)")
+        self._do_disarm("forced" if force else "command")
+        return ACCEPTED, ""
+
+    def set_mode(self, mode: Mode) -> tuple[int, str]:
+        if self.armed and mode is self.mode:
+            return ACCEPTED, ""
+        obj = make_mode(mode)
+        problem = self._mode_problem(mode, obj)
+        if problem is None and mode in (Mode.TAKEOFF, Mode.LAND, Mode.RTL) and not self.armed:
+            problem = "not armed"
+        if problem:
+            return self._refuse(DENIED, f"mode {mode.value} denied: {problem}")
+        if mode is Mode.MISSION and self.armed:
+            self.sequencer.start(self.sequencer.current, self.home_ned_m, self.state.pos_ned_m)
+        self._enter(mode, obj)
+        return ACCEPTED, ""
+
+    def takeoff(self, alt_m: float | None = None) -> tuple[int, str]:
+        """Climb to ``alt_m`` above home; None or NaN (MAVSDK's "unset") = MIS_TAKEOFF_ALT."""
+        if alt_m is not None and math.isnan(alt_m):
+            alt_m = None
+        if alt_m is not None and not (math.isfinite(alt_m) and 0.0 < alt_m <= 1000.0):
+            return self._refuse(DENIED, f"takeoff denied: altitude {alt_m} m must be in "
+                                        f"(0, 1000] above home")
+        if not self.armed:
+            return self._refuse(DENIED, "takeoff denied: not armed")
+        self._enter(Mode.TAKEOFF, make_mode(Mode.TAKEOFF, alt_m=alt_m))
+        return ACCEPTED, ""
+
+    def land(self) -> tuple[int, str]:
+        return self.set_mode(Mode.LAND)
+
+    def return_to_launch(self) -> tuple[int, str]:
+        return self.set_mode(Mode.RTL)
+
+    def reposition(self, pos_ned_m, yaw_rad: float | None = None,
+                   speed_mps: float | None = None) -> tuple[int, str]:
+        """Fly to ``pos_ned_m`` (NaN components keep the current value) and hold there, facing
+        ``yaw_rad`` [rad] (None or NaN: keep the heading; DO_REPOSITION's param4 is in degrees,
+        the caller converts).
+        ``speed_mps`` None or <= 0 means the cruise speed. The altitude/attitude model accepts
+        an altitude-only reposition (north/east NaN) in ALT_ATT."""
+        pos = np.asarray(pos_ned_m, dtype=float).reshape(3)
+        if yaw_rad is not None and math.isnan(yaw_rad):
+            yaw_rad = None  # MAVLink's NaN: keep the current heading
+        if np.any(np.isinf(pos)) or (yaw_rad is not None and not math.isfinite(yaw_rad)) or (
+                speed_mps is not None and not math.isfinite(speed_mps)):
+            return self._refuse(DENIED, "reposition denied: non-finite position, yaw or speed")
+        if not self.armed:
+            return self._refuse(DENIED, "reposition denied: not armed")
+        speed = speed_mps if speed_mps is not None and speed_mps > 0 else None
+        if not self.has_position:
+            if not np.all(np.isnan(pos[:2])) or np.isnan(pos[2]):
+                return self._refuse(DENIED, f"reposition denied: the {self.model_name} model "
+                                            f"has no horizontal position (altitude only)")
+            if self.mode is not Mode.ALT_ATT:
+                return self._refuse(DENIED, "reposition denied: altitude changes need ALT_ATT")
+            self._mode_obj.set_down(pos[2])
+            return ACCEPTED, ""
+        self._enter(Mode.HOLD, Hold(pos, yaw_rad, speed), announce=self.mode is not Mode.HOLD)
+        self._emit(SEV_INFO, "Reposition to N {:.1f} E {:.1f} D {:.1f}".format(
+            *np.where(np.isnan(pos), self.shaper.stopping_point_ned_m(), pos)))
+        return ACCEPTED, ""
+
+    def set_mission(self, items: list[msn.MissionItem]) -> tuple[int, str]:
+        """Replace the mission (from a completed upload); refused, old mission kept, if any
+        item is invalid. The protocol layer may call ``mission.validate_items`` first for the
+        MAV_MISSION_RESULT code."""
+        problem = msn.validate_items(items, msn.MAV_MISSION_TYPE_MISSION, self.origin)
+        if problem is not None:
+            return self._refuse(DENIED, f"mission rejected: {problem.reason}")
+        if self.mode is Mode.MISSION and self.armed:
+            self._enter(Mode.HOLD)
+            self._emit(SEV_WARNING, "mission replaced in flight: holding")
+        self.mission_items = list(items)
+        self.sequencer = msn.MissionSequencer(self.mission_items, self.origin,
+                                              self.params["NAV_ACC_RAD"]) if items else None
+        self._mission_finished = False
+        return ACCEPTED, ""
+
+    def set_fence(self, items: list[msn.MissionItem]) -> tuple[int, str]:
+        """Store fence items (validated; not yet enforced in flight)."""
+        problem = msn.validate_items(items, msn.MAV_MISSION_TYPE_FENCE, self.origin)
+        if problem is not None:
+            return self._refuse(DENIED, f"fence rejected: {problem.reason}")
+        self.fence_items = list(items)
+        return ACCEPTED, ""
+
+    def set_mission_current(self, seq: int) -> tuple[int, str]:
+        if not self.mission_items:
+            return self._refuse(DENIED, "set current item denied: no mission")
+        if not (0 <= int(seq) < len(self.mission_items)):
+            return self._refuse(DENIED, f"set current item denied: {seq} not in "
+                                        f"0..{len(self.mission_items) - 1}")
+        self._mission_finished = False
+        pos = self.state.pos_ned_m if self.state is not None else np.zeros(3)
+        self.sequencer.start(int(seq), self.home_ned_m, pos)
+        if self.mode is Mode.MISSION and self.armed:
+            self._enter(Mode.MISSION, announce=False)
+        return ACCEPTED, ""
+
+    def mission_start(self, first: int = 0, last: int = -1) -> tuple[int, str]:
+        if not self.mission_items:
+            return self._refuse(DENIED, "mission start denied: no mission uploaded")
+        if not self.has_position:
+            return self._refuse(DENIED, f"mission start denied: the {self.model_name} model "
+                                        f"has no horizontal position")
+        n = len(self.mission_items)
+        if not (0 <= int(first) < n) or (int(last) >= 0 and int(last) < int(first)):
+            return self._refuse(DENIED, f"mission start denied: items {first}..{last} not in "
+                                        f"0..{n - 1}")
+        self._mission_finished = False
+        pos = self.state.pos_ned_m if self.state is not None else np.zeros(3)
+        self.sequencer.start(int(first), self.home_ned_m, pos, last=int(last))
+        if self.armed:
+            self._enter(Mode.MISSION)
+        else:
+            self.mode = Mode.MISSION
+        return ACCEPTED, ""
+
+    def offboard_position_target(self, t_s: float, type_mask: int, pos_ned_m, vel_ned_mps,
+                                 acc_ned_mps2=None, yaw_rad: float = math.nan,
+                                 yaw_rate_radps: float = math.nan) -> tuple[int, str]:
+        """A SET_POSITION_TARGET_LOCAL_NED (already in the local NED frame); components whose
+        ignore bit is set are not read. Accelerations are not used (the shaper makes its own).
+        ``t_s`` is the time of receipt on the vehicle's clock (the simulated ``t_us * 1e-6``);
+        COM_OF_LOSS_T counts from it. Refusals return DENIED without a STATUSTEXT (setpoints
+        stream at tens of Hz)."""
+        m = int(type_mask)
+        pos = np.asarray(pos_ned_m, dtype=float).reshape(3).copy()
+        vel = np.asarray(vel_ned_mps, dtype=float).reshape(3).copy()
+        for i, bit in enumerate((PT_X_IGNORE, PT_Y_IGNORE, PT_Z_IGNORE)):
+            if m & bit:
+                pos[i] = math.nan
+            elif not math.isfinite(pos[i]):
+                return DENIED, f"setpoint refused: position component {i} not finite"
+        for i, bit in enumerate((PT_VX_IGNORE, PT_VY_IGNORE, PT_VZ_IGNORE)):
+            if m & bit:
+                vel[i] = math.nan
+            elif not math.isfinite(vel[i]):
+                return DENIED, f"setpoint refused: velocity component {i} not finite"
+        if np.all(np.isnan(pos)) and np.all(np.isnan(vel)):
+            return DENIED, "setpoint refused: neither position nor velocity given"
+        if not self.has_position and not (np.all(np.isnan(pos[:2])) and np.all(np.isnan(vel[:2]))):
+            return DENIED, (f"setpoint refused: the {self.model_name} model has no horizontal "
+                            f"position")
+        yaw = None if m & PT_YAW_IGNORE or not math.isfinite(yaw_rad) else float(yaw_rad)
+        yaw_rate = (None if m & PT_YAW_RATE_IGNORE or not math.isfinite(yaw_rate_radps)
+                    else float(yaw_rate_radps))
+        self.setpoints.position = PositionSetpoint(float(t_s), pos, vel, yaw, yaw_rate)
+        return ACCEPTED, ""
+
+    def offboard_attitude_target(self, t_s: float, type_mask: int, q_wxyz,
+                                 body_rate_frd_radps=None, thrust: float = math.nan
+                                 ) -> tuple[int, str]:
+        """A SET_ATTITUDE_TARGET. Only the attitude-reference controllers use it (ALT_ATT of
+        the altitude/attitude model); thrust 0..1 moves the held altitude (0.5 holds)."""
+        if self.has_position:
+            return DENIED, (f"attitude setpoint refused: the {self.controller_name} controller "
+                            f"of {self.model_name} tracks positions")
+        m = int(type_mask)
+        if m & AT_ATTITUDE_IGNORE:
+            return DENIED, "attitude setpoint refused: attitude ignored (rates-only unsupported)"
+        q = np.asarray(q_wxyz, dtype=float).reshape(4)
+        norm = float(np.linalg.norm(q))
+        if not np.all(np.isfinite(q)) or abs(norm - 1.0) > 0.05:
+            return DENIED, "attitude setpoint refused: quaternion not finite or not unit"
+        thr = None if m & AT_THROTTLE_IGNORE or not math.isfinite(thrust) else float(thrust)
+        if thr is not None and not 0.0 <= thr <= 1.0:
+            return DENIED, f"attitude setpoint refused: thrust {thr} not in [0, 1]"
+        self.setpoints.attitude = AttitudeSetpoint(float(t_s), euler_from_quat_wxyz(q / norm),
+                                                   thr)
+        return ACCEPTED, ""

@@ -1,0 +1,71 @@
+"""The reference shaper: a step target never becomes a step reference; limits hold."""
+
+import math
+
+import numpy as np
+
+from autopilot.guidance.setpoint_filter import SetpointShaper, ShaperLimits, Target, wrap_pi
+
+DT = 0.004
+
+
+def run(shaper, target, n):
+    refs = [shaper.reference()]
+    for _ in range(n):
+        refs.append(shaper.step(DT, target))
+    return refs
+
+
+def test_step_target_gives_continuous_limited_reference():
+    # GIVEN a shaper at rest at the origin
+    lim = ShaperLimits(cruise_mps=5.0, climb_mps=2.0, descent_mps=1.0, acc_hor_mps2=2.0,
+                       acc_ver_mps2=1.5, jerk_mps3=6.0)
+    sh = SetpointShaper(lim)
+    sh.reset(np.zeros(3), 0.0)
+    # WHEN the target steps 50 m north-east and 20 m up, heading 90 deg
+    refs = run(sh, Target(np.array([30.0, 40.0, -20.0]), yaw_rad=math.pi / 2), 20000)
+    pos = np.array([r.pos_ned_m for r in refs])
+    vel = np.array([r.vel_ned_mps for r in refs])
+    acc = np.array([r.acc_ned_mps2 for r in refs])
+    # THEN position, velocity and acceleration move by bounded increments (continuity)
+    assert np.max(np.abs(np.diff(pos, axis=0))) <= 5.0 * 1.05 * DT
+    assert np.max(np.abs(np.diff(vel, axis=0))) <= 2.0 * 1.05 * DT
+    assert np.max(np.abs(np.diff(acc, axis=0))) <= 6.0 * DT + 1e-12
+    # and the speed limits hold to within 3 %
+    assert np.max(np.hypot(vel[:, 0], vel[:, 1])) <= 5.0 * 1.03
+    assert np.min(vel[:, 2]) >= -2.0 * 1.03
+    assert np.max(np.hypot(acc[:, 0], acc[:, 1])) <= 2.0 * 1.05
+    # and it arrives, at rest, facing east
+    assert np.allclose(pos[-1], [30.0, 40.0, -20.0], atol=1e-3)
+    assert np.allclose(vel[-1], 0.0, atol=1e-3)
+    assert abs(refs[-1].euler_rad[2] - math.pi / 2) < 1e-3
+    # and the derivatives are consistent with the position (finite differences)
+    assert np.allclose(np.diff(pos, axis=0) / DT, 0.5 * (vel[1:] + vel[:-1]), atol=0.02)
+
+
+def test_target_change_mid_flight_keeps_continuity():
+    sh = SetpointShaper()
+    sh.reset(np.zeros(3), 0.0)
+    run(sh, Target(np.array([100.0, 0.0, 0.0])), 1000)  # at cruise speed
+    v_before = sh.vel_ned_mps.copy()
+    ref = sh.step(DT, Target(np.array([-100.0, 0.0, 0.0])))  # reverse the target
+    assert np.max(np.abs(ref.vel_ned_mps - v_before)) < 2.0 * DT * 1.05
+
+
+def test_nan_axis_is_velocity_controlled():
+    sh = SetpointShaper(ShaperLimits(descent_mps=1.5))
+    sh.reset(np.array([0.0, 0.0, -10.0]), 0.0)
+    refs = run(sh, Target(np.array([0.0, 0.0, math.nan]), vel_ned_mps=np.array([0, 0, 0.7])),
+               2500)
+    assert abs(refs[-1].vel_ned_mps[2] - 0.7) < 1e-3
+    assert refs[-1].pos_ned_m[2] > -10.0 + 0.7 * 6.0
+
+
+def test_yaw_takes_the_short_way_and_wraps():
+    sh = SetpointShaper()
+    sh.reset(np.zeros(3), math.radians(170))
+    refs = run(sh, Target(np.zeros(3), yaw_rad=math.radians(-170)), 3000)
+    yaws = np.array([r.euler_rad[2] for r in refs])
+    assert np.all(np.abs(yaws) <= math.pi + 1e-12)
+    assert abs(wrap_pi(yaws[-1] - math.radians(-170))) < 1e-3
+    assert min(abs(y) for y in yaws) > math.radians(160)  # never swung through zero
