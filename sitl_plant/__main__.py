@@ -1,68 +1,91 @@
-"""``python -m sitl_plant``: run a scenario in-process (plant + controller, no sockets), print a
-summary and write the run to an ``.npz`` file."""
+"""``python -m sitl_plant``: the plant process of the SITL. It holds the true helicopter, serves
+the HIL link on UDP 127.0.0.1:4560+N and steps in lockstep with the autopilot (default) or in
+real time with a speed factor. Stop it with Ctrl-C or SIGTERM; it prints a summary.
+
+Exit codes: 0 stopped by a signal, 1 the plant diverged or its port is in use, 2 a bad option
+or scenario. The in-process closed loop (no sockets) is ``python -m sitl_plant.closed_loop``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
-from pathlib import Path
 
-import numpy as np
+from autopilot.mavlink.ports import MAX_INSTANCE
+from autopilot.snapshot import GeoOrigin
 
-from autopilot.control.registry import make_controller
+from .node import DEFAULT_HOME, LinkError, NodeError, NodeOptions, PlantNode, serve
+from .scenario import ScenarioError, load_scenario
 
-from .closed_loop import ExitStatus, RunResult, run_closed_loop
-from .progress import make_progress
-from .scenario import ScenarioError, load_scenario, scenario_names
+DEFAULT_SCENARIO = {"six_dof": "sitl_six_dof", "flapping_attitude": "sitl_flapping"}
 
 
-def summarise(result: RunResult, channels: list[str]) -> str:
-    """A short text report: exit, speed, tracking error on the referenced channels over the
-    last fifth of the run, and the constraint margins."""
-    lines = [f"scenario {result.scenario}, controller {result.controller}, seed {result.seed}",
-             f"exit: {result.exit.value}" + (f" ({result.message})" if result.message else ""),
-             f"simulated {result.sim_s:.2f} s in {result.wall_s:.2f} s wall "
-             f"({result.sim_s / max(result.wall_s, 1e-9):.1f}x real time)"]
-    tail = slice(int(0.8 * len(result.t_s)), None)
-    for name in channels:
-        err = result.vehicle(name)[tail] - result.ref[tail, result.ref_names.index(name)]
-        lines.append(f"  {name:10s} rms error over the last 20 %: {np.sqrt(np.mean(err**2)):.4f}")
-    for name, m in result.constraint_margins().items():
-        state = "VIOLATED for %.3f s" % m["violated_s"] if m["violated_s"] > 0 else "held"
-        lines.append(f"  bound {name:10s} min margin {m['min_margin']:+.4f} at t = "
-                     f"{m['at_s']:.2f} s: {state}")
-    return "\n".join(lines)
+def _instance(text: str) -> int:
+    n = int(text)
+    if not 0 <= n <= MAX_INSTANCE:
+        raise argparse.ArgumentTypeError(f"instance must be 0..{MAX_INSTANCE}, got {n}")
+    return n
+
+
+def _positive(text: str) -> float:
+    x = float(text)
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
+    return x
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="python -m sitl_plant", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenario", help="scenario name or TOML path (default: sitl_six_dof, or "
+                    "sitl_flapping with --model flapping_attitude); it implies the model")
+    ap.add_argument("--model", choices=sorted(DEFAULT_SCENARIO),
+                    help="the model; only picks the default scenario, and must match --scenario")
+    ap.add_argument("--seed", type=int, help="seed of the random disturbances (default: the "
+                    "scenario's)")
+    ap.add_argument("--home", nargs=3, type=float, metavar=("LAT", "LON", "ALT"),
+                    default=[DEFAULT_HOME.lat_deg, DEFAULT_HOME.lon_deg, DEFAULT_HOME.alt_amsl_m],
+                    help="home: latitude, longitude [deg], altitude AMSL [m] of the NED origin "
+                    "(default: %(default)s)")
+    ap.add_argument("-I", "--instance", type=_instance, default=0,
+                    help="instance N: HIL link on UDP 4560+N, system id N+1 (default 0)")
+    pace = ap.add_mutually_exclusive_group()
+    pace.add_argument("--lockstep", action="store_true",
+                      help="step only when the autopilot answered the last state (default)")
+    pace.add_argument("--speedup", type=_positive, metavar="X",
+                      help="real time: simulated time runs at X times wall time")
+    ap.add_argument("--control-rate-hz", type=_positive, default=250.0,
+                    help="HIL exchange rate: one state and one answer per period (default 250)")
+    return ap.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sitl_plant", description=__doc__)
-    ap.add_argument("--scenario", default="ma2023_cave",
-                    help="scenario name or TOML path (default: ma2023_cave)")
-    ap.add_argument("--controller", help="controller name (default: the scenario's)")
-    ap.add_argument("--duration-s", type=float, help="run length (default: the scenario's)")
-    ap.add_argument("--seed", type=int, help="seed for random disturbances (default: the file's)")
-    ap.add_argument("--out", default="out", help="directory for the .npz result (default: out)")
-    ap.add_argument("--list", action="store_true", help="list the scenarios and exit")
-    args = ap.parse_args(argv)
-    if args.list:
-        print("\n".join(scenario_names()))
-        return 0
+    args = parse_args(argv)
+    name = args.scenario or DEFAULT_SCENARIO[args.model or "six_dof"]
+    lat, lon, alt = args.home
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and math.isfinite(alt)):
+        print(f"error: --home {lat} {lon} {alt}: latitude must be in -90..90, longitude in "
+              f"-180..180, altitude finite", file=sys.stderr)
+        return 2
     try:
-        sc = load_scenario(args.scenario, seed=args.seed)
-        name = args.controller or sc.controller
-        controller = make_controller(name, sc.model.name)
-    except (ScenarioError, ValueError) as exc:
+        sc = load_scenario(name, seed=args.seed)
+    except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    duration_s = args.duration_s if args.duration_s is not None else sc.duration_s
-    print(f"{sc.name}: {sc.description}")
-    result = run_closed_loop(sc.make_plant(), controller, sc.trajectory, duration_s,
-                             sc.control_period_us, scenario=sc.name, controller_name=name,
-                             seed=sc.seed, progress=make_progress("simulating"))
-    print(summarise(result, list(sc.trajectory.channels)))
-    path = result.save_npz(Path(args.out) / f"{sc.name}_{name}.npz")
-    print(f"wrote {path}")
-    return 0 if result.exit is ExitStatus.COMPLETED else 1
+    if args.model and args.model != sc.model.name:
+        print(f"error: --model {args.model} does not match scenario {sc.name}, whose model is "
+              f"{sc.model.name}", file=sys.stderr)
+        return 2
+    opts = NodeOptions(scenario=name, seed=args.seed, home=GeoOrigin(lat, lon, alt),
+                       instance=args.instance, speedup=args.speedup,
+                       control_rate_hz=args.control_rate_hz)
+    try:
+        node = PlantNode(opts, scenario=sc)
+    except NodeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1 if isinstance(exc, LinkError) else 2
+    return serve(node)
 
 
 if __name__ == "__main__":

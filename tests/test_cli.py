@@ -11,8 +11,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_closed_loop_command_runs_a_scenario_and_writes_its_file(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "sitl_plant", "--scenario", "hover_gusts",
-                          "--duration-s", "1", "--out", str(tmp_path)],
+    out = subprocess.run([sys.executable, "-m", "sitl_plant.closed_loop", "--scenario",
+                          "hover_gusts", "--duration-s", "1", "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert "exit: completed" in out.stdout
@@ -21,10 +21,22 @@ def test_the_closed_loop_command_runs_a_scenario_and_writes_its_file(tmp_path):
 
 
 def test_a_bad_scenario_is_a_clear_error_with_exit_code_2(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "sitl_plant", "--scenario", "nope"],
+    out = subprocess.run([sys.executable, "-m", "sitl_plant.closed_loop", "--scenario", "nope"],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
     assert "no such scenario file" in out.stderr
+
+
+def test_the_readme_main_job_is_the_closed_loop_command():
+    readme = (ROOT / "README.md").read_text()
+    assert "python -m pip install -e . && python -m sitl_plant.closed_loop\n" in readme
+
+
+def test_python_m_sitl_plant_is_the_plant_process():
+    out = subprocess.run([sys.executable, "-m", "sitl_plant", "--help"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0
+    assert "plant process" in out.stdout and "--speedup" in out.stdout
 
 
 def test_ci_runs_the_readme_test_command():

@@ -1,9 +1,10 @@
 """Closed-loop flights of the Vehicle against the real plant in-process (no sockets).
 
 The plants are the ground-start scenarios ``sitl_six_dof`` / ``sitl_flapping`` (at rest, zero
-thrust, light gusts for the 6-DOF) with the plant process's ground contact, except the safe SODO
-flight, which uses calm air and the test helper's simpler clamp (``sim.py``): in the scenario's
-gusts that controller does not yet lift off cleanly (the strict xfail below records it).
+thrust, light gusts for the 6-DOF) with the plant process's ground contact; the safe SODO full
+flight also runs in calm air with the test helper's simpler clamp (``sim.py``). The SODO
+observers integrate the commanded input, so the scenario lets the cyclic slew freely (see
+``sitl_six_dof.toml``); the take-off test below flies it in the scenario's gusts.
 
 Tolerances: hold within 0.5 m of the commanded point, reposition within 1 m, each waypoint
 reached (acceptance radius 2 m), mission end within 2 m of the last waypoint, the return
@@ -112,9 +113,6 @@ def test_flapping_ppc_nn_alt_att_paper_references():
     assert v.controller_errors == 0
 
 
-@pytest.mark.xfail(strict=True, reason="safe_sodo loses attitude at lift-off in sitl_six_dof's "
-                   "light gusts (its observers wind up while the ground holds the body); a "
-                   "controller/ground interaction to fix, reported")
 def test_six_dof_safe_sodo_takeoff_from_the_plant_ground():
     sim = make_sim("six_dof", "safe_sodo", PARAMS)
     fly_takeoff_hold(sim)

@@ -1,0 +1,298 @@
+"""The autopilot's side of the HIL link (plant <-> autopilot), sans-I/O.
+
+What travels (the plant's side is ``sitl_plant/hil_server.py``; both follow this page):
+
+* plant -> autopilot, one datagram per state, all with the same ``time_usec`` (the plant's
+  simulated time since start [us], which *is* the autopilot's clock):
+
+  - ``ODOMETRY``: the feedback, float32. ``frame_id`` = MAV_FRAME_LOCAL_NED (position
+    ``x, y, z`` = north, east, down [m] from home); ``child_frame_id`` = MAV_FRAME_LOCAL_NED too,
+    which in MAVLink names the frame of the velocity: ``vx, vy, vz`` are NED [m/s] (a
+    MAV_FRAME_BODY_FRD child, i.e. body-frame velocity, is also decoded). ``q`` = body-to-NED
+    attitude, w, x, y, z (ZYX Euler angles converted by ``autopilot.mavlink.frames``);
+    ``rollspeed, pitchspeed, yawspeed`` = FRD body rates p, q, r [rad/s]. Covariances unknown
+    (NaN), ``estimator_type`` MAV_ESTIMATOR_TYPE_NAIVE (it is the truth).
+  - ``HELI_ROTOR_STATE`` (project dialect): flapping ``flap_a``, ``flap_b`` [rad] and the
+    *applied* actuator positions (after the plant's magnitude and slew limits) in the model's
+    input order and units.
+  - ``HIL_STATE_QUATERNION``: for tools (lat/lon 1e7 deg, alt mm, int16 cm/s); never used as
+    feedback here, its integers are too coarse.
+  - ``GPS_GLOBAL_ORIGIN`` (home: lat/lon 1e7 deg, alt mm AMSL) with the first state a peer
+    gets and with every resend; ``STATUSTEXT`` for plant events (touchdown).
+
+* autopilot -> plant: ``HIL_ACTUATOR_CONTROLS`` whose ``time_usec`` names the state it answers
+  (not the time it was sent); ``controls[0..m-1]`` = the model's inputs in the model's units and
+  input order (``ActuatorCmd.u``; six_dof: t_mr_n [N], t_tr_n [N], cyc_a, cyc_b [normalised];
+  flapping_attitude: delta_lat, delta_lon, delta_col, delta_ped [rad]), the rest zero; ``flags``
+  bit 0 = lockstep; ``mode`` = MAV_MODE_FLAG_HIL_ENABLED, plus SAFETY_ARMED when armed
+  (informative: the plant applies the controls either way). A ``HEARTBEAT`` to the plant says
+  "I am here" before the first state (the kick-off).
+
+``HilClient`` tracks the state timestamps: a repeated ``time_usec`` is a duplicate (the plant
+resent because our answer was lost, so the last answer is sent again), a gap of more than one
+period counts lost frames, and time running backwards means the plant restarted: reported as an
+event, and the client resynchronises on the new timeline.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from autopilot.control.base import ActuatorCmd, VehicleState
+from autopilot.mavlink.codec import dialect
+from autopilot.mavlink.frames import euler_from_quat_wxyz
+
+STATE_FRAME = dialect.MAV_FRAME_LOCAL_NED
+"""ODOMETRY ``frame_id``: position in local NED from home."""
+VELOCITY_FRAME = dialect.MAV_FRAME_LOCAL_NED
+"""ODOMETRY ``child_frame_id`` as the plant sends it: the velocity is NED."""
+LOCKSTEP_FLAG = dialect.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+N_CONTROLS = 16
+PLANT_COMPID = dialect.MAV_COMP_ID_USER1
+"""The plant's component id on the HIL link (its system id is the vehicle's, N+1)."""
+
+Msg = Any  # a pymavlink message of the project dialect
+
+
+class HilDecodeError(ValueError):
+    """A HIL message that cannot become a state (wrong frame, non-finite value)."""
+
+
+def _quat_rotate(q_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate ``v`` by the unit quaternion ``q`` (body -> NED for MAVLink's attitude)."""
+    w, x, y, z = q_wxyz
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return r @ v
+
+
+def vehicle_state_from(odometry: Msg, rotor: Msg) -> VehicleState:
+    """The ``VehicleState`` of an ODOMETRY and a HELI_ROTOR_STATE of the same instant.
+
+    Raises ``HilDecodeError`` for a frame this link does not use or a non-finite value.
+    """
+    if odometry.frame_id != STATE_FRAME:
+        raise HilDecodeError(f"ODOMETRY frame_id {odometry.frame_id}: expected "
+                             f"MAV_FRAME_LOCAL_NED ({STATE_FRAME})")
+    q = np.array(odometry.q, dtype=float)
+    pos = np.array([odometry.x, odometry.y, odometry.z], dtype=float)
+    vel = np.array([odometry.vx, odometry.vy, odometry.vz], dtype=float)
+    omega = np.array([odometry.rollspeed, odometry.pitchspeed, odometry.yawspeed], dtype=float)
+    flap = np.array([rotor.flap_a, rotor.flap_b], dtype=float)
+    if not all(np.all(np.isfinite(a)) for a in (q, pos, vel, omega, flap)):
+        raise HilDecodeError(f"non-finite HIL state at time_usec {odometry.time_usec}")
+    norm = float(np.linalg.norm(q))
+    if not 0.9 < norm < 1.1:
+        raise HilDecodeError(f"ODOMETRY quaternion {q.tolist()} is not a unit quaternion")
+    q = q / norm
+    if odometry.child_frame_id == dialect.MAV_FRAME_BODY_FRD:
+        vel = _quat_rotate(q, vel)
+    elif odometry.child_frame_id != VELOCITY_FRAME:
+        raise HilDecodeError(f"ODOMETRY child_frame_id {odometry.child_frame_id}: expected "
+                             f"MAV_FRAME_LOCAL_NED ({VELOCITY_FRAME}) or MAV_FRAME_BODY_FRD")
+    return VehicleState(pos_ned_m=pos, vel_ned_mps=vel, euler_rad=euler_from_quat_wxyz(q),
+                        omega_frd_radps=omega, flap_rad=flap)
+
+
+def actuator_controls_message(codec, answers_t_us: int, u: np.ndarray | ActuatorCmd,
+                              lockstep: bool = True, armed: bool = False) -> Msg:
+    """HIL_ACTUATOR_CONTROLS answering the state of ``answers_t_us`` with the inputs ``u``
+    (model units and order, at most 16). Raises ValueError for a non-finite input."""
+    u = np.asarray(u.u if isinstance(u, ActuatorCmd) else u, dtype=float).reshape(-1)
+    if u.size > N_CONTROLS:
+        raise ValueError(f"HIL_ACTUATOR_CONTROLS carries at most {N_CONTROLS} inputs, got {u.size}")
+    if not np.all(np.isfinite(u)):
+        raise ValueError(f"non-finite actuator command {u.tolist()}")
+    controls = [float(v) for v in u] + [0.0] * (N_CONTROLS - u.size)
+    mode = dialect.MAV_MODE_FLAG_HIL_ENABLED | (dialect.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    return codec.hil_actuator_controls_encode(int(answers_t_us), controls, mode,
+                                              LOCKSTEP_FLAG if lockstep else 0)
+
+
+@dataclass(frozen=True)
+class HilFrame:
+    """One state of the plant.
+
+    ``t_us`` simulated time [us] (the autopilot's clock); ``actuators_applied`` the plant's
+    applied inputs ``(4,)``; ``lost_before`` frames missed since the previous one;
+    ``restarted`` True when time went backwards (a new plant timeline starts here).
+    """
+
+    t_us: int
+    state: VehicleState
+    actuators_applied: np.ndarray
+    lost_before: int = 0
+    restarted: bool = False
+
+
+@dataclass
+class HilCounters:
+    frames: int = 0  # complete new states
+    lost: int = 0  # states skipped (by timestamp)
+    duplicated: int = 0  # a state seen again (the plant resent it)
+    restarts: int = 0  # time went backwards
+    bad: int = 0  # undecodable states (wrong frame, non-finite)
+    answers: int = 0  # HIL_ACTUATOR_CONTROLS sent
+    resent: int = 0  # answers or kick-off heartbeats sent again after a silence
+
+
+@dataclass
+class HilClient:
+    """The autopilot's HIL link machine.
+
+    Parameters
+    ----------
+    send : called with each message to send to the plant (the node packs and sends it)
+    codec : the autopilot's codec (``make_codec``), used to build messages
+    period_us : the expected state period [us]; None learns it (the smallest step seen)
+    silence_s : wall time without a state after which ``on_tick`` resends the last answer (or
+        the kick-off heartbeat) [s]
+    lockstep : sets flags bit 0 of every answer
+    """
+
+    send: Callable[[Msg], None]
+    codec: Any
+    period_us: int | None = None
+    silence_s: float = 0.5
+    lockstep: bool = True
+    counters: HilCounters = field(default_factory=HilCounters, init=False)
+    last_t_us: int | None = field(default=None, init=False)  # the newest state's time [us]
+    origin: tuple[float, float, float] | None = field(default=None, init=False)
+    """Home from GPS_GLOBAL_ORIGIN: lat [deg], lon [deg], alt AMSL [m]; None until heard."""
+    _odometry: Msg = field(default=None, init=False, repr=False)
+    _rotor: Msg = field(default=None, init=False, repr=False)
+    _last_answer: Msg = field(default=None, init=False, repr=False)
+    _last_rx_s: float | None = field(default=None, init=False, repr=False)
+    _last_tx_s: float | None = field(default=None, init=False, repr=False)
+    _events: list[str] = field(default_factory=list, init=False, repr=False)
+    _learning: bool = field(default=False, init=False, repr=False)
+
+    # ---- incoming
+    def on_message(self, now_s: float, msg: Msg) -> HilFrame | None:
+        """Feed one message from the plant; returns a complete *new* state, else None."""
+        kind = msg.get_type()
+        if kind == "ODOMETRY":
+            return self.handle_odometry(now_s, msg)
+        if kind == "HELI_ROTOR_STATE":
+            return self.handle_heli_rotor_state(now_s, msg)
+        if kind == "GPS_GLOBAL_ORIGIN":
+            self.origin = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        elif kind == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+            self._events.append(f"plant: {text.rstrip(chr(0))}")
+        return None
+
+    def handle_odometry(self, now_s: float, msg: Msg) -> HilFrame | None:
+        self._last_rx_s = now_s
+        if self.last_t_us is not None and msg.time_usec == self.last_t_us:
+            # the plant sent this state again: our answer was lost, so send it once more
+            self.counters.duplicated += 1
+            if self._last_answer is not None and self._last_answer.time_usec == msg.time_usec:
+                self._send(now_s, self._last_answer)
+                self.counters.resent += 1
+            return None
+        self._odometry = msg
+        return self._assemble()
+
+    def handle_heli_rotor_state(self, now_s: float, msg: Msg) -> HilFrame | None:
+        self._last_rx_s = now_s
+        if self.last_t_us is not None and msg.time_usec == self.last_t_us:
+            return None  # counted with its ODOMETRY
+        self._rotor = msg
+        return self._assemble()
+
+    def _assemble(self) -> HilFrame | None:
+        odo, rot = self._odometry, self._rotor
+        if odo is None or rot is None or odo.time_usec != rot.time_usec:
+            return None
+        self._odometry = self._rotor = None
+        t_us = int(odo.time_usec)
+        try:
+            state = vehicle_state_from(odo, rot)
+        except HilDecodeError as exc:
+            self.counters.bad += 1
+            self._events.append(f"HIL state refused: {exc}")
+            return None
+        lost, restarted = 0, False
+        prev = self.last_t_us
+        if prev is not None and t_us < prev:
+            restarted = True
+            self.counters.restarts += 1
+            self._events.append(f"plant restarted: time went back from {prev * 1e-6:.3f} s to "
+                                f"{t_us * 1e-6:.3f} s; resynchronised on the new timeline")
+            self._last_answer = None
+        elif prev is not None:
+            step = t_us - prev
+            if self.period_us is None:
+                self._learning = True
+            if self._learning and (self.period_us is None or step < self.period_us):
+                self.period_us = step  # learnt: the smallest step seen
+            lost = max(0, round(step / self.period_us) - 1)
+            self.counters.lost += lost
+        self.last_t_us = t_us
+        self.counters.frames += 1
+        return HilFrame(t_us=t_us, state=state,
+                        actuators_applied=np.array(rot.actuator, dtype=float),
+                        lost_before=lost, restarted=restarted)
+
+    # ---- outgoing
+    def answer(self, now_s: float, t_us: int, u: np.ndarray | ActuatorCmd,
+               armed: bool = False) -> None:
+        """Send the actuator command answering the state of ``t_us``."""
+        msg = actuator_controls_message(self.codec, t_us, u, self.lockstep, armed)
+        self._last_answer = msg
+        self.counters.answers += 1
+        self._send(now_s, msg)
+
+    def on_tick(self, now_s: float) -> None:
+        """After ``silence_s`` without a state: resend the last answer (the plant may have lost
+        it), or a kick-off HEARTBEAT when there is nothing to answer yet."""
+        quiet_since = max(t for t in (self._last_rx_s, self._last_tx_s, -math.inf)
+                          if t is not None)
+        if now_s - quiet_since < self.silence_s:
+            return
+        if self._last_answer is not None and self.last_t_us is not None \
+                and self._last_answer.time_usec == self.last_t_us:
+            self._send(now_s, self._last_answer)
+        else:
+            self._send(now_s, self.hello())
+        self.counters.resent += 1
+
+    def hello(self) -> Msg:
+        """The kick-off HEARTBEAT: tells the plant where to send its states."""
+        return self.codec.heartbeat_encode(dialect.MAV_TYPE_HELICOPTER,
+                                           dialect.MAV_AUTOPILOT_GENERIC, 0, 0,
+                                           dialect.MAV_STATE_STANDBY)
+
+    def _send(self, now_s: float, msg: Msg) -> None:
+        self._last_tx_s = now_s
+        self.send(msg)
+
+    # ---- status
+    def take_events(self) -> list[str]:
+        """Events since the last call (plant restarts, refused states, plant STATUSTEXTs)."""
+        events, self._events = self._events, []
+        return events
+
+    def silent_for_s(self, now_s: float) -> float:
+        """Wall time since the last message from the plant (inf before the first)."""
+        return math.inf if self._last_rx_s is None else now_s - self._last_rx_s
+
+    @property
+    def waiting_for(self) -> str:
+        """What the link waits for, in words (for stall reports)."""
+        if self._odometry is not None and self._rotor is None:
+            return f"HELI_ROTOR_STATE for time_usec {self._odometry.time_usec} from the plant"
+        if self._rotor is not None and self._odometry is None:
+            return f"ODOMETRY for time_usec {self._rotor.time_usec} from the plant"
+        if self.last_t_us is None:
+            return "the first state (ODOMETRY + HELI_ROTOR_STATE) from the plant"
+        if self._last_answer is None or self._last_answer.time_usec != self.last_t_us:
+            return (f"the autopilot's own HIL_ACTUATOR_CONTROLS answering time_usec "
+                    f"{self.last_t_us}")
+        return f"the next state after time_usec {self.last_t_us} (ODOMETRY) from the plant"

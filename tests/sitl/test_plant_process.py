@@ -1,0 +1,344 @@
+"""The plant process as a user runs it: ``python -m sitl_plant`` as a real subprocess on real
+UDP, with a test peer speaking pymavlink's generated codec in the autopilot's place.
+Instances from 50-99 whose HIL port is free (other engineers' tests use 0-39)."""
+
+import queue
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from autopilot.mavlink.codec import make_codec, parse
+from autopilot.protocol.hil import actuator_controls_message
+
+WEIGHT_N = 600.0 * 9.81
+TAIL_N = 249.47  # about the hover trim's tail thrust
+PERIOD_US = 4000
+_CANDIDATES = iter(range(50, 100))
+
+
+def free_instance() -> int:
+    """The next instance in 50-99 whose HIL port (4560+N) is free right now."""
+    for n in _CANDIDATES:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind(("127.0.0.1", 4560 + n))
+            return n
+        except OSError:
+            continue
+        finally:
+            s.close()
+    raise AssertionError("no free instance left in 50-99")
+
+
+class Plant:
+    """A running ``python -m sitl_plant``; its stdout/stderr lines collected by threads."""
+
+    def __init__(self, *args: str):
+        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_plant", *args],
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.lines = {"out": queue.Queue(), "err": queue.Queue()}
+        self.seen = {"out": [], "err": []}
+        for name, stream in (("out", self.proc.stdout), ("err", self.proc.stderr)):
+            threading.Thread(target=self._pump, args=(stream, self.lines[name]),
+                             daemon=True).start()
+
+    @staticmethod
+    def _pump(stream, q):
+        for line in stream:
+            q.put(line.rstrip("\n"))
+
+    def wait_line(self, stream: str, pattern: str, timeout_s: float = 60.0) -> str:
+        """The first line (already seen or new) matching ``pattern``; fails loudly on timeout."""
+        for line in self.seen[stream]:
+            if re.search(pattern, line):
+                return line
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines[stream].get(timeout=0.1)
+            except queue.Empty:
+                if self.proc.poll() is not None and self.lines[stream].empty():
+                    break
+                continue
+            self.seen[stream].append(line)
+            if re.search(pattern, line):
+                return line
+        raise AssertionError(f"no {stream} line matching {pattern!r} within {timeout_s} s; "
+                             f"seen: {self.seen[stream]}")
+
+    def ready(self) -> "Plant":
+        self.wait_line("out", r"HIL link udp")
+        return self
+
+    def stop(self, sig=signal.SIGTERM, timeout_s: float = 20.0) -> int:
+        self.proc.send_signal(sig)
+        return self.proc.wait(timeout=timeout_s)
+
+
+@pytest.fixture
+def start_plant():
+    started = []
+
+    def start(*args: str) -> Plant:
+        p = Plant(*args)
+        started.append(p)
+        return p
+
+    try:
+        yield start
+    finally:
+        for p in started:
+            if p.proc.poll() is None:
+                p.proc.terminate()
+                try:
+                    p.proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.proc.kill()
+                    p.proc.wait()
+
+
+class Peer:
+    """The autopilot's place on the HIL link: one UDP socket and the project's pymavlink codec."""
+
+    def __init__(self, instance: int):
+        self.plant = ("127.0.0.1", 4560 + instance)
+        self.codec = make_codec(instance + 1, 1)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+
+    def close(self):
+        self.sock.close()
+
+    def send(self, msg):
+        self.sock.sendto(msg.pack(self.codec), self.plant)
+
+    def hello(self):
+        self.send(self.codec.heartbeat_encode(4, 0, 0, 0, 3))
+
+    def answer(self, t_us, u, lockstep=True):
+        self.send(actuator_controls_message(self.codec, t_us, np.asarray(u, float), lockstep))
+
+    def messages(self, timeout_s: float):
+        """Every message arriving within ``timeout_s``."""
+        out, deadline = [], time.monotonic() + timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            self.sock.settimeout(left)
+            try:
+                data = self.sock.recv(4096)
+            except socket.timeout:
+                break
+            out += parse(self.codec, data)[0]
+        return out
+
+    def state(self, timeout_s: float = 10.0):
+        """The next ODOMETRY (with its HELI_ROTOR_STATE); fails loudly on timeout."""
+        deadline = time.monotonic() + timeout_s
+        odo = None
+        while time.monotonic() < deadline:
+            self.sock.settimeout(max(0.01, deadline - time.monotonic()))
+            try:
+                data = self.sock.recv(4096)
+            except socket.timeout:
+                break
+            for m in parse(self.codec, data)[0]:
+                if m.get_type() == "ODOMETRY":
+                    odo = m
+                elif m.get_type() == "HELI_ROTOR_STATE" and odo is not None:
+                    assert m.time_usec == odo.time_usec
+                    return odo, m
+        raise AssertionError(f"no state from the plant at {self.plant} within {timeout_s} s")
+
+
+def _odometry_fields(m):
+    return (m.time_usec, m.x, m.y, m.z, tuple(m.q), m.vx, m.vy, m.vz, m.rollspeed,
+            m.pitchspeed, m.yawspeed)
+
+
+def _fly(start_plant, commands):
+    """Run a plant, answer each state with the next command; the ODOMETRY seen."""
+    instance = free_instance()
+    plant = start_plant("-I", str(instance), "--lockstep", "--seed", "3").ready()
+    peer = Peer(instance)
+    try:
+        peer.hello()
+        odos = []
+        for u in commands:
+            odo, _ = peer.state()
+            odos.append(odo)
+            peer.answer(odo.time_usec, u)
+        odos.append(peer.state()[0])
+    finally:
+        peer.close()
+    assert plant.stop() == 0
+    return odos
+
+
+CLIMB = [[0.0, 0.0, 0.0, 0.0]] * 50 + [[1.3 * WEIGHT_N, TAIL_N, 0.0, 0.0]] * 250
+
+
+def test_lockstep_steps_once_per_answer_and_is_bit_identical_across_runs(start_plant):
+    # GIVEN a plant in lockstep
+    n = free_instance()
+    plant = start_plant("-I", str(n), "--lockstep", "--seed", "3").ready()
+    peer = Peer(n)
+    try:
+        # WHEN the peer says hello, it gets the t = 0 state, and no other until it answers
+        peer.hello()
+        odo, rotor = peer.state()
+        assert odo.time_usec == 0 and rotor.time_usec == 0
+        assert [m for m in peer.messages(0.3) if m.get_type() == "ODOMETRY"] == []
+        # THEN each answer advances the plant by exactly one control period
+        times = [odo.time_usec]
+        for _ in range(20):
+            peer.answer(times[-1], [0.0, 0.0, 0.0, 0.0])
+            times.append(peer.state()[0].time_usec)
+        assert np.all(np.diff(times) == PERIOD_US)
+    finally:
+        peer.close()
+    plant.stop()
+    # AND two runs with the same scenario, seed and commands give bit-identical states
+    a = _fly(start_plant, CLIMB)
+    b = _fly(start_plant, CLIMB)
+    assert [_odometry_fields(m) for m in a] == [_odometry_fields(m) for m in b]
+    assert a[-1].z < -0.5  # and the commands did something
+
+
+def test_more_than_hover_thrust_climbs_zero_thrust_rests_on_the_ground(start_plant):
+    n = free_instance()
+    plant = start_plant("-I", str(n)).ready()
+    peer = Peer(n)
+    try:
+        peer.hello()
+        # GIVEN zero thrust for 1 s: at rest on the ground, exactly
+        for _ in range(250):
+            odo, rotor = peer.state()
+            assert (odo.x, odo.y, odo.z, odo.vx, odo.vy, odo.vz) == (0.0,) * 6
+            assert tuple(odo.q) == (1.0, 0.0, 0.0, 0.0) and odo.yawspeed == 0.0
+            peer.answer(odo.time_usec, [0.0, 0.0, 0.0, 0.0])
+        # WHEN the thrust exceeds the weight for 2 s
+        for _ in range(500):
+            odo, rotor = peer.state()
+            peer.answer(odo.time_usec, [1.3 * WEIGHT_N, TAIL_N, 0.0, 0.0])
+        odo, rotor = peer.state()
+        # THEN the helicopter left the ground, climbing, with the applied thrust reported
+        assert odo.z < -2.0 and odo.vz < -1.0
+        assert rotor.actuator[0] == pytest.approx(1.3 * WEIGHT_N, rel=1e-6)
+    finally:
+        peer.close()
+    plant.wait_line("err", r"liftoff")
+    assert plant.stop() == 0
+
+
+def test_silence_resends_the_state_reports_the_stall_and_a_new_autopilot_resumes(start_plant):
+    n = free_instance()
+    plant = start_plant("-I", str(n)).ready()
+    a = Peer(n)
+    a.hello()
+    for _ in range(10):
+        odo, _ = a.state()
+        a.answer(odo.time_usec, [0.0] * 4)
+    odo, _ = a.state()
+    waiting_t = odo.time_usec
+    # WHEN the autopilot stops answering, THEN the same state comes again, unchanged
+    again, _ = a.state(timeout_s=5.0)
+    assert _odometry_fields(again) == _odometry_fields(odo)
+    # and the stall is reported, naming the message, the side and the state
+    line = plant.wait_line("err", r"stall", timeout_s=15.0)
+    assert "no HIL_ACTUATOR_CONTROLS from the autopilot" in line and str(waiting_t) in line
+    a.close()
+    # WHEN a new autopilot (another port) speaks and answers the state it is sent
+    b = Peer(n)
+    try:
+        b.hello()
+        odo, _ = b.state()
+        assert odo.time_usec == waiting_t
+        b.answer(odo.time_usec, [0.0] * 4)
+        # THEN the plant resumes
+        assert b.state()[0].time_usec == waiting_t + PERIOD_US
+    finally:
+        b.close()
+    plant.stop()
+    summary = plant.wait_line("out", r"plant summary")
+    assert re.search(r"stalls 1\b", summary), summary
+
+
+def test_duplicate_and_late_answers_are_counted_and_ignored_and_sigterm_summarises(start_plant):
+    n = free_instance()
+    plant = start_plant("-I", str(n)).ready()
+    peer = Peer(n)
+    try:
+        peer.hello()
+        t0 = peer.state()[0].time_usec
+        peer.answer(t0, [0.0] * 4)
+        t1 = peer.state()[0].time_usec
+        # WHEN the answer to t0 comes again: a duplicate, nothing steps
+        peer.answer(t0, [0.0] * 4)
+        assert [m for m in peer.messages(0.3) if m.get_type() == "ODOMETRY"] == []
+        peer.answer(t1, [0.0] * 4)
+        t2 = peer.state()[0].time_usec
+        # WHEN answers for older states than the last accepted arrive: late, ignored
+        peer.answer(t0, [0.0] * 4)
+        peer.answer(t1, [0.0] * 4)  # (the last accepted one again: a duplicate)
+        assert [m for m in peer.messages(0.3) if m.get_type() == "ODOMETRY"] == []
+        peer.answer(t2, [0.0] * 4)
+        assert peer.state()[0].time_usec == t2 + PERIOD_US
+    finally:
+        peer.close()
+    # THEN SIGTERM stops the plant cleanly with the counts in its summary
+    assert plant.stop(signal.SIGTERM) == 0
+    summary = plant.wait_line("out", r"plant summary")
+    assert "3 steps" in summary and "accepted 3" in summary
+    assert "duplicated 2" in summary and "late 1" in summary
+
+
+def test_real_time_at_speedup_5_runs_sim_time_about_5x_wall_and_sigint_summarises(start_plant):
+    n = free_instance()
+    plant = start_plant("-I", str(n), "--speedup", "5").ready()
+    peer = Peer(n)
+    try:
+        # GIVEN a plant that holds its initial state until an autopilot speaks
+        assert peer.messages(0.3) == []
+        peer.hello()
+        first, _ = peer.state()
+        wall0 = time.monotonic()
+        last = first
+        while time.monotonic() - wall0 < 2.0:
+            odo, _ = peer.state()
+            peer.answer(odo.time_usec, [0.0] * 4, lockstep=False)
+            last = odo
+        wall = time.monotonic() - wall0
+    finally:
+        peer.close()
+    # THEN simulated time ran at about 5x wall time (generous bounds: a loaded 2-core machine)
+    ratio = (last.time_usec - first.time_usec) * 1e-6 / wall
+    assert 3.0 < ratio < 6.0, ratio
+    # AND Ctrl-C (SIGINT) stops it cleanly with a summary
+    assert plant.stop(signal.SIGINT) == 0
+    assert "steps" in plant.wait_line("out", r"plant summary")
+
+
+def test_a_port_in_use_is_a_clear_error_naming_the_port(start_plant):
+    n = free_instance()
+    blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    blocker.bind(("127.0.0.1", 4560 + n))
+    try:
+        plant = start_plant("-I", str(n))
+        assert plant.proc.wait(timeout=60) == 1
+        line = plant.wait_line("err", r"error")
+        assert f"UDP port {4560 + n}" in line and "in use" in line
+    finally:
+        blocker.close()
+
+
+def test_a_bad_option_is_a_clear_error_with_exit_code_2(start_plant):
+    plant = start_plant("-I", str(free_instance()), "--scenario", "sitl_six_dof",
+                        "--model", "flapping_attitude")
+    assert plant.proc.wait(timeout=60) == 2
+    assert "does not match" in plant.wait_line("err", r"error")
