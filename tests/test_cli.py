@@ -27,9 +27,9 @@ def test_a_bad_scenario_is_a_clear_error_with_exit_code_2(tmp_path):
     assert "no such scenario file" in out.stderr
 
 
-def test_the_readme_main_job_is_the_closed_loop_command():
+def test_the_readme_main_job_is_the_sitl_launcher():
     readme = (ROOT / "README.md").read_text()
-    assert "python -m pip install -e . && python -m sitl_plant.closed_loop\n" in readme
+    assert "python -m pip install -e . && heli-sitl\n" in readme
 
 
 def test_python_m_sitl_plant_is_the_plant_process():

@@ -1,0 +1,109 @@
+"""``python -m autopilot``: the autopilot process of one SITL instance.
+
+    python -m autopilot [-I N] [--model six_dof|flapping_attitude] [--controller NAME]
+                        [--identity generic|px4|ardupilot] [--scenario-file PATH]
+                        [--home LAT LON ALT] [--params-file PATH] [--realtime]
+
+It talks to the plant on UDP 4560+N (the plant's clock drives the control loop) and to ground
+stations on the GCS and API links (port table printed at start). ``--scenario-file`` reads the
+scenario's ``[constraints]`` (time-varying bounds every reference then carries, e.g. the 2023
+paper's cave) and, for the altitude/attitude model, its ``[reference]`` attitude channels.
+Parameters persist in ``--params-file`` (default: ``$HELI_SITL_STATE`` or
+``~/.local/state/heli-sitl``, one file per instance). SIGINT/SIGTERM stop it cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import tomllib
+from pathlib import Path
+
+from .control.registry import controller_names
+from .guidance.reference import Trajectory, trajectory_from_spec
+from .mavlink.ports import Ports
+from .node import AutopilotNode, NodeOptions
+from .params import ParamStore, controller_index, controller_name
+from .snapshot import GeoOrigin
+from .udp import LinkError
+from .vehicle import Vehicle
+
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)
+
+
+def _state_dir() -> Path:
+    return Path(os.environ.get("HELI_SITL_STATE", Path.home() / ".local" / "state" / "heli-sitl"))
+
+
+def _scenario_tables(path: str | None) -> tuple[Trajectory | None, Trajectory | None]:
+    """(bounds, reference) from a scenario file's [constraints] and [reference] tables."""
+    if not path:
+        return None, None
+    data = tomllib.loads(Path(path).read_text())
+    constraints, reference = data.get("constraints", {}), data.get("reference", {})
+    bounds = trajectory_from_spec({}, constraints, path) if constraints else None
+    ref = trajectory_from_spec(reference, {}, path) if reference else None
+    return bounds, ref
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m autopilot", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("-I", "--instance", type=int, default=0)
+    ap.add_argument("--model", choices=("six_dof", "flapping_attitude"), default="six_dof")
+    ap.add_argument("--controller", help="controller name (sets CTL_CONTROLLER)")
+    ap.add_argument("--identity", choices=("generic", "px4", "ardupilot"), default="generic")
+    ap.add_argument("--scenario-file", help="scenario TOML whose constraints to respect")
+    ap.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"),
+                    default=DEFAULT_HOME)
+    ap.add_argument("--params-file", help="where parameters persist")
+    ap.add_argument("--realtime", action="store_true",
+                    help="the plant runs in real time (no lockstep flag on the answers)")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="autopilot: %(message)s")
+    try:
+        ports = Ports(args.instance)
+        params_path = Path(args.params_file) if args.params_file else (
+            _state_dir() / f"params-{args.instance}.txt")
+        params_path.parent.mkdir(parents=True, exist_ok=True)
+        store = ParamStore(path=params_path)
+        for problem in store.load_problems:
+            print(f"autopilot: {params_path}: {problem}", file=sys.stderr)
+        if args.controller:
+            if args.controller not in controller_names(args.model):
+                raise ValueError(f"no controller {args.controller!r} for {args.model}; "
+                                 f"available: {controller_names(args.model)}")
+            store.set("CTL_CONTROLLER", controller_index(args.model, args.controller))
+        bounds, reference = _scenario_tables(args.scenario_file)
+        vehicle = Vehicle(args.model, controller_name(store, args.model), store,
+                          GeoOrigin(*args.home), bounds=bounds, attitude_reference=reference)
+        node = AutopilotNode(vehicle, store, NodeOptions(ports, args.identity,
+                                                         lockstep=not args.realtime))
+    except (LinkError, ValueError, OSError, tomllib.TOMLDecodeError) as exc:
+        print(f"autopilot: {exc}", file=sys.stderr)
+        return 2
+    print(ports.table(), flush=True)
+    print(f"autopilot: {args.model}, controller {vehicle.controller_name}, identity "
+          f"{args.identity}, parameters in {params_path}", flush=True)
+    stop = {"flag": False}
+
+    def on_signal(signum, _frame):
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        node.run(lambda: stop["flag"])
+    finally:
+        node.close()
+        print(f"autopilot: {node.stats.summary()}; HIL {node.hil.counters}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,417 @@
+"""The autopilot process's node: the only code of ``autopilot`` that owns sockets and clocks.
+
+It wires the sans-I/O pieces together:
+
+* the HIL link (``protocol/hil.py``) to the plant on UDP 4560+N: every state the plant sends is
+  the autopilot's clock; the vehicle core (``vehicle.py``) ticks once per control period of
+  simulated time and its command answers that state (lockstep: the plant waits for it);
+* two GCS-facing links (``udp.py``): the GCS link (18570+N -> 14550) and the API link
+  (14580+N -> 14540+N), each with its own parameter, command and mission machines and stream
+  scheduler (``protocol/*``) over one shared parameter store and mission stores;
+* HEARTBEAT at 1 Hz of wall time on both GCS links (never behind the control loop: the loop
+  waits in ``select`` with a timeout that ends at the next heartbeat), telemetry streams on
+  simulated time (so a lockstep flight's telemetry is the same at any speed), STATUSTEXT for the
+  vehicle's events.
+
+A packet never ends the loop: undecodable frames are counted, a handler's exception is logged
+and counted, and the loop goes on. Loop statistics (control period, jitter, overruns) are kept
+in ``LoopStats`` and reported in STATUSTEXT on request (``heli-sitl`` prints them at exit).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import select
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .clock import Clock, MonotonicClock
+from .mavlink.codec import dialect as d
+from .mavlink.codec import make_codec, parse
+from .mavlink.frames import euler_from_quat_wxyz, ned_from_geodetic
+from .mavlink.ports import Ports
+from .params import ParamStore, check
+from .protocol import telemetry
+from .protocol.commands import Command, CommandDispatcher
+from .protocol.hil import HilClient, HilFrame
+from .protocol.mission_server import MissionServer, MissionStore
+from .protocol.param_server import ParamServer
+from .protocol.streams import StreamScheduler
+from .protocol.telemetry import TelemetryContext
+from .guidance import mission as msn
+from .guidance.mode_table import (MODE_TABLE, mode_from_custom, mode_from_px4_main_sub,
+                                   mode_from_standard)
+from .udp import UdpLink
+from .vehicle import Vehicle, idle_command
+
+log = logging.getLogger("autopilot")
+
+ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM p2: force arm / kill
+FLOAT32_MAX = 3.4e38  # HIL_ACTUATOR_CONTROLS carries float32
+
+
+@dataclass
+class LoopStats:
+    """Control-loop statistics: ticks, simulated period, wall compute time and overruns."""
+
+    ticks: int = 0
+    period_us: int = 0
+    compute_s_max: float = 0.0
+    compute_s_sum: float = 0.0
+    overruns: int = 0  # ticks whose compute took longer than the period (at speed 1)
+    bad_frames: int = 0
+    handler_errors: int = 0
+
+    def record(self, compute_s: float, period_s: float) -> None:
+        self.ticks += 1
+        self.compute_s_sum += compute_s
+        self.compute_s_max = max(self.compute_s_max, compute_s)
+        if compute_s > period_s:
+            self.overruns += 1
+
+    def summary(self) -> str:
+        mean_us = 1e6 * self.compute_s_sum / max(self.ticks, 1)
+        return (f"loop: {self.ticks} ticks at {1e6 / max(self.period_us, 1):.0f} Hz, compute "
+                f"mean {mean_us:.0f} us max {1e6 * self.compute_s_max:.0f} us, "
+                f"{self.overruns} overruns, {self.bad_frames} bad frames, "
+                f"{self.handler_errors} handler errors")
+
+
+@dataclass
+class GcsLink:
+    """One GCS-facing link and its protocol machines."""
+
+    name: str
+    udp: UdpLink
+    streams: StreamScheduler
+    params: ParamServer = None
+    commands: CommandDispatcher = None
+    missions: MissionServer = None
+    heard_gcs: bool = False
+
+
+@dataclass
+class NodeOptions:
+    ports: Ports
+    identity: str = "generic"
+    lockstep: bool = True
+    epoch_at_boot_us: int = field(default_factory=lambda: int(time.time() * 1e6))
+
+
+class AutopilotNode:
+    """Sockets and loop around one ``Vehicle`` (see the module docstring)."""
+
+    def __init__(self, vehicle: Vehicle, store: ParamStore, options: NodeOptions,
+                 clock: Clock | None = None):
+        self.vehicle = vehicle
+        self.store = store
+        self.opt = options
+        self.clock = clock or MonotonicClock()
+        ports = options.ports
+        self.sysid = ports.sysid
+        self.codec = make_codec(self.sysid, d.MAV_COMP_ID_AUTOPILOT1)
+        self.rx_codec = make_codec(self.sysid, d.MAV_COMP_ID_AUTOPILOT1)
+        self.ctx = TelemetryContext(identity=options.identity, sysid=self.sysid,
+                                    epoch_at_boot_us=options.epoch_at_boot_us,
+                                    modes=tuple(r.mode for r in MODE_TABLE
+                                                if vehicle.has_position or not r.needs_position))
+        self.stats = LoopStats()
+        self.hil_udp = UdpLink("HIL", (ports.host, 0), (ports.host, ports.hil), peer_timeout_s=1e9)
+        self.hil = HilClient(send=self._send_hil, codec=self.codec, lockstep=options.lockstep)
+        self.mission_stores: dict[int, MissionStore] = {}
+        self.links = [self._make_link("GCS", UdpLink("GCS", (ports.host, ports.gcs_local),
+                                                     (ports.host, ports.gcs_remote))),
+                      self._make_link("API", UdpLink("API", (ports.host, ports.api_local),
+                                                     (ports.host, ports.api_remote)))]
+        self._snapshot = vehicle.snapshot()
+        self._next_heartbeat_s = 0.0
+        self._last_tick_t_us: int | None = None
+        self._last_cmd = None
+
+    # ------------------------------------------------------------------ wiring
+    def _make_link(self, name: str, udp: UdpLink) -> GcsLink:
+        link = GcsLink(name, udp, StreamScheduler(available=telemetry.BUILDERS))
+        send = lambda msg, link=link: self._send_gcs(link, msg)  # noqa: E731
+        link.params = ParamServer(self.store, send, self._broadcast, sysid=self.sysid,
+                                  on_change=self._param_changed)
+        link.commands = CommandDispatcher(
+            send, sysid=self.sysid, compid=d.MAV_COMP_ID_AUTOPILOT1, streams=link.streams,
+            message_builder=lambda mid, p: telemetry.build(mid, self._snapshot, self.ctx, p))
+        link.missions = MissionServer(
+            send, self.mission_stores, sysid=self.sysid, compid=d.MAV_COMP_ID_AUTOPILOT1,
+            on_change=self._plan_changed, vehicle_check=self._plan_check,
+            set_current=self._set_current,
+            mission_current=lambda: telemetry.mission_current(self.vehicle.snapshot(), self.ctx))
+        self._register_commands(link)
+        return link
+
+    def _register_commands(self, link: GcsLink) -> None:
+        v, reg = self.vehicle, link.commands.register
+        reg(d.MAV_CMD_COMPONENT_ARM_DISARM, self._cmd_arm, {"p1": (0, 1)})
+        reg(d.MAV_CMD_NAV_TAKEOFF, self._cmd_takeoff, {"p7": (-1000.0, 10000.0)})
+        reg(d.MAV_CMD_NAV_LAND, lambda now, c: v.land())
+        reg(d.MAV_CMD_NAV_RETURN_TO_LAUNCH, lambda now, c: v.return_to_launch())
+        reg(d.MAV_CMD_DO_SET_MODE, self._cmd_set_mode)
+        reg(d.MAV_CMD_DO_SET_STANDARD_MODE, self._cmd_set_standard_mode)
+        reg(d.MAV_CMD_DO_REPOSITION, self._cmd_reposition, forms=("int",))
+        reg(d.MAV_CMD_MISSION_START, self._cmd_mission_start)
+        reg(d.MAV_CMD_DO_SET_MISSION_CURRENT, link.missions.do_set_mission_current)
+
+    # ------------------------------------------------------------------ command handlers
+    def _cmd_arm(self, now_s: float, c: Command):
+        force = c.p2 is not None and int(c.p2) == ARM_FORCE_MAGIC
+        return self.vehicle.arm(force) if c.p1 == 1 else self.vehicle.disarm(force)
+
+    def _cmd_takeoff(self, now_s: float, c: Command):
+        # param7: altitude above home [m] (ArduPilot's and MAVSDK's generic convention); unset
+        # (NaN, as MAVSDK sends for PX4) means the MIS_TAKEOFF_ALT parameter
+        return self.vehicle.takeoff(c.p7)
+
+    def _cmd_set_mode(self, now_s: float, c: Command):
+        if c.p1 is None or not int(c.p1) & d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return d.MAV_RESULT_DENIED, "DO_SET_MODE: only custom modes are supported"
+        if self.opt.identity == "ardupilot":
+            mode = mode_from_custom(int(c.p2 or 0), "ardupilot")
+        else:
+            mode = mode_from_px4_main_sub(int(c.p2 or 0), int(c.p3 or 0))
+        if mode is None:
+            return d.MAV_RESULT_DENIED, f"DO_SET_MODE: no mode {c.p2}/{c.p3} in the mode table"
+        return self.vehicle.set_mode(mode)
+
+    def _cmd_set_standard_mode(self, now_s: float, c: Command):
+        mode = mode_from_standard(int(c.p1 or 0))
+        if mode is None:
+            return d.MAV_RESULT_DENIED, f"standard mode {c.p1} is not offered"
+        return self.vehicle.set_mode(mode)
+
+    def _cmd_reposition(self, now_s: float, c: Command):
+        o = self.vehicle.origin
+        if c.x is None or c.y is None:
+            ned = np.array([math.nan, math.nan, math.nan])
+        else:
+            ned = ned_from_geodetic(c.x * 1e-7, c.y * 1e-7, 0.0, o.lat_deg, o.lon_deg, 0.0)
+        if c.p7 is not None:
+            if c.frame in (d.MAV_FRAME_GLOBAL_RELATIVE_ALT, d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                ned[2] = self.vehicle.home_ned_m[2] - c.p7
+            else:
+                ned[2] = o.alt_amsl_m - c.p7
+        else:
+            ned[2] = math.nan
+        speed = c.p1 if c.p1 is not None and c.p1 > 0 else None
+        return self.vehicle.reposition(ned, c.p4, speed)
+
+    def _cmd_mission_start(self, now_s: float, c: Command):
+        first = int(c.p1) if c.p1 is not None else 0
+        last = int(c.p2) if c.p2 is not None and c.p2 >= 0 else -1
+        return self.vehicle.mission_start(first, last)
+
+    # ------------------------------------------------------------------ plans and params
+    @staticmethod
+    def _guidance_items(items) -> list[msn.MissionItem]:
+        """Protocol records (MAVLink units) -> guidance items (SI), converted once here."""
+        return [msn.MissionItem.from_fields(i.seq, i.frame, i.command, i.param1, i.param2,
+                                            i.param3, i.param4, i.x, i.y, i.z, i.autocontinue,
+                                            i.mission_type) for i in items]
+
+    def _plan_check(self, mission_type: int, items) -> str:
+        problem = msn.validate_items(self._guidance_items(items), mission_type,
+                                     self.vehicle.origin)
+        if problem is not None:
+            return problem.reason
+        if mission_type == msn.MAV_MISSION_TYPE_MISSION and items and not self.vehicle.has_position:
+            return (f"the {self.vehicle.model_name} model has no horizontal position: "
+                    f"missions cannot be flown")
+        return ""
+
+    def _plan_changed(self, mission_type: int, items) -> None:
+        converted = self._guidance_items(items)
+        if mission_type == msn.MAV_MISSION_TYPE_FENCE:
+            result, reason = self.vehicle.set_fence(converted)
+        else:
+            result, reason = self.vehicle.set_mission(converted)
+        if result != d.MAV_RESULT_ACCEPTED:
+            self._statustext(d.MAV_SEVERITY_WARNING, reason)
+
+    def _set_current(self, seq: int, reset: bool) -> str:
+        result, reason = self.vehicle.set_mission_current(seq)
+        return "" if result == d.MAV_RESULT_ACCEPTED else reason
+
+    def _param_changed(self, name: str, value: float) -> None:
+        for problem in check(self.store, self.vehicle.model_name):
+            self._statustext(d.MAV_SEVERITY_WARNING, f"parameters: {problem}")
+
+    # ------------------------------------------------------------------ sending
+    def _pack(self, msg) -> bytes:
+        return msg.pack(self.codec)
+
+    def _send_hil(self, msg) -> None:
+        self.hil_udp.send(self._pack(msg), self.clock.now_s())
+
+    def _send_gcs(self, link: GcsLink, msg) -> None:
+        link.udp.send(self._pack(msg), self.clock.now_s())
+
+    def _broadcast(self, msg) -> None:
+        data = self._pack(msg)
+        now = self.clock.now_s()
+        for link in self.links:
+            link.udp.send(data, now)
+
+    def _statustext(self, severity: int, text: str) -> None:
+        log.info("%s", text)
+        for msg in telemetry.statustext(text, severity):
+            self._broadcast(msg)
+
+    # ------------------------------------------------------------------ receiving
+    def _on_hil_datagram(self, now_s: float, data: bytes) -> None:
+        msgs, bad = parse(self.rx_codec, data)
+        self.stats.bad_frames += bad
+        for msg in msgs:
+            frame = self.hil.on_message(now_s, msg)
+            if frame is not None:
+                self._on_state(now_s, frame)
+
+    def _on_state(self, now_s: float, frame: HilFrame) -> None:
+        period_us = int(round(1e6 / self.store.get("CTL_RATE_HZ")))
+        self.stats.period_us = period_us
+        due = (self._last_tick_t_us is None or frame.restarted
+               or frame.t_us - self._last_tick_t_us >= period_us)
+        t0 = time.perf_counter()
+        if due:
+            self._last_tick_t_us = frame.t_us
+            try:
+                cmd = self.vehicle.tick(frame.t_us, frame.state)
+                u = np.asarray(cmd.u, dtype=float)
+                if not (np.all(np.isfinite(u)) and np.all(np.abs(u) < FLOAT32_MAX)):
+                    raise ValueError(f"command {u!r} is not a finite float32")
+                self._last_cmd = cmd
+            except Exception as exc:  # noqa: BLE001 - the loop never dies from a tick
+                self.stats.handler_errors += 1
+                log.exception("vehicle tick failed")
+                self._statustext(d.MAV_SEVERITY_CRITICAL, f"control tick failed: {exc}; "
+                                                          f"holding the last good command")
+        cmd = self._last_cmd if self._last_cmd is not None else idle_command(
+            self.vehicle.model_name)
+        self.hil.answer(now_s, frame.t_us, cmd, self.vehicle.armed)
+        if due:
+            self.stats.record(time.perf_counter() - t0, period_us * 1e-6)
+            self._after_tick(frame)
+
+    def _after_tick(self, frame: HilFrame) -> None:
+        t_us = frame.t_us
+        snap = self.vehicle.snapshot()
+        # the plant's applied actuator positions travel in HELI_ROTOR_STATE
+        snap = dataclasses.replace(snap, diag={**snap.diag, telemetry.ACTUATOR_DIAG_KEY:
+                                               frame.actuators_applied})
+        self._snapshot = snap
+        t_s = t_us * 1e-6
+        for severity, text in self.vehicle.drain_events():
+            self._statustext(severity, text)
+        for seq in self.vehicle.drain_reached():
+            self._broadcast(telemetry.mission_item_reached(seq))
+        for event in self.hil.take_events():
+            self._statustext(d.MAV_SEVERITY_NOTICE, event)
+        for link in self.links:
+            for mid in link.streams.due(t_s):
+                if mid == d.MAVLINK_MSG_ID_HEARTBEAT:
+                    continue  # heartbeats run on wall time
+                for msg in telemetry.build(mid, snap, self.ctx):
+                    self._send_gcs(link, msg)
+
+    def _on_gcs_datagram(self, now_s: float, link: GcsLink, data: bytes) -> None:
+        msgs, bad = parse(self.rx_codec, data)
+        self.stats.bad_frames += bad
+        for msg in msgs:
+            try:
+                self._on_gcs_message(now_s, link, msg)
+            except Exception:  # noqa: BLE001 - a packet never ends the loop
+                self.stats.handler_errors += 1
+                log.exception("%s link: error handling %s", link.name, msg.get_type())
+
+    def _on_gcs_message(self, now_s: float, link: GcsLink, msg) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            link.heard_gcs = True
+            return
+        if (link.params.on_message(now_s, msg) or link.commands.on_message(now_s, msg)
+                or link.missions.on_message(now_s, msg)):
+            return
+        send = lambda m: self._send_gcs(link, m)  # noqa: E731
+        if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            if msg.target_system in (0, self.sysid):
+                self._position_target(msg)
+        elif kind == "SET_ATTITUDE_TARGET":
+            if msg.target_system in (0, self.sysid):
+                self.vehicle.offboard_attitude_target(
+                    self.vehicle.t_s, msg.type_mask, list(msg.q),
+                    [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate], msg.thrust)
+        elif kind == "PING":
+            reply = telemetry.ping_reply(msg)
+            if reply is not None:
+                send(reply)
+        elif kind == "TIMESYNC":
+            reply = telemetry.timesync_reply(msg, self.vehicle.t_us * 1000)
+            if reply is not None:
+                send(reply)
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            reply = telemetry.ftp_nak(msg, self.sysid)
+            if reply is not None:
+                send(reply)
+        elif kind == "REQUEST_DATA_STREAM":
+            link.streams.on_request_data_stream(msg)
+
+    def _position_target(self, msg) -> None:
+        if msg.coordinate_frame not in (d.MAV_FRAME_LOCAL_NED, d.MAV_FRAME_LOCAL_OFFSET_NED):
+            self._statustext(d.MAV_SEVERITY_WARNING, f"setpoint refused: frame "
+                                                     f"{msg.coordinate_frame} unsupported "
+                                                     f"(use MAV_FRAME_LOCAL_NED)")
+            return
+        result, reason = self.vehicle.offboard_position_target(
+            self.vehicle.t_s, msg.type_mask, [msg.x, msg.y, msg.z], [msg.vx, msg.vy, msg.vz],
+            [msg.afx, msg.afy, msg.afz], msg.yaw, msg.yaw_rate)
+        if result != d.MAV_RESULT_ACCEPTED:
+            self._statustext(d.MAV_SEVERITY_WARNING, reason)
+
+    # ------------------------------------------------------------------ the loop
+    def _heartbeat(self, now_s: float) -> None:
+        snap = self.vehicle.snapshot()
+        for link in self.links:
+            self._send_gcs(link, telemetry.heartbeat(snap, self.ctx))
+
+    def run(self, should_stop: Callable[[], bool]) -> None:
+        """Serve until ``should_stop()``; never raises for anything a peer sends."""
+        sockets = {self.hil_udp.fileno(): None}
+        sockets.update({link.udp.fileno(): link for link in self.links})
+        while not should_stop():
+            now = self.clock.now_s()
+            if now >= self._next_heartbeat_s:
+                self._heartbeat(now)
+                self._next_heartbeat_s = now + 1.0
+            timeout = max(0.0, min(self._next_heartbeat_s - now, 0.05))
+            readable, _, _ = select.select(list(sockets), [], [], timeout)
+            now = self.clock.now_s()
+            for fd in readable:
+                link = sockets[fd]
+                if link is None:
+                    for data, _addr in self.hil_udp.receive(now):
+                        self._on_hil_datagram(now, data)
+                else:
+                    for data, _addr in link.udp.receive(now):
+                        self._on_gcs_datagram(now, link, data)
+            self.hil.on_tick(now)
+            for link in self.links:
+                try:
+                    link.params.on_tick(now)
+                    link.missions.on_tick(now)
+                except Exception:  # noqa: BLE001
+                    self.stats.handler_errors += 1
+                    log.exception("%s link: error in a protocol tick", link.name)
+
+    def close(self) -> None:
+        self.hil_udp.close()
+        for link in self.links:
+            link.udp.close()

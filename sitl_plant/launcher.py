@@ -1,0 +1,119 @@
+"""``heli-sitl``: start the plant and the autopilot as two processes with one set of options.
+
+    heli-sitl [-I N] [--lockstep | --speedup X (default 1)] [--scenario NAME] [--controller NAME]
+              [--identity generic|px4|ardupilot] [--seed S] [--home LAT LON ALT]
+
+Prints the port table, forwards Ctrl-C / SIGTERM to both processes so that both stop cleanly,
+and exits non-zero if either process dies (with which one and its exit code).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from autopilot.mavlink.ports import Ports
+
+from .scenario import ScenarioError, load_scenario
+
+DEFAULT_SCENARIO = {"six_dof": "sitl_six_dof", "flapping_attitude": "sitl_flapping"}
+
+
+def build_commands(args: argparse.Namespace, scenario_path: str, model: str) -> dict[str, list]:
+    pacing = ["--lockstep"] if args.lockstep else ["--speedup", str(args.speedup)]
+    plant = [sys.executable, "-m", "sitl_plant", "--scenario", scenario_path, "-I",
+             str(args.instance), *pacing]
+    if args.seed is not None:
+        plant += ["--seed", str(args.seed)]
+    if args.home:
+        plant += ["--home", *map(str, args.home)]
+    autopilot = [sys.executable, "-m", "autopilot", "-I", str(args.instance), "--model", model,
+                 "--scenario-file", scenario_path, "--identity", args.identity]
+    if not args.lockstep:
+        autopilot.append("--realtime")
+    if args.controller:
+        autopilot += ["--controller", args.controller]
+    if args.home:
+        autopilot += ["--home", *map(str, args.home)]
+    return {"plant": plant, "autopilot": autopilot}
+
+
+def _first_exit(procs: dict[str, subprocess.Popen]) -> tuple[str, int]:
+    while True:
+        for name, p in procs.items():
+            rc = p.poll()
+            if rc is not None:
+                return name, rc
+        time.sleep(0.1)
+
+
+def _stop_all(procs: dict[str, subprocess.Popen], grace_s: float = 5.0) -> None:
+    for p in procs.values():
+        if p.poll() is None:
+            p.terminate()
+    deadline = time.monotonic() + grace_s
+    for p in procs.values():
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="heli-sitl", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("-I", "--instance", type=int, default=0)
+    pace = ap.add_mutually_exclusive_group()
+    pace.add_argument("--lockstep", action="store_true",
+                      help="lockstep: deterministic, as fast as the CPU allows")
+    pace.add_argument("--speedup", type=float, default=1.0,
+                      help="real time times this factor (default 1: real time)")
+    ap.add_argument("--model", choices=sorted(DEFAULT_SCENARIO), default="six_dof",
+                    help="model, when no --scenario is given (default six_dof)")
+    ap.add_argument("--scenario", help="scenario name or TOML path (default: the model's "
+                                       "ground-start SITL scenario)")
+    ap.add_argument("--controller", help="controller name (default: the autopilot's for the model)")
+    ap.add_argument("--identity", choices=("generic", "px4", "ardupilot"), default="generic")
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"))
+    args = ap.parse_args(argv)
+    try:
+        ports = Ports(args.instance)
+        sc = load_scenario(args.scenario or DEFAULT_SCENARIO[args.model])
+    except (ScenarioError, ValueError) as exc:
+        print(f"heli-sitl: {exc}", file=sys.stderr)
+        return 2
+    print(ports.table(), flush=True)
+    commands = build_commands(args, str(Path(sc.source).resolve()), sc.model.name)
+    procs: dict[str, subprocess.Popen] = {}
+    stopping = {"signal": None}
+
+    def forward(signum, _frame):
+        stopping["signal"] = signum
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signum)
+
+    signal.signal(signal.SIGINT, forward)
+    signal.signal(signal.SIGTERM, forward)
+    for name, cmd in commands.items():
+        procs[name] = subprocess.Popen(cmd)
+    try:
+        name, rc = _first_exit(procs)
+        code = 0
+        if stopping["signal"] is None:
+            print(f"heli-sitl: the {name} process exited with code {rc}; stopping the other",
+                  file=sys.stderr)
+            code = rc or 1
+    finally:
+        _stop_all(procs)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,109 @@
+"""Helpers for end-to-end tests: start the real SITL (two processes, real UDP on loopback),
+connect with pymavlink, wait on simulated time. Every started process is stopped by the
+fixture that started it."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from autopilot.mavlink.ports import Ports  # noqa: E402
+
+
+@contextmanager
+def sitl(instance: int, tmp_path, *extra: str, startup_timeout_s: float = 60.0):
+    """Run ``heli-sitl -I instance ...`` and yield a pymavlink connection on the API link."""
+    env = dict(os.environ, HELI_SITL_STATE=str(tmp_path / "state"), MAVLINK20="1")
+    log = open(tmp_path / f"sitl-{instance}.log", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "sitl_plant.launcher", "-I", str(instance),
+                             *extra], stdout=log, stderr=subprocess.STDOUT, env=env)
+    ports = Ports(instance)
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{ports.api_remote}",
+                                      source_system=245, source_component=190)
+    try:
+        hb = conn.wait_heartbeat(timeout=startup_timeout_s)
+        assert hb is not None, f"no heartbeat within {startup_timeout_s} s; see {log.name}"
+        yield conn
+    finally:
+        conn.close()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        log.close()
+
+
+class SimWaits:
+    """Waits measured in simulated time (the vehicle's ``time_boot_ms``), with a wall-clock
+    guard that fails loudly."""
+
+    def __init__(self, conn, wall_limit_s: float = 300.0):
+        self.conn = conn
+        self.wall_limit_s = wall_limit_s
+        self.t_boot_ms = 0
+
+    def recv(self, types, timeout_s: float = 10.0):
+        msg = self.conn.recv_match(type=types, blocking=True, timeout=timeout_s)
+        if msg is not None and hasattr(msg, "time_boot_ms"):
+            self.t_boot_ms = max(self.t_boot_ms, msg.time_boot_ms)
+        return msg
+
+    def until(self, predicate, what: str, sim_timeout_s: float, types=None):
+        """Read messages until ``predicate(msg)`` is true; fail after ``sim_timeout_s`` of
+        simulated time (or the wall guard) saying what it waited for."""
+        start_ms, wall0 = None, time.monotonic()
+        while True:
+            msg = self.recv(types, timeout_s=10.0)
+            if msg is None:
+                raise AssertionError(f"no telemetry while waiting for {what}")
+            if start_ms is None and self.t_boot_ms:
+                start_ms = self.t_boot_ms
+            if predicate(msg):
+                return msg
+            if start_ms is not None and self.t_boot_ms - start_ms > sim_timeout_s * 1e3:
+                raise AssertionError(f"{what}: not within {sim_timeout_s} s of simulated time")
+            if time.monotonic() - wall0 > self.wall_limit_s:
+                raise AssertionError(f"{what}: not within {self.wall_limit_s} s of wall time")
+
+    def command(self, command: int, *params: float, timeout_s: float = 10.0):
+        """COMMAND_LONG, then its COMMAND_ACK (within ``timeout_s`` of wall time)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        self.conn.mav.command_long_send(self.conn.target_system, 1, command, 0, *p)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            ack = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0)
+            if ack is not None and ack.command == command:
+                return ack
+        raise AssertionError(f"no COMMAND_ACK for command {command} within {timeout_s} s")
+
+
+def upload_mission(conn, items: list[tuple[float, float, float]], timeout_s: float = 20.0):
+    """Upload waypoints (lat, lon, relative alt) with the MISSION_*_INT handshake; returns the
+    MISSION_ACK."""
+    from pymavlink.dialects.v20 import common as c
+    n = len(items)
+    conn.mav.mission_count_send(conn.target_system, 1, n, c.MAV_MISSION_TYPE_MISSION)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
+                              blocking=True, timeout=2.0)
+        if msg is None:
+            continue
+        if msg.get_type() == "MISSION_ACK":
+            return msg
+        lat, lon, alt = items[msg.seq]
+        conn.mav.mission_item_int_send(
+            conn.target_system, 1, msg.seq, c.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            c.MAV_CMD_NAV_WAYPOINT, 1 if msg.seq == 0 else 0, 1, 0.0, 2.0, 0.0, float("nan"),
+            int(round(lat * 1e7)), int(round(lon * 1e7)), alt, c.MAV_MISSION_TYPE_MISSION)
+    raise AssertionError("mission upload: no MISSION_ACK")
