@@ -19,8 +19,12 @@ discretised with the blocks' exact exponential step; dt from successive ``t_s``,
 [1e-4, 0.05] s, the first update after ``reset`` integrates nothing (x2c(0) = x2d(0)).
 
 Convention: NED/FRD at the interface; altitude, vertical velocity and the reference's vertical
-channel are converted to the paper's z-up once, by ``ppc_nn._z_up`` inside ``PaperFrame``.
+channel are converted to the paper's z-up once, by ``ppc_nn.paper_frame``.
 Batch-aware: leading batch axes on every state and reference field, fixed at ``reset``.
+
+Compiled (OURS, implementation): the law is written once, in ``backstepping_member``, compiled
+with numba for one helicopter and run per member (``prange``) for a batch, through the wrapper
+``ppc_nn.CompiledFlappingController`` it shares with the proposed controller.
 """
 
 from __future__ import annotations
@@ -28,17 +32,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba.extending import register_jitable
 
-from .base import ActuatorCmd, Diag, Reference, VehicleState
-from .blocks.barrier import barrier_margin
-from .blocks.filters import filter_step
+from . import _compiled as cp
+from .blocks.barrier import barrier_margin_kernel
+from .blocks.filters import filter_step_kernel
 from .nominal import FlappingNominalModel
-from .ppc_nn import (DT_MAX_S, DT_MIN_S, INPUT_NAMES, PaperFrame,
-                     NominalMatrices, batch_shape_of, check_inputs, check_positive,
-                     stack_last)
-
-_VR = [0, 3]
-_PQ = slice(1, 3)
+from .ppc_nn import (CompiledFlappingController, NominalMatrices, check_positive, h_inv, h_t,
+                     paper_frame, tracking_error)
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,82 @@ class BacksteppingGains(FlappingNominalModel):
     flap_bound_rad: tuple[float, float] = (0.2, 0.2)
 
 
-class BacksteppingController:
+DIAG = cp.DiagLayout([
+    ("err_z_m", 0), ("err_phi_rad", 0), ("err_theta_rad", 0), ("err_psi_rad", 0),
+    ("vel_d_up_mps", 0), ("omega_d_frd_radps", 3), ("err_vel_up_mps", 0),
+    ("err_omega_frd_radps", 3), ("flap_d_rad", 2), ("flap_err_rad", 2), ("blf_margin_rad", 2),
+])
+_D = DIAG.index
+D_ERR, D_VEL_D, D_OMEGA_D = _D["err_z_m"], _D["vel_d_up_mps"], _D["omega_d_frd_radps"].start
+D_E_VEL, D_E_OMEGA = _D["err_vel_up_mps"], _D["err_omega_frd_radps"].start
+D_FLAP_D, D_FLAP_E, D_BLF_M = (_D["flap_d_rad"].start, _D["flap_err_rad"].start,
+                               _D["blf_margin_rad"].start)
+N_STATE = 12  # command filters x2c (4), x3c (2); scratch x2d_dot (4), x3d_dot (2)
+
+
+@register_jitable
+def backstepping_member(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
+    """One update of one helicopter (the module docstring's laws); arguments as
+    ``ppc_nn.ppc_member`` (``bnd``, ``aux`` unused, ``z`` = [x2c, x3c, scratch])."""
+    x1, x2, x3, x1d, dx1d = paper_frame(xin, ref)
+    err = tracking_error(x1, x1d)
+    sphi, cphi = np.sin(x1[1]), np.cos(x1[1])
+    sth, cth = np.sin(x1[2]), np.cos(x1[2])
+    k_a = p.k_a_ps
+    x2d = h_inv(sphi, cphi, sth, cth, (dx1d[0] - k_a[0] * err[0], dx1d[1] - k_a[1] * err[1],
+                                       dx1d[2] - k_a[2] * err[2], dx1d[3] - k_a[3] * err[3]))
+    coupling = h_t(sphi, cphi, sth, cth, err)  # c = H^T vartheta
+    x2d_dot = z[6:10]  # scratch (no allocation per update)
+    for i in range(4):
+        if first:
+            z[i], x2d_dot[i] = x2d[i], 0.0
+        else:
+            z[i], x2d_dot[i] = filter_step_kernel(z[i], x2d[i], p.filter_gain_per_s, dt_s)
+    e2 = (x2[0] - x2d[0], x2[1] - x2d[1], x2[2] - x2d[2], x2[3] - x2d[3])
+
+    w_v = p.nom_g_mps2 - p.k_vr_ps[0] * e2[0] + x2d_dot[0] - coupling[0]
+    w_r = -0.0 - p.k_vr_ps[1] * e2[3] + x2d_dot[3] - coupling[3]
+    d_col = w_v / (p.nom_zcol_per_mass * cphi * cth)
+    d_ped = (w_r - p.nom_n_col * d_col) / p.nom_n_ped
+
+    e_pq = (e2[1], e2[2])
+    v_pq = (-p.k_pq_ps[0] * e_pq[0] + x2d_dot[1] - coupling[1],
+            -p.k_pq_ps[1] * e_pq[1] + x2d_dot[2] - coupling[2])
+    bpi = p.nom_b_pq_inv
+    x3d = (v_pq[0] * bpi[0, 0] + v_pq[1] * bpi[0, 1], v_pq[0] * bpi[1, 0] + v_pq[1] * bpi[1, 1])
+    x3d_dot = z[10:12]
+    for i in range(2):
+        if first:
+            z[4 + i], x3d_dot[i] = x3d[i], 0.0
+        else:
+            z[4 + i], x3d_dot[i] = filter_step_kernel(z[4 + i], x3d[i], p.filter_gain_per_s,
+                                                      dt_s)
+
+    e3 = (x3[0] - x3d[0], x3[1] - x3d[1])
+    f3 = (-x2[2] - p.nom_inv_tau * x3[0], -x2[1] - p.nom_inv_tau * x3[1])
+    bpq = p.nom_b_pq
+    bt = (e_pq[0] * bpq[0, 0] + e_pq[1] * bpq[1, 0], e_pq[0] * bpq[0, 1] + e_pq[1] * bpq[1, 1])
+    v_ab = (-f3[0] - p.k_ab_ps[0] * e3[0] + x3d_dot[0] - bt[0],
+            -f3[1] - p.k_ab_ps[1] * e3[1] + x3d_dot[1] - bt[1])
+    bai = p.nom_b_ab_inv
+    u[0] = v_ab[0] * bai[0, 0] + v_ab[1] * bai[0, 1]
+    u[1] = v_ab[0] * bai[1, 0] + v_ab[1] * bai[1, 1]
+    u[2], u[3] = d_col, d_ped
+
+    for i in range(4):
+        d[D_ERR + i] = err[i]
+    d[D_VEL_D] = x2d[0]
+    d[D_E_VEL] = e2[0]
+    for i in range(3):
+        d[D_OMEGA_D + i] = x2d[1 + i]
+        d[D_E_OMEGA + i] = e2[1 + i]
+    for i in range(2):
+        d[D_FLAP_D + i] = x3d[i]
+        d[D_FLAP_E + i] = e3[i]
+        d[D_BLF_M + i] = barrier_margin_kernel(e3[i], p.flap_bound_rad[i])
+
+
+class BacksteppingController(CompiledFlappingController):
     """Plain backstepping with command filters (spec section 6); see the module docstring.
 
     Parameters
@@ -64,83 +140,18 @@ class BacksteppingController:
         Gains and nominal model (defaults: spec sections 6, 4.5 and 2).
     """
 
-    input_names = INPUT_NAMES
+    _who = "BacksteppingController"
 
     def __init__(self, gains: BacksteppingGains | None = None):
         self.gains = g = gains or BacksteppingGains()
         check_positive("BacksteppingGains", g, ("mass_kg", "flap_tau_s", "z_col_n_per_rad",
                                                 "k_a_ps", "k_vr_ps", "k_pq_ps", "k_ab_ps",
                                                 "cmd_filter_tau_s", "flap_bound_rad"))
-        self._nom = NominalMatrices(g)
-        self._k_a = np.array(g.k_a_ps, dtype=float)
-        self._k_vr = np.array(g.k_vr_ps, dtype=float)
-        self._k_pq = np.array(g.k_pq_ps, dtype=float)
-        self._k_ab = np.array(g.k_ab_ps, dtype=float)
-        self._flap_bound = np.array(g.flap_bound_rad, dtype=float)
-        self._filter_gain_per_s = 1.0 / g.cmd_filter_tau_s
-        self._f_vr = np.array([-g.g_mps2, 0.0])
-        self._t_prev_s: float | None = None
+        values = cp.dataclass_values(g)
+        values.update(filter_gain_per_s=1.0 / g.cmd_filter_tau_s,
+                      **NominalMatrices(g).record_values())
+        self._setup(backstepping_member, cp.gains_record(values), np.zeros((1, 4)), DIAG)
 
-    def reset(self, t_s: float, x: VehicleState) -> None:
-        """Start a run at ``t_s``; the command filters start at their first inputs."""
-        batch = batch_shape_of("BacksteppingController.reset", x)
-        check_inputs("BacksteppingController.reset", t_s, x)
-        self._batch = batch
-        self._t_prev_s = float(t_s)
-        self._x2c = self._x3c = None
-
-    def update(self, t_s: float, x: VehicleState, ref: Reference) -> tuple[ActuatorCmd, Diag]:
-        """Command ``(..., 4)`` in ``input_names`` order and the diagnostics at ``t_s``."""
-        who = "BacksteppingController.update"
-        if self._t_prev_s is None:
-            raise RuntimeError(f"{who} called before reset")
-        batch = batch_shape_of(who, x)
-        if batch != self._batch:
-            raise ValueError(f"{who}: state batch shape {batch}, expected {self._batch} (set at "
-                             f"reset)")
-        check_inputs(who, t_s, x, ref)
-        fr = PaperFrame(x, ref)
-        x2, x3 = fr.x2, fr.x3
-        err = fr.tracking_error()
-        if err.shape != self._batch + (4,):
-            raise ValueError(f"{who}: reference batch does not broadcast to the state's "
-                             f"{self._batch}")
-        nom = self._nom
-        first = self._x2c is None
-        dt_s = min(max(t_s - self._t_prev_s, DT_MIN_S), DT_MAX_S)
-        self._t_prev_s = float(t_s)
-
-        x2d = fr.h_inv(fr.dx1d - self._k_a * err)
-        coupling = fr.h_t(err)  # c = H^T vartheta
-        if first:
-            self._x2c, x2d_dot = x2d, np.zeros_like(x2d)
-        else:
-            self._x2c, x2d_dot = filter_step(self._x2c, x2d, self._filter_gain_per_s, dt_s)
-        e2 = x2 - x2d
-
-        w_vr = -self._f_vr - self._k_vr * e2[..., _VR] + x2d_dot[..., _VR] - coupling[..., _VR]
-        d_col = w_vr[..., 0] / (nom.zcol_per_mass * fr.cphi * fr.cth)
-        d_ped = (w_vr[..., 1] - nom.n_col * d_col) / nom.n_ped
-
-        e_pq = e2[..., _PQ]
-        x3d = (-self._k_pq * e_pq + x2d_dot[..., _PQ] - coupling[..., _PQ]) @ nom.b_pq_inv.T
-        if first:
-            self._x3c, x3d_dot = x3d, np.zeros_like(x3d)
-        else:
-            self._x3c, x3d_dot = filter_step(self._x3c, x3d, self._filter_gain_per_s, dt_s)
-
-        e3 = x3 - x3d
-        f3 = stack_last(-x2[..., 2] - nom.inv_tau * x3[..., 0],
-                        -x2[..., 1] - nom.inv_tau * x3[..., 1])
-        cyc = (-f3 - self._k_ab * e3 + x3d_dot - e_pq @ nom.b_pq) @ nom.b_ab_inv.T
-
-        u = stack_last(cyc[..., 0], cyc[..., 1], d_col, d_ped)
-        diag = Diag({
-            "err_z_m": err[..., 0], "err_phi_rad": err[..., 1], "err_theta_rad": err[..., 2],
-            "err_psi_rad": err[..., 3],
-            "vel_d_up_mps": x2d[..., 0], "omega_d_frd_radps": x2d[..., 1:],
-            "err_vel_up_mps": e2[..., 0], "err_omega_frd_radps": e2[..., 1:],
-            "flap_d_rad": x3d, "flap_err_rad": e3,
-            "blf_margin_rad": barrier_margin(e3, self._flap_bound),
-        })
-        return ActuatorCmd(u, self.input_names), diag
+    def _initial_state(self, xin: np.ndarray) -> np.ndarray:
+        """The command filters start at their first inputs (set by the first update)."""
+        return np.zeros(xin.shape[:-1] + (N_STATE,))

@@ -10,6 +10,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba.extending import register_jitable
+
+
+@register_jitable
+def rotor_torque_kernel(t_mr_n, c_q_m_per_sqrtn, d_q_nm):
+    """Main-rotor reaction torque ``C_Q T |T|^0.5 + D_Q`` [N m] (odd below 0); scalars or arrays,
+    jit-callable (the math of ``SixDofNominalModel.rotor_torque_nm``)."""
+    return c_q_m_per_sqrtn * t_mr_n * np.sqrt(np.abs(t_mr_n)) + d_q_nm
 
 
 @dataclass(frozen=True)
@@ -54,4 +62,4 @@ class SixDofNominalModel:
 
     def rotor_torque_nm(self, t_mr_n):
         """Main-rotor reaction torque Q_mr = C_Q T^1.5 + D_Q (as the plant, odd below 0)."""
-        return self.c_q_m_per_sqrtn * t_mr_n * np.sqrt(np.abs(t_mr_n)) + self.d_q_nm
+        return rotor_torque_kernel(t_mr_n, self.c_q_m_per_sqrtn, self.d_q_nm)

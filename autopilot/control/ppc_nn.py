@@ -38,7 +38,8 @@ runs at its caller's rate with zero-order hold; dt comes from successive ``t_s``
 [1e-4, 0.05] s, and the first update after ``reset`` integrates nothing. The command filters
 use the blocks' exact exponential step; NN weights and observer states take one explicit Euler
 step per update, from the previous instant's values to the current one (the blocks' order
-"estimate -> law -> step", with the step deferred until dt is known).
+"estimate -> law -> step", with the step deferred until dt is known: each update evaluates the
+rates and the next one applies them).
 
 Convention: the interface is NED/FRD; ``_z_up`` converts altitude, vertical velocity and the
 reference's vertical channel to the paper's z-up once, at this edge. Angles, body rates and
@@ -49,6 +50,12 @@ transform and |e3| at ``BLF_CLIP`` of its barrier before the barrier terms; both
 Batch-aware: every state and reference field may carry leading batch axes ``(..., k)``; the
 batch shape is fixed at ``reset`` by the state. The nominal model is the flight software's own
 copy; its defaults equal the plant's defaults (spec section 2, RECONSTRUCTED).
+
+Compiled (OURS, implementation): the per-tick math above is written once, in ``ppc_member``, a
+numba-compiled function of one helicopter over flat float64 arrays (the blocks' jit-callable
+kernels do the blocks' math); a batch runs it on each member in a ``prange`` loop, so a batch
+member equals the single controller bit for bit. ``PpcNnController`` is the thin wrapper that
+keeps the contract (checks, packing, ``Diag``).
 """
 
 from __future__ import annotations
@@ -56,15 +63,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba.extending import register_jitable
 
-from .base import ActuatorCmd, Diag, Reference, VehicleState, require_finite
+from . import _compiled as cp
+from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, X_POS, X_VEL
+from .base import ActuatorCmd, Diag, Reference, VehicleState
 from .nominal import FlappingNominalModel
-from .blocks.barrier import barrier_margin, barrier_terms
-from .blocks.filters import filter_step
-from .blocks.observer import do_estimate, do_rate
-from .blocks.prescribed import performance_bound, transform_error
-from .blocks.rbf import diagonal_centres, rbf_basis, rbf_output, sigma_modification_rate
-from .blocks.saturation import smooth_saturation
+from .blocks.barrier import barrier_kernel, barrier_margin_kernel
+from .blocks.filters import filter_step_kernel
+from .blocks.observer import do_estimate_kernel, do_rate_kernel
+from .blocks.prescribed import performance_bound, performance_bound_kernel, transform_error_kernel
+from .blocks.rbf import (diagonal_centres, rbf_basis_into, rbf_output_into,
+                         sigma_modification_kernel)
+from .blocks.saturation import smooth_saturation_kernel
 
 INPUT_NAMES = ("delta_lat_rad", "delta_lon_rad", "delta_col_rad", "delta_ped_rad")
 DT_MIN_S, DT_MAX_S = 1e-4, 0.05
@@ -72,8 +83,7 @@ BLF_CLIP = 0.999
 """Largest |e3| / barrier passed to the barrier terms (a guard: beyond it nu is evaluated at the
 clip and ``blf_clipped`` is set)."""
 
-_VR = [0, 3]  # (v, r) columns of x2 = [v, p, q, r]
-_PQ = slice(1, 3)  # (p, q) columns of x2
+batch_shape_of = cp.batch_shape_of
 
 
 @dataclass(frozen=True)
@@ -113,20 +123,6 @@ class PpcNnGains(FlappingNominalModel):
     cmd_filter_tau_s: float = 0.01  # tau_c
 
 
-def stack_last(*cols):
-    """Stack same-shaped channel arrays ``(...)`` into ``(..., k)`` (np.stack(cols, -1) without
-    its per-call overhead, which matters at one helicopter)."""
-    out = np.empty(np.shape(cols[0]) + (len(cols),))
-    for i, c in enumerate(cols):
-        out[..., i] = c
-    return out
-
-
-def _z_up(down):
-    """NED down -> the paper's z-up altitude (and back): the controller's one conversion."""
-    return -down
-
-
 class NominalMatrices:
     """Matrices of the nominal model, inverted once (no np.linalg per update)."""
 
@@ -142,63 +138,254 @@ class NominalMatrices:
         self.col_trim_rad = m.mass_kg * m.g_mps2 / m.z_col_n_per_rad
         self.ped_trim_rad = -self.n_col * self.col_trim_rad / self.n_ped
 
+    def record_values(self) -> dict:
+        """The fields the compiled functions read (``nom_*``)."""
+        return {"nom_g_mps2": self.g_mps2, "nom_zcol_per_mass": self.zcol_per_mass,
+                "nom_n_col": self.n_col, "nom_n_ped": self.n_ped, "nom_inv_tau": self.inv_tau,
+                "nom_b_pq": self.b_pq, "nom_b_pq_inv": self.b_pq_inv, "nom_b_ab": self.b_ab,
+                "nom_b_ab_inv": self.b_ab_inv, "nom_col_trim_rad": self.col_trim_rad,
+                "nom_ped_trim_rad": self.ped_trim_rad}
 
-class PaperFrame:
-    """The measured state and the loop-1 reference in the paper's frame (z up), ``(..., k)``.
 
-    x1 = [z, phi, theta, psi], x2 = [v, p, q, r], x3 = [a, b], x1d, dx1d = dx1d/dt, and the
-    Euler trigonometry H(phi, theta) needs.
+# -- the paper's frame (z up) and H(phi, theta), shared with the backstepping baseline ----------
+@register_jitable
+def paper_frame(xin, ref):
+    """x1 = [z, phi, theta, psi], x2 = [v, p, q, r], x3 = [a, b], x1d, dx1d (z up: ``-down``,
+    the controller's one conversion) from the packed NED state and reference."""
+    x1 = (-xin[X_POS + 2], xin[X_EUL], xin[X_EUL + 1], xin[X_EUL + 2])
+    x2 = (-xin[X_VEL + 2], xin[X_OMEGA], xin[X_OMEGA + 1], xin[X_OMEGA + 2])
+    x3 = (xin[X_FLAP], xin[X_FLAP + 1])
+    x1d = (-ref[R_POS + 2], ref[R_EUL], ref[R_EUL + 1], ref[R_EUL + 2])
+    dx1d = (-ref[R_VEL + 2], ref[R_EUL_RATE], ref[R_EUL_RATE + 1], ref[R_EUL_RATE + 2])
+    return x1, x2, x3, x1d, dx1d
+
+
+@register_jitable
+def tracking_error(x1, x1d):
+    """vartheta = x1 - x1d, the yaw error wrapped to [-pi, pi)."""
+    return (x1[0] - x1d[0], x1[1] - x1d[1], x1[2] - x1d[2],
+            np.remainder(x1[3] - x1d[3] + np.pi, 2.0 * np.pi) - np.pi)
+
+
+@register_jitable
+def h_inv(sphi, cphi, sth, cth, y):
+    """H^-1 y = [y_v, W^-1(phi, theta) y_euler]: Euler rates -> body rates."""
+    return (y[0], y[1] - sth * y[3], cphi * y[2] + sphi * cth * y[3],
+            -sphi * y[2] + cphi * cth * y[3])
+
+
+@register_jitable
+def h_t(sphi, cphi, sth, cth, y):
+    """H^T y = [y_v, W(phi, theta)^T y_euler] (the loop-1 coupling vector)."""
+    tth = sth / cth
+    return (y[0], y[1], sphi * tth * y[1] + cphi * y[2] + sphi / cth * y[3],
+            cphi * tth * y[1] - sphi * y[2] + cphi / cth * y[3])
+
+
+# -- per-member state vector of the compiled controller ----------------------------------------
+N_TMP = 24  # scratch of ppc_member: y, rv, x2d_dot (4 each), nn (6), nu, gap, x3d_dot (2 each)
+
+
+@register_jitable
+def state_layout(n_nodes):
+    """Offsets in the state vector (o_w, o_w_rate, o_xi, o_xi_rate, o_x2c, o_x3c, o_s, o_tmp,
+    size): W (3, N, 2) [vr, pq, ab], their rates at the last update, the observers xi (6)
+    [vr, pq, ab] and their rates, the command filters x2c (4), x3c (2), and scratch: the bases
+    S (3, N) and ``N_TMP`` temporaries (no allocation per update)."""
+    w = 6 * n_nodes
+    o_s = 2 * w + 18
+    return 0, w, 2 * w, 2 * w + 6, 2 * w + 12, 2 * w + 16, o_s, o_s + 3 * n_nodes, \
+        o_s + 3 * n_nodes + N_TMP
+
+
+DIAG = cp.DiagLayout([
+    ("err_z_m", 0), ("err_phi_rad", 0), ("err_theta_rad", 0), ("err_psi_rad", 0),
+    ("rho_z_m", 0), ("rho_phi_rad", 0), ("rho_theta_rad", 0), ("rho_psi_rad", 0),
+    ("ratio_z", 0), ("ratio_phi", 0), ("ratio_theta", 0), ("ratio_psi", 0),
+    ("varpi", 4), ("ppf_clipped", 0),
+    ("vel_d_up_mps", 0), ("omega_d_frd_radps", 3), ("err_vel_up_mps", 0),
+    ("err_omega_frd_radps", 3),
+    ("col_unsat_rad", 0), ("ped_unsat_rad", 0),
+    ("flap_d_unsat_rad", 2), ("flap_d_rad", 2), ("flap_err_rad", 2),
+    ("blf_margin_rad", 2), ("blf_clipped", 0),
+    ("nn_norm_vr", 0), ("nn_norm_pq", 0), ("nn_norm_ab", 0),
+    ("dhat_vr_mps2_radps2", 2), ("dhat_pq_radps2", 2), ("dhat_ab_radps", 2),
+], kinds={"ppf_clipped": bool, "blf_clipped": bool})
+_D = {k: (v.start if isinstance(v, slice) else v) for k, v in DIAG.index.items()}
+D_ERR, D_RHO, D_RATIO, D_VARPI = _D["err_z_m"], _D["rho_z_m"], _D["ratio_z"], _D["varpi"]
+D_PPF_CLIP, D_VEL_D, D_OMEGA_D = _D["ppf_clipped"], _D["vel_d_up_mps"], _D["omega_d_frd_radps"]
+D_E_VEL, D_E_OMEGA = _D["err_vel_up_mps"], _D["err_omega_frd_radps"]
+D_COL_U, D_PED_U, D_FLAP_DU = _D["col_unsat_rad"], _D["ped_unsat_rad"], _D["flap_d_unsat_rad"]
+D_FLAP_D, D_FLAP_E, D_BLF_M = _D["flap_d_rad"], _D["flap_err_rad"], _D["blf_margin_rad"]
+D_BLF_CLIP, D_NN_NORM = _D["blf_clipped"], _D["nn_norm_vr"]  # nn norms: vr, pq, ab
+D_DHAT = _D["dhat_vr_mps2_radps2"]  # vr (2), pq (2), ab (2), contiguous
+N_DIAG = DIAG.size
+
+
+@register_jitable
+def ppc_member(t_rel_s, dt_s, first, xin, ref, bnd, p, centres, z, u, d):
+    """One update of one helicopter (the module docstring's laws, in its order).
+
+    t_rel_s: time since reset (the PPF's origin) [s]; dt_s: the clipped step [s]; first: the
+    first update after reset (integrates nothing, filters start at their inputs); xin (14,),
+    ref (18,): packed measured state and reference (NED); bnd: unused (no bounds);
+    p: gains record; centres (N, 4): RBF
+    centres (the first q columns are the q-input centres); z: the state vector (``state_layout``),
+    updated in place; u (4,), d (N_DIAG,): command and diagnostics, written.
     """
+    n = centres.shape[0]
+    o_w, o_wr, o_xi, o_xir, o_x2c, o_x3c, o_s, o_tmp, _ = state_layout(n)
+    w = z[o_w:o_w + 6 * n].reshape((3, n, 2))
+    w_rate = z[o_wr:o_wr + 6 * n].reshape((3, n, 2))
+    s = z[o_s:o_s + 3 * n].reshape((3, n))
+    tmp = z[o_tmp:o_tmp + N_TMP]
+    xi = z[o_xi:o_xi + 6]
+    if not first:  # advance NN weights and observers from the previous update (explicit Euler)
+        for k in range(3):
+            for j in range(n):
+                for m in range(2):
+                    w[k, j, m] = w[k, j, m] + dt_s * w_rate[k, j, m]
+        for i in range(6):
+            xi[i] = xi[i] + dt_s * z[o_xir + i]
 
-    __slots__ = ("x1", "x2", "x3", "x1d", "dx1d", "sphi", "cphi", "sth", "cth", "tth")
+    x1, x2, x3, x1d, dx1d = paper_frame(xin, ref)
+    err = tracking_error(x1, x1d)
+    sphi, cphi = np.sin(x1[1]), np.cos(x1[1])
+    sth, cth = np.sin(x1[2]), np.cos(x1[2])
 
-    def __init__(self, x: VehicleState, ref: Reference):
-        self.x1 = np.concatenate([_z_up(x.pos_ned_m[..., 2:3]), x.euler_rad], -1)
-        self.x2 = np.concatenate([_z_up(x.vel_ned_mps[..., 2:3]), x.omega_frd_radps], -1)
-        self.x3 = np.asarray(x.flap_rad, dtype=float)
-        self.x1d = np.concatenate([_z_up(ref.pos_ned_m[..., 2:3]), ref.euler_rad], -1)
-        self.dx1d = np.concatenate([_z_up(ref.vel_ned_mps[..., 2:3]), ref.euler_rate_radps], -1)
-        phi, theta = self.x1[..., 1], self.x1[..., 2]
-        self.sphi, self.cphi = np.sin(phi), np.cos(phi)
-        self.sth, self.cth = np.sin(theta), np.cos(theta)
-        self.tth = self.sth / self.cth
+    # loop 1: prescribed performance, virtual law (22)
+    y, rv = tmp[0:4], tmp[4:8]
+    ppf_clipped = False
+    for i in range(4):
+        rho, rho_dot = performance_bound_kernel(t_rel_s, p.rho0[i], p.rho_inf[i],
+                                                p.ppf_decay_per_s)
+        varpi, r_fac, clipped = transform_error_kernel(err[i], rho)
+        ppf_clipped = ppf_clipped or clipped
+        y[i] = dx1d[i] + err[i] * (rho_dot / rho) - p.k_a_ps[i] * varpi / r_fac
+        rv[i] = r_fac * varpi
+        d[D_ERR + i] = err[i]
+        d[D_RHO + i] = rho
+        d[D_RATIO + i] = np.abs(err[i]) / rho
+        d[D_VARPI + i] = varpi
+    x2d = h_inv(sphi, cphi, sth, cth, y)
+    coupling = h_t(sphi, cphi, sth, cth, rv)  # c = M1^T varpi = H^T R varpi
 
-    def tracking_error(self):
-        """vartheta = x1 - x1d, the yaw error wrapped to [-pi, pi), (..., 4)."""
-        err = self.x1 - self.x1d
-        err[..., 3] = np.remainder(err[..., 3] + np.pi, 2.0 * np.pi) - np.pi
-        return err
+    # command filter for dx2d/dt
+    x2c = z[o_x2c:o_x2c + 4]
+    x2d_dot = tmp[8:12]
+    for i in range(4):
+        if first:
+            x2c[i], x2d_dot[i] = x2d[i], 0.0
+        else:
+            x2c[i], x2d_dot[i] = filter_step_kernel(x2c[i], x2d[i], p.filter_gain_per_s, dt_s)
+    e2 = (x2[0] - x2d[0], x2[1] - x2d[1], x2[2] - x2d[2], x2[3] - x2d[3])
 
-    def h_inv(self, y):
-        """H^-1 y = [y_v, W^-1 (phi, theta) y_euler] for y (..., 4): Euler rates -> body rates."""
-        y0, y1, y2, y3 = y[..., 0], y[..., 1], y[..., 2], y[..., 3]
-        return stack_last(y0, y1 - self.sth * y3,
-                          self.cphi * y2 + self.sphi * self.cth * y3,
-                          -self.sphi * y2 + self.cphi * self.cth * y3)
+    # loop 2a: (v, r) -> collective, pedal (31), saturated about trim
+    nn = tmp[12:18]  # W^T S of [vr, pq, ab]
+    z_vr = (x2[0], x2[3])
+    e_vr = (e2[0], e2[3])
+    rbf_basis_into(z_vr, centres[:, :2], p.nn_width, s[0])
+    rbf_output_into(w[0], s[0], nn[0:2])
+    dhat_vr = (do_estimate_kernel(xi[0], z_vr[0], p.do_gain_vr_ps),
+               do_estimate_kernel(xi[1], z_vr[1], p.do_gain_vr_ps))
+    w_v = (p.nom_g_mps2 - p.k_vr_ps[0] * e_vr[0] - nn[0] - dhat_vr[0] + x2d_dot[0]
+           - coupling[0])
+    w_r = (-0.0 - p.k_vr_ps[1] * e_vr[1] - nn[1] - dhat_vr[1] + x2d_dot[3] - coupling[3])
+    g_v = p.nom_zcol_per_mass * cphi * cth
+    u_col = w_v / g_v
+    d_col = p.nom_col_trim_rad + smooth_saturation_kernel(u_col - p.nom_col_trim_rad,
+                                                          p.col_limit_rad)
+    u_ped = (w_r - p.nom_n_col * d_col) / p.nom_n_ped
+    d_ped = p.nom_ped_trim_rad + smooth_saturation_kernel(u_ped - p.nom_ped_trim_rad,
+                                                          p.ped_limit_rad)
 
-    def h_t(self, y):
-        """H^T y = [y_v, W(phi, theta)^T y_euler] for y (..., 4) (the loop-1 coupling vector)."""
-        y0, y1, y2, y3 = y[..., 0], y[..., 1], y[..., 2], y[..., 3]
-        sphi, cphi, tth, cth = self.sphi, self.cphi, self.tth, self.cth
-        return stack_last(y0, y1,
-                          sphi * tth * y1 + cphi * y2 + sphi / cth * y3,
-                          cphi * tth * y1 - sphi * y2 + cphi / cth * y3)
+    # loop 2b: (p, q) -> desired flapping (32), tanh-saturated to abar = bbar
+    pq = (x2[1], x2[2])
+    e_pq = (e2[1], e2[2])
+    rbf_basis_into((x2[1], x2[2], x2[3]), centres[:, :3], p.nn_width, s[1])
+    rbf_output_into(w[1], s[1], nn[2:4])
+    dhat_pq = (do_estimate_kernel(xi[2], pq[0], p.do_gain_pq_ps),
+               do_estimate_kernel(xi[3], pq[1], p.do_gain_pq_ps))
+    v_pq = (-p.k_pq_ps[0] * e_pq[0] - nn[2] - dhat_pq[0] + x2d_dot[1] - coupling[1],
+            -p.k_pq_ps[1] * e_pq[1] - nn[3] - dhat_pq[1] + x2d_dot[2] - coupling[2])
+    bpi = p.nom_b_pq_inv
+    u_pq = (v_pq[0] * bpi[0, 0] + v_pq[1] * bpi[0, 1], v_pq[0] * bpi[1, 0] + v_pq[1] * bpi[1, 1])
+    x3d = (smooth_saturation_kernel(u_pq[0], p.flap_cmd_limit_rad),
+           smooth_saturation_kernel(u_pq[1], p.flap_cmd_limit_rad))
 
+    # command filter for dx3d/dt
+    x3c = z[o_x3c:o_x3c + 2]
+    x3d_dot = tmp[22:24]
+    for i in range(2):
+        if first:
+            x3c[i], x3d_dot[i] = x3d[i], 0.0
+        else:
+            x3c[i], x3d_dot[i] = filter_step_kernel(x3c[i], x3d[i], p.filter_gain_per_s, dt_s)
 
-_STATE_FIELDS = ("pos_ned_m", "vel_ned_mps", "euler_rad", "omega_frd_radps", "flap_rad")
-_REF_FIELDS = ("pos_ned_m", "vel_ned_mps", "acc_ned_mps2", "euler_rad", "euler_rate_radps",
-               "euler_acc_radps2")
+    # loop 3: flapping with the log-type BLF (43)
+    e3 = (x3[0] - x3d[0], x3[1] - x3d[1])
+    bound = (p.alpha_b_rad, p.beta_b_rad)
+    nu, gap = tmp[18:20], tmp[20:22]
+    blf_clipped = False
+    for i in range(2):
+        lim = BLF_CLIP * bound[i]
+        blf_clipped = blf_clipped or np.abs(e3[i]) > lim
+        _, nu[i], gap[i], _ = barrier_kernel(np.minimum(np.maximum(e3[i], -lim), lim), bound[i])
+        d[D_BLF_M + i] = barrier_margin_kernel(e3[i], bound[i])
+    rbf_basis_into((x3[0], x3[1], pq[0], pq[1]), centres, p.nn_width, s[2])
+    rbf_output_into(w[2], s[2], nn[4:6])
+    dhat_ab = (do_estimate_kernel(xi[4], x3[0], p.do_gain_ab_ps),
+               do_estimate_kernel(xi[5], x3[1], p.do_gain_ab_ps))
+    f3 = (-x2[2] - p.nom_inv_tau * x3[0], -x2[1] - p.nom_inv_tau * x3[1])
+    bpq = p.nom_b_pq
+    bt = (e_pq[0] * bpq[0, 0] + e_pq[1] * bpq[1, 0], e_pq[0] * bpq[0, 1] + e_pq[1] * bpq[1, 1])
+    v_ab = (-f3[0] - p.k_ab_ps[0] * e3[0] - nn[4] - dhat_ab[0] + x3d_dot[0]
+            - gap[0] * bt[0] / p.blf_weight,
+            -f3[1] - p.k_ab_ps[1] * e3[1] - nn[5] - dhat_ab[1] + x3d_dot[1]
+            - gap[1] * bt[1] / p.blf_weight)
+    bai = p.nom_b_ab_inv
+    cyc = (v_ab[0] * bai[0, 0] + v_ab[1] * bai[0, 1], v_ab[0] * bai[1, 0] + v_ab[1] * bai[1, 1])
 
+    # what the next update integrates: the rates at this instant (inputs as sent, held)
+    bab = p.nom_b_ab
+    f_nom = (-p.nom_g_mps2 + g_v * d_col + nn[0],
+             p.nom_n_col * d_col + p.nom_n_ped * d_ped + nn[1],
+             x3[0] * bpq[0, 0] + x3[1] * bpq[0, 1] + nn[2],
+             x3[0] * bpq[1, 0] + x3[1] * bpq[1, 1] + nn[3],
+             f3[0] + (cyc[0] * bab[0, 0] + cyc[1] * bab[0, 1]) + nn[4],
+             f3[1] + (cyc[0] * bab[1, 0] + cyc[1] * bab[1, 1]) + nn[5])
+    x_obs = (z_vr[0], z_vr[1], pq[0], pq[1], x3[0], x3[1])
+    do_gain = (p.do_gain_vr_ps, p.do_gain_pq_ps, p.do_gain_ab_ps)
+    for i in range(6):
+        z[o_xir + i] = do_rate_kernel(xi[i], x_obs[i], f_nom[i], do_gain[i // 2])
+    errs = (e_vr[0], e_vr[1], e_pq[0], e_pq[1], p.blf_weight * nu[0], p.blf_weight * nu[1])
+    nn_gain = (p.nn_gain_vr, p.nn_gain_pq, p.nn_gain_ab)
+    nn_sigma = (p.nn_sigma_vr, p.nn_sigma_pq, p.nn_sigma_ab)
+    for k in range(3):
+        norm2 = 0.0
+        for j in range(n):
+            for m in range(2):
+                norm2 += w[k, j, m] * w[k, j, m]
+                w_rate[k, j, m] = sigma_modification_kernel(w[k, j, m], s[k, j], errs[2 * k + m],
+                                                            nn_gain[k], nn_sigma[k])
+        d[D_NN_NORM + k] = np.sqrt(norm2)
 
-def check_inputs(who: str, t_s: float, x: VehicleState, ref: Reference | None = None) -> None:
-    """ValueError for a non-finite time, state or reference (the contract's refusal); every
-    field is checked, used or not, in one check per record."""
-    require_finite(f"{who}: time", t_s)
-    require_finite(f"{who}: state {_STATE_FIELDS}",
-                   np.concatenate([getattr(x, f) for f in _STATE_FIELDS], -1))
-    if ref is not None:
-        require_finite(f"{who}: reference {_REF_FIELDS}",
-                       np.concatenate([getattr(ref, f) for f in _REF_FIELDS], -1))
+    u[0], u[1], u[2], u[3] = cyc[0], cyc[1], d_col, d_ped
+    d[D_PPF_CLIP] = ppf_clipped
+    d[D_VEL_D] = x2d[0]
+    d[D_E_VEL] = e2[0]
+    for i in range(3):
+        d[D_OMEGA_D + i] = x2d[1 + i]
+        d[D_E_OMEGA + i] = e2[1 + i]
+    d[D_COL_U], d[D_PED_U] = u_col, u_ped
+    for i in range(2):
+        d[D_FLAP_DU + i] = u_pq[i]
+        d[D_FLAP_D + i] = x3d[i]
+        d[D_FLAP_E + i] = e3[i]
+        d[D_DHAT + i] = dhat_vr[i]
+        d[D_DHAT + 2 + i] = dhat_pq[i]
+        d[D_DHAT + 4 + i] = dhat_ab[i]
+    d[D_BLF_CLIP] = blf_clipped
 
 
 def check_positive(who: str, gains, names: tuple[str, ...], allow_zero: tuple[str, ...] = ()):
@@ -212,16 +399,71 @@ def check_positive(who: str, gains, names: tuple[str, ...], allow_zero: tuple[st
             raise ValueError(f"{who}: {name} must be finite and {rule}, got {v!r}")
 
 
-def batch_shape_of(who: str, x: VehicleState) -> tuple[int, ...]:
-    """The state's batch shape; ValueError if its fields disagree."""
-    shapes = {x.pos_ned_m.shape[:-1], x.vel_ned_mps.shape[:-1], x.euler_rad.shape[:-1],
-              x.omega_frd_radps.shape[:-1], x.flap_rad.shape[:-1]}
-    if len(shapes) != 1:
-        raise ValueError(f"{who}: state fields have different batch shapes {sorted(shapes)}")
-    return shapes.pop()
+class CompiledFlappingController:
+    """The wrapper both 2018 controllers share: the contract around a compiled member function
+    (``_member``), a gains record (``_record``), auxiliary arrays (``_aux``), a state-vector
+    size and a reset (``_initial_state``)."""
+
+    input_names = INPUT_NAMES
+    _who = "CompiledFlappingController"
+
+    def _setup(self, member, record: np.ndarray, aux: np.ndarray, diag: cp.DiagLayout):
+        self._one, self._batch_fn = cp.compiled(member)
+        self._record, self._aux, self._diag = record, aux, diag
+        self._t_reset_s: float | None = None
+
+    def reset(self, t_s: float, x: VehicleState) -> None:
+        """Start a run at ``t_s`` (the PPF's time origin) from the measured state ``x``."""
+        who = f"{self._who}.reset"
+        batch = batch_shape_of(who, x)
+        t = cp.require_finite_time(who, t_s)
+        xin = cp.pack_state(x)
+        if not np.all(np.isfinite(xin)):
+            cp.refuse(who, cp.STATUS_BAD_STATE, x, None)
+        self._batch = batch
+        self._z = self._initial_state(xin)
+        if batch != ():
+            self._z = np.ascontiguousarray(self._z.reshape(-1, self._z.shape[-1]))
+        self._t_reset_s = self._t_prev_s = t
+        self._first = True
+
+    def update(self, t_s: float, x: VehicleState, ref: Reference) -> tuple[ActuatorCmd, Diag]:
+        """Command ``(..., 4)`` in ``input_names`` order and the diagnostics at ``t_s``."""
+        who = f"{self._who}.update"
+        if self._t_reset_s is None:
+            raise RuntimeError(f"{who} called before reset")
+        t = cp.require_finite_time(who, t_s)
+        batch = self._batch
+        first = self._first
+        dt_s = min(max(t - self._t_prev_s, DT_MIN_S), DT_MAX_S)
+        t_rel = t - self._t_reset_s
+        size = self._diag.size
+        if batch == ():
+            out = np.empty(cp.N_U + size)
+            nb = cp.NO_BOUNDS
+            status = self._one(t_rel, dt_s, first, x.pos_ned_m, x.vel_ned_mps, x.euler_rad,
+                               x.omega_frd_radps, x.flap_rad, ref.pos_ned_m, ref.vel_ned_mps,
+                               ref.acc_ned_mps2, ref.euler_rad, ref.euler_rate_radps,
+                               ref.euler_acc_radps2, nb, nb, nb, nb, self._record, self._aux,
+                               self._z, out)
+            u, d = out[:cp.N_U], out[cp.N_U:]
+        else:
+            xin = cp.check_state_batch(who, x, batch)
+            rows = int(np.prod(batch))
+            xr = np.ascontiguousarray(xin.reshape(rows, xin.shape[-1]))
+            rr = cp.as_rows(who, "reference", cp.pack_reference(ref), batch)
+            u, d = np.empty((rows, cp.N_U)), np.empty((rows, size))
+            status = self._batch_fn(t_rel, dt_s, first, xr, rr, np.zeros((rows, 0)),
+                                    self._record, self._aux, self._z, u, d)
+            u, d = u.reshape(batch + (cp.N_U,)), d.reshape(batch + (size,))
+        if status != cp.STATUS_OK:
+            cp.refuse(who, status, x, ref)
+        self._t_prev_s = t
+        self._first = False
+        return ActuatorCmd(u, self.input_names), Diag(self._diag.values(d))
 
 
-class PpcNnController:
+class PpcNnController(CompiledFlappingController):
     """Prescribed-performance NN/DO backstepping with a BLF flapping loop (paper Eqs. (22), (31)
     -(36), (43)-(45)); see the module docstring.
 
@@ -231,7 +473,7 @@ class PpcNnController:
         Design constants and nominal model (defaults: spec section 4.5 and section 2).
     """
 
-    input_names = INPUT_NAMES
+    _who = "PpcNnController"
 
     def __init__(self, gains: PpcNnGains | None = None):
         self.gains = g = gains or PpcNnGains()
@@ -244,170 +486,25 @@ class PpcNnController:
             "nn_sigma_ab", "do_gain_vr_ps", "do_gain_pq_ps", "do_gain_ab_ps"),
             allow_zero=("nn_gain_vr", "nn_gain_pq", "nn_gain_ab", "nn_sigma_vr", "nn_sigma_pq",
                         "nn_sigma_ab", "do_gain_vr_ps", "do_gain_pq_ps", "do_gain_ab_ps"))
-        self._nom = NominalMatrices(g)
-        self._rho0 = np.array([g.rho0_z_m, *g.rho0_att_rad])
-        self._rho_inf = np.array([g.rho_inf_z_m, *g.rho_inf_att_rad])
-        performance_bound(0.0, self._rho0, self._rho_inf, g.ppf_decay_per_s)  # checks values
-        self._k_a = np.array(g.k_a_ps, dtype=float)
-        self._k_vr = np.array(g.k_vr_ps, dtype=float)
-        self._k_pq = np.array(g.k_pq_ps, dtype=float)
-        self._k_ab = np.array(g.k_ab_ps, dtype=float)
-        self._blf_bound = np.array([g.alpha_b_rad, g.beta_b_rad])
-        self._filter_gain_per_s = 1.0 / g.cmd_filter_tau_s
-        self._f_vr = np.array([-g.g_mps2, 0.0])  # F_Vr, z up
-        self._centres = {n: diagonal_centres(g.nn_nodes, n, g.nn_centre_lo, g.nn_centre_hi)
-                         for n in (2, 3, 4)}
-        self._t_reset_s: float | None = None
+        rho0 = np.array([g.rho0_z_m, *g.rho0_att_rad])
+        rho_inf = np.array([g.rho_inf_z_m, *g.rho_inf_att_rad])
+        performance_bound(0.0, rho0, rho_inf, g.ppf_decay_per_s)  # checks values
+        nom = NominalMatrices(g)
+        values = cp.dataclass_values(g)
+        values.update(rho0=rho0, rho_inf=rho_inf, filter_gain_per_s=1.0 / g.cmd_filter_tau_s,
+                      **nom.record_values())
+        self._setup(ppc_member, cp.gains_record(values),
+                    diagonal_centres(g.nn_nodes, 4, g.nn_centre_lo, g.nn_centre_hi), DIAG)
 
-    # -- lifecycle ----------------------------------------------------------------------------
-    def reset(self, t_s: float, x: VehicleState) -> None:
-        """Start a run at ``t_s`` (the PPF's time origin): W = 0, zero observer estimates."""
-        batch = batch_shape_of("PpcNnController.reset", x)
-        check_inputs("PpcNnController.reset", t_s, x)
+    def _initial_state(self, xin: np.ndarray) -> np.ndarray:
+        """W = 0, zero observer estimates (xi(0) = -Lambda x(0)); filters start at the first
+        update's inputs."""
         g = self.gains
-        self._batch = batch
-        self._t_reset_s = self._t_prev_s = float(t_s)
-        n = g.nn_nodes
-        self._w_vr = np.zeros(self._batch + (n, 2))
-        self._w_pq = np.zeros(self._batch + (n, 2))
-        self._w_ab = np.zeros(self._batch + (n, 2))
-        x2 = np.concatenate([_z_up(x.vel_ned_mps[..., 2:3]), x.omega_frd_radps], -1)
-        self._xi_vr = -g.do_gain_vr_ps * x2[..., _VR]
-        self._xi_pq = -g.do_gain_pq_ps * x2[..., _PQ]
-        self._xi_ab = -g.do_gain_ab_ps * np.asarray(x.flap_rad, dtype=float)
-        self._x2c = self._x3c = None  # command filters start at their inputs (first update)
-        self._pending = None  # what the next update integrates over its dt
-
-    def _integrate(self, dt_s: float) -> None:
-        """One explicit Euler step of the NN weights and observers from the previous update."""
-        g, p = self.gains, self._pending
-        self._w_vr = self._w_vr + dt_s * sigma_modification_rate(
-            self._w_vr, p["s_vr"], p["e_vr"], g.nn_gain_vr, g.nn_sigma_vr)
-        self._w_pq = self._w_pq + dt_s * sigma_modification_rate(
-            self._w_pq, p["s_pq"], p["e_pq"], g.nn_gain_pq, g.nn_sigma_pq)
-        self._w_ab = self._w_ab + dt_s * sigma_modification_rate(
-            self._w_ab, p["s_ab"], p["e_ab"], g.nn_gain_ab, g.nn_sigma_ab)
-        self._xi_vr = self._xi_vr + dt_s * do_rate(self._xi_vr, p["x_vr"], p["f_vr"],
-                                                   g.do_gain_vr_ps)
-        self._xi_pq = self._xi_pq + dt_s * do_rate(self._xi_pq, p["x_pq"], p["f_pq"],
-                                                   g.do_gain_pq_ps)
-        self._xi_ab = self._xi_ab + dt_s * do_rate(self._xi_ab, p["x_ab"], p["f_ab"],
-                                                   g.do_gain_ab_ps)
-
-    # -- one control instant ------------------------------------------------------------------
-    def update(self, t_s: float, x: VehicleState, ref: Reference) -> tuple[ActuatorCmd, Diag]:
-        """Command ``(..., 4)`` in ``input_names`` order and the diagnostics at ``t_s``."""
-        who = "PpcNnController.update"
-        if self._t_reset_s is None:
-            raise RuntimeError(f"{who} called before reset")
-        batch = batch_shape_of(who, x)
-        if batch != self._batch:
-            raise ValueError(f"{who}: state batch shape {batch}, expected {self._batch} (set at "
-                             f"reset)")
-        check_inputs(who, t_s, x, ref)
-        fr = PaperFrame(x, ref)
-        x2, x3 = fr.x2, fr.x3
-        err = fr.tracking_error()
-        if err.shape != self._batch + (4,):
-            raise ValueError(f"{who}: reference batch does not broadcast to the state's "
-                             f"{self._batch}")
-        g, nom = self.gains, self._nom
-        first = self._pending is None
-        dt_s = min(max(t_s - self._t_prev_s, DT_MIN_S), DT_MAX_S)
-        self._t_prev_s = float(t_s)
-        if not first:  # advance NN weights and observers from the previous update to t_s
-            self._integrate(dt_s)
-
-        # loop 1: prescribed performance, virtual law (22)
-        bound = performance_bound(t_s - self._t_reset_s, self._rho0, self._rho_inf,
-                                  g.ppf_decay_per_s)
-        tr = transform_error(err, bound.rho)
-        varpi, r_fac = tr.varpi, tr.r
-        x2d = fr.h_inv(fr.dx1d + err * (bound.rho_dot / bound.rho) - self._k_a * varpi / r_fac)
-        coupling = fr.h_t(r_fac * varpi)  # c = M1^T varpi = H^T R varpi
-
-        # command filter for dx2d/dt
-        if first:
-            self._x2c, x2d_dot = x2d, np.zeros_like(x2d)
-        else:
-            self._x2c, x2d_dot = filter_step(self._x2c, x2d, self._filter_gain_per_s, dt_s)
-        e2 = x2 - x2d
-
-        # loop 2a: (v, r) -> collective, pedal (31), saturated about trim
-        z_vr = x2[..., _VR]
-        e_vr = e2[..., _VR]
-        s_vr = rbf_basis(z_vr, self._centres[2], g.nn_width)
-        nn_vr = rbf_output(self._w_vr, s_vr)
-        dhat_vr = do_estimate(self._xi_vr, z_vr, g.do_gain_vr_ps)
-        w_vr = (-self._f_vr - self._k_vr * e_vr - nn_vr - dhat_vr + x2d_dot[..., _VR]
-                - coupling[..., _VR])
-        g_v = nom.zcol_per_mass * fr.cphi * fr.cth
-        u_col = w_vr[..., 0] / g_v
-        d_col = nom.col_trim_rad + smooth_saturation(u_col - nom.col_trim_rad, g.col_limit_rad)
-        u_ped = (w_vr[..., 1] - nom.n_col * d_col) / nom.n_ped
-        d_ped = nom.ped_trim_rad + smooth_saturation(u_ped - nom.ped_trim_rad, g.ped_limit_rad)
-
-        # loop 2b: (p, q) -> desired flapping (32), tanh-saturated to abar = bbar
-        pq = x2[..., _PQ]
-        e_pq = e2[..., _PQ]
-        s_pq = rbf_basis(x2[..., 1:4], self._centres[3], g.nn_width)
-        nn_pq = rbf_output(self._w_pq, s_pq)
-        dhat_pq = do_estimate(self._xi_pq, pq, g.do_gain_pq_ps)
-        u_pq = (-self._k_pq * e_pq - nn_pq - dhat_pq + x2d_dot[..., _PQ]
-                - coupling[..., _PQ]) @ nom.b_pq_inv.T
-        x3d = smooth_saturation(u_pq, g.flap_cmd_limit_rad)
-
-        # command filter for dx3d/dt
-        if first:
-            self._x3c, x3d_dot = x3d, np.zeros_like(x3d)
-        else:
-            self._x3c, x3d_dot = filter_step(self._x3c, x3d, self._filter_gain_per_s, dt_s)
-
-        # loop 3: flapping with the log-type BLF (43)
-        e3 = x3 - x3d
-        lim = BLF_CLIP * self._blf_bound
-        blf = barrier_terms(np.clip(e3, -lim, lim), self._blf_bound)
-        z_ab = np.concatenate([x3, pq], -1)
-        s_ab = rbf_basis(z_ab, self._centres[4], g.nn_width)
-        nn_ab = rbf_output(self._w_ab, s_ab)
-        dhat_ab = do_estimate(self._xi_ab, x3, g.do_gain_ab_ps)
-        f3 = stack_last(-x2[..., 2] - nom.inv_tau * x3[..., 0],
-                        -x2[..., 1] - nom.inv_tau * x3[..., 1])
-        cyc = (-f3 - self._k_ab * e3 - nn_ab - dhat_ab + x3d_dot
-               - blf.gap * (e_pq @ nom.b_pq) / g.blf_weight) @ nom.b_ab_inv.T
-
-        # what the next update integrates (inputs as sent, held over the step)
-        self._pending = {
-            "s_vr": s_vr, "e_vr": e_vr, "s_pq": s_pq, "e_pq": e_pq,
-            "s_ab": s_ab, "e_ab": g.blf_weight * blf.nu,
-            "x_vr": z_vr, "x_pq": pq, "x_ab": x3,
-            "f_vr": stack_last(-nom.g_mps2 + g_v * d_col,
-                               nom.n_col * d_col + nom.n_ped * d_ped) + nn_vr,
-            "f_pq": x3 @ nom.b_pq.T + nn_pq,
-            "f_ab": f3 + cyc @ nom.b_ab.T + nn_ab,
-        }
-
-        u = stack_last(cyc[..., 0], cyc[..., 1], d_col, d_ped)
-        ratio = np.abs(err) / bound.rho
-        rho = np.broadcast_to(bound.rho, err.shape)
-        diag = Diag({
-            "err_z_m": err[..., 0], "err_phi_rad": err[..., 1], "err_theta_rad": err[..., 2],
-            "err_psi_rad": err[..., 3],
-            "rho_z_m": rho[..., 0], "rho_phi_rad": rho[..., 1], "rho_theta_rad": rho[..., 2],
-            "rho_psi_rad": rho[..., 3],
-            "ratio_z": ratio[..., 0], "ratio_phi": ratio[..., 1], "ratio_theta": ratio[..., 2],
-            "ratio_psi": ratio[..., 3],
-            "varpi": varpi, "ppf_clipped": tr.clipped.any(-1),
-            "vel_d_up_mps": x2d[..., 0], "omega_d_frd_radps": x2d[..., 1:],
-            "err_vel_up_mps": e2[..., 0], "err_omega_frd_radps": e2[..., 1:],
-            "col_unsat_rad": u_col, "ped_unsat_rad": u_ped,
-            "flap_d_unsat_rad": u_pq, "flap_d_rad": x3d, "flap_err_rad": e3,
-            "blf_margin_rad": barrier_margin(e3, self._blf_bound),
-            "blf_clipped": (np.abs(e3) > lim).any(-1),
-            "nn_norm_vr": np.sqrt(np.einsum("...ij,...ij->...", self._w_vr, self._w_vr)),
-            "nn_norm_pq": np.sqrt(np.einsum("...ij,...ij->...", self._w_pq, self._w_pq)),
-            "nn_norm_ab": np.sqrt(np.einsum("...ij,...ij->...", self._w_ab, self._w_ab)),
-            "dhat_vr_mps2_radps2": dhat_vr, "dhat_pq_radps2": dhat_pq,
-            "dhat_ab_radps": dhat_ab,
-        })
-        return ActuatorCmd(u, self.input_names), diag
+        _, _, o_xi, _, _, _, _, _, size = state_layout(g.nn_nodes)
+        z = np.zeros(xin.shape[:-1] + (size,))
+        xi = z[..., o_xi:o_xi + 6]
+        xi[..., 0] = -g.do_gain_vr_ps * -xin[..., X_VEL + 2]  # v (z up)
+        xi[..., 1] = -g.do_gain_vr_ps * xin[..., X_OMEGA + 2]  # r
+        xi[..., 2:4] = -g.do_gain_pq_ps * xin[..., X_OMEGA:X_OMEGA + 2]  # p, q
+        xi[..., 4:6] = -g.do_gain_ab_ps * xin[..., X_FLAP:X_FLAP + 2]  # a, b
+        return z

@@ -55,6 +55,12 @@ cyclic spikes at SPA slope kinks, and the SODO-2/3 errors during them, are rate 
 Frames: the paper's are already NED / FRD with ZYX Euler angles (spec section 1); nothing is
 converted. Batch-aware: state and reference arrays may carry leading batch axes; the bounds may
 be shared (shape ``(n_bounds,)``) or batched.
+
+Compiled (OURS, implementation): the update above is written once, in ``safe_sodo_member``, a
+numba-compiled function of one helicopter over flat float64 arrays (the blocks' jit-callable
+kernels do the blocks' math); a batch runs it on each member in a ``prange`` loop, so a batch
+member equals the single controller bit for bit. ``SafeSodoController`` is the thin wrapper that
+keeps the contract (checks, packing of the state, reference and bounds, ``Diag``).
 """
 
 from __future__ import annotations
@@ -62,28 +68,27 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba.extending import register_jitable
 
-from .base import ActuatorCmd, Bounds, Diag, Reference, VehicleState, require_finite
-from .nominal import SixDofNominalModel
-from .blocks.filters import filter_step
-from .blocks.observer import sodo_estimates, sodo_rates
-from .blocks.safety import (
-    CASE_LOWER,
-    CASE_NORMAL,
-    CASE_UPPER,
-    reactionary_boundary_protection,
-    safety_protection_from_increments,
-)
+from . import _compiled as cp
+from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, X_POS, X_VEL
+from .base import ActuatorCmd, Diag, Reference, VehicleState
+from .nominal import SixDofNominalModel, rotor_torque_kernel
+from .blocks.filters import filter_step_kernel
+from .blocks.observer import sodo_estimates_kernel, sodo_rates_kernel
+from .blocks.safety import CASE_LOWER, CASE_NORMAL, CASE_UPPER, rbp_kernel, spa_kernel
 
 POS_CHANNELS = ("pos_n_m", "pos_e_m", "pos_d_m")
 EULER_CHANNELS = ("phi_rad", "theta_rad", "psi_rad")
 FLAP_CHANNELS = ("flap_a_rad", "flap_b_rad")
 STATE_CHANNELS = POS_CHANNELS + EULER_CHANNELS + FLAP_CHANNELS
-"""The constrainable channels, in the order of ``_measured`` below."""
+"""The constrainable channels, in the order of the compiled function's channel index."""
 
 PROTECTIONS = ("spa", "none", "rbp")
+_SPA, _NONE, _RBP = 0, 1, 2  # protection codes in the gains record
 _UNBOUNDED_HALF_WIDTH = 1e6  # box given to the SPA for a channel without a bound (case 3 always)
 _DT_MIN_S, _DT_MAX_S = 1e-4, 0.05
+_G_POS, _G_EULER, _G_FLAP = 0, 3, 6  # first channel of each group in STATE_CHANNELS
 
 
 @dataclass(frozen=True)
@@ -182,16 +187,8 @@ VARIANTS = {
 """Name -> gains factory of each variant (``SafeSodoController(VARIANTS[name]())``)."""
 
 
-def _stack(*components):
-    """Stack equally shaped components on a new last axis (fast path for one helicopter)."""
-    try:
-        arr = np.array(components, dtype=float)
-    except ValueError:  # components of different shapes: broadcast them first
-        return np.stack(np.broadcast_arrays(*components), -1)
-    return arr if arr.ndim == 1 else np.moveaxis(arr, 0, -1)
-
-
-def _rotate(sphi, cphi, sth, cth, spsi, cpsi, vx, vy, vz):
+@register_jitable
+def rotate(sphi, cphi, sth, cth, spsi, cpsi, vx, vy, vz):
     """R(Omega) v, body FRD -> NED, ZYX Euler (spec section 1), componentwise."""
     return (cth * cpsi * vx + (sphi * sth * cpsi - cphi * spsi) * vy
             + (cphi * sth * cpsi + sphi * spsi) * vz,
@@ -200,23 +197,323 @@ def _rotate(sphi, cphi, sth, cth, spsi, cpsi, vx, vy, vz):
             -sth * vx + sphi * cth * vy + cphi * cth * vz)
 
 
-class _Layout:
-    """Where each controller channel group finds its bounds in a ``Bounds.names`` tuple."""
+@register_jitable
+def protect_channel(mode, present, group_bounded, x_d, rate_d, lo, hi, lo_rate, hi_rate, beta,
+                    lookahead_s, buffer):
+    """Safe signal of one channel: (x_s, case, sigma). A group without any bound is left alone
+    (x_s = x_d, case 3, sigma = inf); a channel without a bound in a bounded group gets a box so
+    wide that x_s = x_d."""
+    if not group_bounded:
+        return x_d, CASE_NORMAL, np.inf
+    if not present:
+        lo, hi = x_d - _UNBOUNDED_HALF_WIDTH, x_d + _UNBOUNDED_HALF_WIDTH
+        lo_rate, hi_rate, buffer = 0.0, 0.0, 0.0
+    if mode == _SPA:
+        x_s, case, _, _, sigma = spa_kernel(x_d, lo, hi, beta, rate_d * lookahead_s,
+                                            lo_rate * lookahead_s, hi_rate * lookahead_s)
+        return x_s, case, sigma
+    sigma = (hi - lo) / beta
+    if mode == _NONE:
+        return x_d, CASE_NORMAL, sigma
+    case = CASE_NORMAL
+    if x_d > hi - buffer:
+        case = CASE_UPPER
+    elif x_d < lo + buffer:
+        case = CASE_LOWER
+    return rbp_kernel(x_d, lo, hi, buffer), case, sigma
 
-    def __init__(self, names: tuple[str, ...]):
+
+@register_jitable
+def group_params(p, c):
+    """(look-ahead [s], RBP buffer) of channel c's group."""
+    if c < _G_EULER:
+        return p.lookahead_pos_s, p.rbp_buffer_pos_m
+    if c < _G_FLAP:
+        return p.lookahead_att_s, p.rbp_buffer_att_rad
+    return p.lookahead_flap_s, p.rbp_buffer_flap_rad
+
+
+@register_jitable
+def protect_group(p, bnd, chan_idx, c0, x_d, rate_d, x_s, case, sigma):
+    """Protect the channels c0.. of one group (x_d, rate_d of its length) into x_s, case, sigma."""
+    nb = bnd.shape[0] // 4
+    n = len(x_s)
+    group_bounded = False
+    for i in range(n):
+        group_bounded = group_bounded or chan_idx[c0 + i] >= 0
+    for i in range(n):
+        k = chan_idx[c0 + i]
+        la, buf = group_params(p, c0 + i)
+        if k >= 0:
+            lo, hi, lo_rate, hi_rate = bnd[k], bnd[nb + k], bnd[2 * nb + k], bnd[3 * nb + k]
+        else:
+            lo, hi, lo_rate, hi_rate = 0.0, 0.0, 0.0, 0.0
+        x_s[i], case[i], sigma[i] = protect_channel(int(p.protection_code), k >= 0,
+                                                    group_bounded, x_d[i], rate_d[i], lo, hi,
+                                                    lo_rate, hi_rate, p.spa_beta, la, buf)
+
+
+@register_jitable
+def check_safe_sodo(xin, ref, bnd, p, chan_idx):
+    """The refusals: non-finite state, reference or bounds; lo >= hi on a constrained channel
+    (SPA, RBP); an RBP buffer wider than half its box."""
+    status = cp.check_finite_inputs(xin, ref, bnd, p, chan_idx)
+    if status != cp.STATUS_OK or p.protection_code == _NONE:
+        return status
+    nb = bnd.shape[0] // 4
+    for c in range(len(chan_idx)):
+        k = chan_idx[c]
+        if k >= 0:
+            lo, hi = bnd[k], bnd[nb + k]
+            if not lo < hi:
+                return cp.STATUS_BOUNDS_ORDER
+            if p.protection_code == _RBP and not 2.0 * group_params(p, c)[1] <= hi - lo:
+                return cp.STATUS_BUFFER
+    return cp.STATUS_OK
+
+
+@register_jitable
+def dsc_filter(z, off, x_in, gain_per_s, dt_s, first, lam_dot):
+    """DSC filter in z[off:off + n]: start at the input on the first update, then the blocks'
+    exact exponential step; writes lambda_dot, returns the lambda view."""
+    n = len(x_in)
+    lam = z[off:off + n]
+    for i in range(n):
+        if first:
+            lam[i], lam_dot[i] = x_in[i], 0.0
+        else:
+            lam[i], lam_dot[i] = filter_step_kernel(lam[i], x_in[i], gain_per_s, dt_s)
+    return lam
+
+
+# -- per-member state vector: SODO states zeta1, zeta2 (8 each: [vel (3), omega (3), alpha (2)])
+# and their rates at the last update, the force lag [T_mr, T_tr, a, b], the last thrusts, and the
+# DSC filters lambda_P (3), lambda_V (3), lambda_Omega (3), lambda_omega (3), lambda_alpha (2), and
+# scratch for their derivatives (14), so that an update allocates nothing.
+S_Z1, S_Z2, S_R1, S_R2, S_LAG, S_THRUST = 0, 8, 16, 24, 32, 36
+S_LAM_P, S_LAM_V, S_LAM_E, S_LAM_W, S_LAM_A, S_LAM_DOT, N_STATE = 38, 41, 44, 47, 50, 52, 66
+_OBS_X = (X_VEL, X_VEL + 1, X_VEL + 2, X_OMEGA, X_OMEGA + 1, X_OMEGA + 2, X_FLAP, X_FLAP + 1)
+
+DIAG = cp.DiagLayout([
+    ("pos_s_ned_m", 3), ("euler_d_rad", 3), ("euler_s_rad", 3), ("flap_d_rad", 2),
+    ("flap_s_rad", 2), ("spa_case_pos", 3), ("spa_case_euler", 3), ("spa_case_flap", 2),
+    ("spa_sigma_pos_m", 3), ("spa_sigma_euler_rad", 3), ("spa_sigma_flap_rad", 2),
+    ("lambda_pos_ned_m", 3), ("lambda_vel_ned_mps", 3), ("lambda_euler_rad", 3),
+    ("lambda_omega_frd_radps", 3), ("lambda_flap_rad", 2),
+    ("vel_d_ned_mps", 3), ("omega_d_frd_radps", 3),
+    ("e1_pos_ned_m", 3), ("e2_vel_ned_mps", 3), ("e3_euler_rad", 3),
+    ("e4_omega_frd_radps", 3), ("e5_flap_rad", 2),
+    ("dhat1_ned_mps2", 3), ("dhat2_frd_radps2", 3), ("dhat3_radps", 2),
+    ("dhat1_dot_ned_mps3", 3), ("dhat2_dot_frd_radps3", 3), ("dhat3_dot_radps2", 2),
+    ("sigma_d_ned_mps2", 3), ("force_d_ned_n", 3), ("t_mr_d_n", 0), ("t_tr_d_n", 0),
+    ("moment_d_frd_nm", 3),
+    *((f"margin_{c}", 0) for c in STATE_CHANNELS),
+])
+_D = {k: (v.start if isinstance(v, slice) else v) for k, v in DIAG.index.items()}
+D_POS_S, D_EUL_D, D_EUL_S, D_FLAP_D, D_FLAP_S = (_D[k] for k in (
+    "pos_s_ned_m", "euler_d_rad", "euler_s_rad", "flap_d_rad", "flap_s_rad"))
+D_CASE, D_SIGMA = _D["spa_case_pos"], _D["spa_sigma_pos_m"]  # pos (3), euler (3), flap (2)
+D_LAM = _D["lambda_pos_ned_m"]  # the five filters, 14 in a row
+D_VEL_D, D_OMEGA_D, D_E1 = _D["vel_d_ned_mps"], _D["omega_d_frd_radps"], _D["e1_pos_ned_m"]
+D_DHAT, D_DHAT_DOT = _D["dhat1_ned_mps2"], _D["dhat1_dot_ned_mps3"]  # 8 each
+D_SIGMA_D, D_FORCE_D, D_T_MR, D_T_TR = (_D[k] for k in (
+    "sigma_d_ned_mps2", "force_d_ned_n", "t_mr_d_n", "t_tr_d_n"))
+D_MOMENT_D, D_MARGIN = _D["moment_d_frd_nm"], _D["margin_pos_n_m"]  # margins: 8 channels
+
+
+@register_jitable
+def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
+    """One update of one helicopter (the module docstring's order).
+
+    xin (14,), ref (18,): packed measured state and reference; bnd (4 nb,): the reference's
+    bounds [lo, hi, lo_rate, hi_rate] over its nb names; chan_idx (8,): each of
+    ``STATE_CHANNELS``' index in those names, -1 if unbounded; p: gains record; z (N_STATE,):
+    the state vector, updated in place; u (4,), d (DIAG.size,): command and diagnostics, written
+    (each intermediate that is a diagnostic is computed in place in ``d``).
+    ``t_rel_s`` is unused (the laws are time-invariant).
+    """
+    g_mps2, mass_kg = p.g_mps2, p.mass_kg
+    j_kgm2 = p.inertia_kgm2
+    use_sodo = p.use_sodo != 0.0
+    kappa1 = (p.kappa11_ps, p.kappa21_ps, p.kappa31_ps)
+    kappa2 = (p.kappa12_ps2, p.kappa22_ps2, p.kappa32_ps2)
+    if not first:  # advance the SODOs and the force lag from the previous sample to this one
+        for i in range(8):
+            z[S_Z1 + i] = z[S_Z1 + i] + dt_s * z[S_R1 + i]
+            z[S_Z2 + i] = z[S_Z2 + i] + dt_s * z[S_R2 + i]
+        lag_in = (z[S_THRUST], z[S_THRUST + 1], xin[X_FLAP], xin[X_FLAP + 1])
+        for i in range(4):
+            z[S_LAG + i], _ = filter_step_kernel(z[S_LAG + i], lag_in[i], 1.0 / p.force_lag_s,
+                                                 dt_s)
+    dh = d[D_DHAT:D_DHAT + 8]  # [dhat1 (3), dhat2 (3), dhat3 (2)]
+    dh_dot = d[D_DHAT_DOT:D_DHAT_DOT + 8]
+    for i in range(8):
+        o = (0 if i < 3 else 1) if i < 6 else 2
+        dh[i], dh_dot[i] = sodo_estimates_kernel(z[S_Z1 + i], z[S_Z2 + i], xin[_OBS_X[i]],
+                                                 kappa1[o], kappa2[o])
+
+    pos = xin[X_POS:X_POS + 3]
+    vel = xin[X_VEL:X_VEL + 3]
+    eul = xin[X_EUL:X_EUL + 3]
+    omega = xin[X_OMEGA:X_OMEGA + 3]
+    alpha = xin[X_FLAP:X_FLAP + 2]
+    sphi, sth, spsi = np.sin(eul[0]), np.sin(eul[1]), np.sin(eul[2])
+    cphi, cth, cpsi = np.cos(eul[0]), np.cos(eul[1]), np.cos(eul[2])
+    p_r, q_r, r_r = omega[0], omega[1], omega[2]
+    a, b = alpha[0], alpha[1]
+    case = d[D_CASE:D_CASE + 8]  # SPA cases and safety distances of [pos, euler, flap]
+    sigma = d[D_SIGMA:D_SIGMA + 8]
+    e1, e2, e3 = d[D_E1:D_E1 + 3], d[D_E1 + 3:D_E1 + 6], d[D_E1 + 6:D_E1 + 9]
+    e4, e5 = d[D_E1 + 9:D_E1 + 12], d[D_E1 + 12:D_E1 + 14]
+    lam_dot = z[S_LAM_DOT:S_LAM_DOT + 14]
+
+    # position loop: SPA on P_d (22), e1, V_d
+    pos_s = d[D_POS_S:D_POS_S + 3]
+    protect_group(p, bnd, chan_idx, _G_POS, ref[R_POS:R_POS + 3], ref[R_VEL:R_VEL + 3],
+                  pos_s, case[0:3], sigma[0:3])
+    lam_p_dot = lam_dot[0:3]
+    lam_p = dsc_filter(z, S_LAM_P, pos_s, p.k_lambda1_ps, dt_s, first, lam_p_dot)
+    vel_d = d[D_VEL_D:D_VEL_D + 3]
+    for i in range(3):
+        e1[i] = pos[i] - lam_p[i]
+        vel_d[i] = lam_p_dot[i] - p.k1_ps[i] * e1[i]
+    # velocity loop (27), the original controller Sigma_d
+    lam_v_dot = lam_dot[3:6]
+    lam_v = dsc_filter(z, S_LAM_V, vel_d, p.k_lambda2_ps, dt_s, first, lam_v_dot)
+    sigma_d = d[D_SIGMA_D:D_SIGMA_D + 3]
+    for i in range(3):
+        e2[i] = vel[i] - lam_v[i]
+        sigma_d[i] = lam_v_dot[i] - p.k2_ps[i] * e2[i] - e1[i]
+        if use_sodo:
+            sigma_d[i] = sigma_d[i] - dh[i]
+    sigma_d[2] -= g_mps2
+
+    # inverse solution 1: known non-collective force through the lag, thrust axis, thrust
+    t_hat, t_tr_hat, a_hat, b_hat = z[S_LAG], z[S_LAG + 1], z[S_LAG + 2], z[S_LAG + 3]
+    dfx, dfy = -t_hat * np.sin(a_hat), t_hat * np.sin(b_hat) - t_tr_hat
+    dfz = t_hat * (1.0 - np.cos(a_hat) * np.cos(b_hat))
+    rdf = rotate(sphi, cphi, sth, cth, spsi, cpsi, dfx, dfy, dfz)
+    fx = mass_kg * sigma_d[0] - rdf[0]
+    fy = mass_kg * sigma_d[1] - rdf[1]
+    fz = mass_kg * sigma_d[2] - rdf[2]
+    d[D_FORCE_D], d[D_FORCE_D + 1], d[D_FORCE_D + 2] = fx, fy, fz
+    f_norm = np.sqrt(fx * fx + fy * fy + fz * fz)
+    f_inv = 1.0 / max(f_norm, 1e-9)  # f = 0 (free fall asked): level attitude
+    ux, uy, uz = -fx * f_inv, -fy * f_inv, -fz * f_inv
+    phi_d = np.arcsin(min(max(ux * spsi - uy * cpsi, -1.0), 1.0))
+    theta_d = np.arctan2(ux * cpsi + uy * spsi, uz)
+    weight_n = mass_kg * g_mps2
+    if p.thrust_on_shaft != 0.0:
+        shaft = rotate(sphi, cphi, sth, cth, spsi, cpsi, 0.0, 0.0, 1.0)
+        t_mr = max(p.thrust_floor_weight * weight_n,
+                   -(fx * shaft[0] + fy * shaft[1] + fz * shaft[2]))
+    else:
+        t_mr = f_norm
+
+    # attitude loop (42): SPA on [phi_d, theta_d] (virtual, dx_d = 0) and psi_d (original)
+    eul_d = d[D_EUL_D:D_EUL_D + 3]
+    eul_d[0], eul_d[1], eul_d[2] = phi_d, theta_d, ref[R_EUL + 2]
+    eul_s = d[D_EUL_S:D_EUL_S + 3]
+    protect_group(p, bnd, chan_idx, _G_EULER, eul_d, (0.0, 0.0, ref[R_EUL_RATE + 2]), eul_s,
+                  case[3:6], sigma[3:6])
+    lam_e_dot = lam_dot[6:9]
+    lam_e = dsc_filter(z, S_LAM_E, eul_s, p.k_lambda3_ps, dt_s, first, lam_e_dot)
+    for i in range(3):
+        e3[i] = eul[i] - lam_e[i]
+    e3[2] = np.remainder(e3[2] + np.pi, 2.0 * np.pi) - np.pi
+    w = (lam_e_dot[0] - p.k3_ps[0] * e3[0], lam_e_dot[1] - p.k3_ps[1] * e3[1],
+         lam_e_dot[2] - p.k3_ps[2] * e3[2])  # desired Euler rates; omega_d = H^-1 w
+    omega_d = d[D_OMEGA_D:D_OMEGA_D + 3]
+    omega_d[0] = w[0] - sth * w[2]
+    omega_d[1] = cphi * w[1] + sphi * cth * w[2]
+    omega_d[2] = -sphi * w[1] + cphi * cth * w[2]
+
+    # body-rate loop (47): M_d
+    lam_w_dot = lam_dot[9:12]
+    lam_w = dsc_filter(z, S_LAM_W, omega_d, p.k_lambda4_ps, dt_s, first, lam_w_dot)
+    for i in range(3):
+        e4[i] = omega[i] - lam_w[i]
+    tth = sth / cth
+    ht_e3 = (e3[0], sphi * tth * e3[0] + cphi * e3[1] + sphi / cth * e3[2],
+             cphi * tth * e3[0] - sphi * e3[1] + cphi / cth * e3[2])
+    jw = (j_kgm2[0] * p_r, j_kgm2[1] * q_r, j_kgm2[2] * r_r)
+    gyro = (q_r * jw[2] - r_r * jw[1], r_r * jw[0] - p_r * jw[2],
+            p_r * jw[1] - q_r * jw[0])  # omega x J omega
+    moment_d = d[D_MOMENT_D:D_MOMENT_D + 3]
+    for i in range(3):
+        acc_w = lam_w_dot[i] - p.k4_ps[i] * e4[i] - ht_e3[i]
+        if use_sodo:
+            acc_w = acc_w - dh[3 + i]
+        moment_d[i] = j_kgm2[i] * acc_w + gyro[i]
+
+    # inverse solution 2: tail thrust and desired flapping
+    torque = rotor_torque_kernel(t_mr, p.c_q_m_per_sqrtn, p.d_q_nm)
+    t_tr = (moment_d[2] + torque) / p.l_tr_m
+    k_f = p.k_beta_nm_per_rad + p.h_mr_m * t_mr
+    flap_d = d[D_FLAP_D:D_FLAP_D + 2]
+    flap_d[0], flap_d[1] = moment_d[1] / k_f, (moment_d[0] + p.h_tr_m * t_tr) / k_f
+
+    # flapping loop (61): SPA on [a_d, b_d] (virtual, dx_d = 0), u_alpha
+    flap_s = d[D_FLAP_S:D_FLAP_S + 2]
+    protect_group(p, bnd, chan_idx, _G_FLAP, flap_d, (0.0, 0.0), flap_s, case[6:8],
+                  sigma[6:8])
+    lam_a_dot = lam_dot[12:14]
+    lam_a = dsc_filter(z, S_LAM_A, flap_s, p.k_lambda5_ps, dt_s, first, lam_a_dot)
+    e5[0], e5[1] = alpha[0] - lam_a[0], alpha[1] - lam_a[1]
+    f_alpha = (-q_r - a / p.tau_a_s, -p_r - b / p.tau_b_s)
+    g_alpha = (p.a_lon_rad / p.tau_a_s, p.b_lat_rad / p.tau_b_s)
+    cross = (k_f * e4[1] / j_kgm2[1], k_f * e4[0] / j_kgm2[0])
+    u[0], u[1] = t_mr, t_tr
+    for i in range(2):
+        v_alpha = lam_a_dot[i] - p.k5_ps[i] * e5[i] - f_alpha[i]
+        if use_sodo:
+            v_alpha = v_alpha - dh[6 + i]
+        if p.gamma_c != 0.0:
+            v_alpha = v_alpha - p.gamma_c * cross[i]
+        u[2 + i] = v_alpha / g_alpha[i]  # u_alpha
+
+    # the observers' nominal dynamics under this command: the rates for the step to the next
+    # sample, with the command as the applied input
+    sa, ca, sb, cb = np.sin(a), np.cos(a), np.sin(b), np.cos(b)
+    f_b = rotate(sphi, cphi, sth, cth, spsi, cpsi, -t_mr * sa, t_mr * sb - t_tr,
+                 -t_mr * ca * cb)
+    inv_m = 1.0 / mass_kg
+    moment = (p.k_beta_nm_per_rad * b + p.h_mr_m * t_mr * sb - p.h_tr_m * t_tr,
+              p.k_beta_nm_per_rad * a + p.h_mr_m * t_mr * sa,
+              p.l_tr_m * t_tr - torque)
+    f_nom = (f_b[0] * inv_m, f_b[1] * inv_m, f_b[2] * inv_m + g_mps2,
+             (moment[0] - gyro[0]) / j_kgm2[0], (moment[1] - gyro[1]) / j_kgm2[1],
+             (moment[2] - gyro[2]) / j_kgm2[2],
+             f_alpha[0] + g_alpha[0] * u[2], f_alpha[1] + g_alpha[1] * u[3])
+    errs = (e2[0], e2[1], e2[2], e4[0], e4[1], e4[2], e5[0], e5[1])
+    for i in range(8):
+        o = (0 if i < 3 else 1) if i < 6 else 2
+        z[S_R1 + i], z[S_R2 + i] = sodo_rates_kernel(z[S_Z1 + i], z[S_Z2 + i], xin[_OBS_X[i]],
+                                                     f_nom[i], errs[i], kappa1[o], kappa2[o])
+    z[S_THRUST], z[S_THRUST + 1] = t_mr, t_tr
+
+    # the remaining diagnostics: filter outputs, thrusts, constraint margins
+    for i in range(14):
+        d[D_LAM + i] = z[S_LAM_P + i]
+    d[D_T_MR], d[D_T_TR] = t_mr, t_tr
+    # distance of the measured state to its nearer bound, per constrained channel
+    nb = bnd.shape[0] // 4
+    meas = (pos[0], pos[1], pos[2], eul[0], eul[1], eul[2], alpha[0], alpha[1])
+    for c in range(8):
+        k = chan_idx[c]
+        d[D_MARGIN + c] = min(meas[c] - bnd[k], bnd[nb + k] - meas[c]) if k >= 0 else np.nan
+
+
+class _Layout:
+    """Where each controller channel finds its bound in a ``Bounds.names`` tuple."""
+
+    def __init__(self, names: tuple[str, ...] | None):
         self.names = names
-        self.groups = {}
-        for group, channels in (("pos", POS_CHANNELS), ("euler", EULER_CHANNELS),
-                                ("flap", FLAP_CHANNELS)):
-            present = np.array([c in names for c in channels])
-            idx = np.array([names.index(c) if c in names else 0 for c in channels])
-            self.groups[group] = (idx, None if present.all() else present, bool(present.any()))
-        self.margin_channels = tuple(c for c in STATE_CHANNELS if c in names)
-        self.margin_state_idx = np.array([STATE_CHANNELS.index(c) for c in self.margin_channels],
-                                         dtype=int)
-        self.margin_bound_idx = np.array([names.index(c) for c in self.margin_channels],
-                                         dtype=int)
-        self.margin_keys = tuple(f"margin_{c}" for c in self.margin_channels)
+        names = names or ()
+        self.chan_idx = np.array([names.index(c) if c in names else -1 for c in STATE_CHANNELS],
+                                 dtype=np.int64)
+        self.diag_items = DIAG.items(skip={f"margin_{c}" for c in STATE_CHANNELS
+                                           if c not in names})
 
 
 class SafeSodoController:
@@ -230,264 +527,91 @@ class SafeSodoController:
     Notes
     -----
     ``update`` returns the command ``(T_mr [N], T_tr [N], T_a, T_b)`` in ``input_names`` order,
-    shape ``(..., 4)``, and a ``Diag`` with the safe references, SPA cases and safety distances
-    per channel group, the filter outputs, the errors e1..e5, the disturbance estimates and
-    their derivative estimates, the desired force / thrust / moment and, per constrained
-    channel, the distance of the measured state to its nearer bound (``margin_<channel>``).
+    shape ``(..., 4)``, and a ``Diag`` with the safe references, SPA cases (1.0, 2.0, 3.0: upper,
+    lower, normal) and safety distances per channel group, the filter outputs, the errors
+    e1..e5, the disturbance estimates and their derivative estimates, the desired force /
+    thrust / moment and, per constrained channel, the distance of the measured state to its
+    nearer bound (``margin_<channel>``). For one helicopter a scalar entry is a numpy float64.
     """
 
     input_names = ("t_mr_n", "t_tr_n", "cyc_a", "cyc_b")
+    _who = "SafeSodoController"
 
     def __init__(self, gains: SafeSodoGains | None = None):
         self.gains = g = gains or SafeSodoGains()
-        f = lambda v: np.asarray(v, dtype=float)  # noqa: E731
-        self._j = f(g.inertia_kgm2)
-        self._ixx, self._iyy, self._izz = (float(v) for v in g.inertia_kgm2)
-        self._k = [f(g.k1_ps), f(g.k2_ps), f(g.k3_ps), f(g.k4_ps), f(g.k5_ps)]
-        self._k_lam = [float(g.k_lambda1_ps), float(g.k_lambda2_ps), float(g.k_lambda3_ps),
-                       float(g.k_lambda4_ps), float(g.k_lambda5_ps)]
-        self._kappa = [(float(g.kappa11_ps), float(g.kappa12_ps2)),
-                       (float(g.kappa21_ps), float(g.kappa22_ps2)),
-                       (float(g.kappa31_ps), float(g.kappa32_ps2))]
-        self._g_alpha = f([g.a_lon_rad / g.tau_a_s, g.b_lat_rad / g.tau_b_s])
-        self._weight_n = g.mass_kg * g.g_mps2
-        self._lookahead = {"pos": g.lookahead_pos_s, "euler": g.lookahead_att_s,
-                           "flap": g.lookahead_flap_s}
-        self._buffer = {"pos": g.rbp_buffer_pos_m, "euler": g.rbp_buffer_att_rad,
-                        "flap": g.rbp_buffer_flap_rad}
-        self._layout: _Layout | None = None
-        self._t_prev_s: float | None = None
-        self._zeta = None
+        values = cp.dataclass_values(g)
+        values["protection_code"] = PROTECTIONS.index(g.protection)
+        self._record = cp.gains_record(values)
+        self._one, self._batch_fn = cp.compiled(safe_sodo_member, check_safe_sodo)
+        self._layout = _Layout(None)
+        self._z = None
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, t_s: float, x: VehicleState) -> None:
         """Start a run at ``t_s`` from the measured state ``x``: zero disturbance estimates,
         force lag at the nominal hover thrusts and the measured flapping; the filters start at
         their inputs on the first update."""
-        require_finite("SafeSodoController.reset: state", t_s, *vars(x).values())
+        who = f"{self._who}.reset"
+        t = cp.require_finite_time(who, t_s)
+        batch = cp.batch_shape_of(who, x)
+        xin = cp.pack_state(x)
+        if not np.all(np.isfinite(xin)):
+            cp.refuse(who, cp.STATUS_BAD_STATE, x, None)
         g = self.gains
-        xs = (np.asarray(x.vel_ned_mps, dtype=float), np.asarray(x.omega_frd_radps, dtype=float),
-              np.asarray(x.flap_rad, dtype=float))
-        self._zeta = [(-k1 * xi, -k2 * xi) for (k1, k2), xi in zip(self._kappa, xs)]
-        batch = np.shape(x.flap_rad)[:-1]
-        t_tr0 = self.gains.rotor_torque_nm(self._weight_n) / g.l_tr_m
-        self._lag = np.concatenate([np.broadcast_to([self._weight_n, t_tr0], batch + (2,)),
-                                    xs[2]], axis=-1)
-        self._lam = [None] * 5
-        self._prev = None
-        self._t_prev_s = float(t_s)
+        z = np.zeros(batch + (N_STATE,))
+        kappa = ((g.kappa11_ps, g.kappa12_ps2), (g.kappa21_ps, g.kappa22_ps2),
+                 (g.kappa31_ps, g.kappa32_ps2))
+        for (k1, k2), sl in zip(kappa, (slice(X_VEL, X_VEL + 3), slice(X_OMEGA, X_OMEGA + 3),
+                                        slice(X_FLAP, X_FLAP + 2))):
+            n = sl.stop - sl.start
+            o = sl.start - X_VEL if sl.start == X_VEL else (3 if sl.start == X_OMEGA else 6)
+            z[..., S_Z1 + o:S_Z1 + o + n] = -k1 * xin[..., sl]
+            z[..., S_Z2 + o:S_Z2 + o + n] = -k2 * xin[..., sl]
+        weight_n = g.mass_kg * g.g_mps2
+        z[..., S_LAG] = weight_n
+        z[..., S_LAG + 1] = g.rotor_torque_nm(weight_n) / g.l_tr_m
+        z[..., S_LAG + 2:S_LAG + 4] = xin[..., X_FLAP:X_FLAP + 2]
+        self._batch = batch
+        self._z = z if batch == () else np.ascontiguousarray(z.reshape(-1, N_STATE))
+        self._t_prev_s = t
         self._first = True
-
-    # ------------------------------------------------------------------ pieces
-    def _filter(self, i: int, x_in, dt_s):
-        """DSC filter i (0..4 = (22), (27), (42), (47), (61)): start at the input, then the
-        blocks' exact exponential step; returns (lambda, lambda_dot)."""
-        if dt_s is None:
-            self._lam[i] = lam = np.array(x_in, dtype=float)
-            return lam, np.zeros_like(lam)
-        lam, lam_dot = filter_step(self._lam[i], x_in, self._k_lam[i], dt_s)
-        self._lam[i] = lam
-        return lam, lam_dot
-
-    def _protect(self, group: str, x_d, rate_d, bounds: Bounds | None):
-        """Safe signal of one channel group; returns (x_s, case, sigma)."""
-        if bounds is None or not self._layout.groups[group][2]:
-            shape = np.shape(x_d)
-            return x_d, np.full(shape, CASE_NORMAL, np.int8), np.full(shape, np.inf)
-        idx, present, _ = self._layout.groups[group]
-        lo, hi = bounds.lo[..., idx], bounds.hi[..., idx]
-        lo_rate, hi_rate = bounds.lo_rate[..., idx], bounds.hi_rate[..., idx]
-        if present is not None:  # unconstrained channels: a box so wide that x_s = x_d
-            lo = np.where(present, lo, x_d - _UNBOUNDED_HALF_WIDTH)
-            hi = np.where(present, hi, x_d + _UNBOUNDED_HALF_WIDTH)
-            lo_rate, hi_rate = np.where(present, lo_rate, 0.0), np.where(present, hi_rate, 0.0)
-        g = self.gains
-        mode = g.protection
-        if mode == "spa":
-            la = self._lookahead[group]
-            sp = safety_protection_from_increments(x_d, lo, hi, g.spa_beta, incr_d=rate_d * la,
-                                                   incr_l=lo_rate * la, incr_u=hi_rate * la)
-            return sp.x_s, sp.case, sp.sigma
-        sigma = (hi - lo) / g.spa_beta
-        if mode == "none":
-            return x_d, np.full(np.shape(sigma), CASE_NORMAL, np.int8), sigma
-        delta = self._buffer[group]
-        if present is not None:
-            delta = np.where(present, delta, 0.0)
-        x_s = reactionary_boundary_protection(x_d, lo, hi, delta)
-        case = np.where(x_d > hi - delta, CASE_UPPER,
-                        np.where(x_d < lo + delta, CASE_LOWER, CASE_NORMAL)).astype(np.int8)
-        return x_s, case, sigma
-
-    def _advance(self, dt_s: float, flap) -> None:
-        """Advance the SODOs and the force lag from the previous sample to this one."""
-        p = self._prev
-        if p is None:
-            return
-        for i in range(3):
-            z1, z2 = self._zeta[i]
-            k1, k2 = self._kappa[i]
-            r1, r2 = sodo_rates(z1, z2, p["x"][i], p["f_nom"][i], p["e"][i], k1, k2)
-            self._zeta[i] = (z1 + dt_s * r1, z2 + dt_s * r2)
-        lag_in = np.concatenate([p["thrust"], np.asarray(flap, dtype=float)], axis=-1)
-        self._lag, _ = filter_step(self._lag, lag_in, 1.0 / self.gains.force_lag_s, dt_s)
 
     # ------------------------------------------------------------------ the update
     def update(self, t_s: float, x: VehicleState, ref: Reference) -> tuple[ActuatorCmd, Diag]:
-        require_finite("SafeSodoController.update: state", t_s, *vars(x).values())
+        who = f"{self._who}.update"
+        t = cp.require_finite_time(who, t_s)
+        if self._z is None:
+            raise RuntimeError(f"{who} called before reset")
         bounds = ref.bounds
-        require_finite("SafeSodoController.update: reference", ref.pos_ned_m, ref.vel_ned_mps,
-                       ref.acc_ned_mps2, ref.euler_rad, ref.euler_rate_radps,
-                       ref.euler_acc_radps2,
-                       *(() if bounds is None else (bounds.lo, bounds.hi, bounds.lo_rate,
-                                                    bounds.hi_rate)))
-        if self._zeta is None:
-            raise RuntimeError("SafeSodoController.update called before reset")
-        g = self.gains
-        if self._first:
-            dt = None
-            self._first = False
+        names = None if bounds is None else tuple(bounds.names)
+        if names != self._layout.names:
+            self._layout = _Layout(names)
+        lay, batch = self._layout, self._batch
+        first = self._first
+        dt_s = min(max(t - self._t_prev_s, _DT_MIN_S), _DT_MAX_S)
+        arrays = ((cp.NO_BOUNDS,) * 4 if bounds is None
+                  else (bounds.lo, bounds.hi, bounds.lo_rate, bounds.hi_rate))
+        if batch == ():
+            out = np.empty(cp.N_U + DIAG.size)
+            status = self._one(0.0, dt_s, first, x.pos_ned_m, x.vel_ned_mps, x.euler_rad,
+                               x.omega_frd_radps, x.flap_rad, ref.pos_ned_m, ref.vel_ned_mps,
+                               ref.acc_ned_mps2, ref.euler_rad, ref.euler_rate_radps,
+                               ref.euler_acc_radps2, *arrays, self._record, lay.chan_idx,
+                               self._z, out)
+            u, d = out[:cp.N_U], out[cp.N_U:]
         else:
-            dt = min(max(t_s - self._t_prev_s, _DT_MIN_S), _DT_MAX_S)
-        self._t_prev_s = float(t_s)
-        if bounds is not None and (self._layout is None or bounds.names != self._layout.names):
-            self._layout = _Layout(tuple(bounds.names))
-
-        pos = np.asarray(x.pos_ned_m, dtype=float)
-        vel = np.asarray(x.vel_ned_mps, dtype=float)
-        eul = np.asarray(x.euler_rad, dtype=float)
-        omega = np.asarray(x.omega_frd_radps, dtype=float)
-        alpha = np.asarray(x.flap_rad, dtype=float)
-        if dt is not None:
-            self._advance(dt, alpha)
-        (dh1, dh1_dot), (dh2, dh2_dot), (dh3, dh3_dot) = (
-            sodo_estimates(z1, z2, xi, k1, k2)
-            for (z1, z2), (k1, k2), xi in zip(self._zeta, self._kappa, (vel, omega, alpha)))
-        k1, k2, k3, k4, k5 = self._k
-
-        s_eul, c_eul = np.sin(eul), np.cos(eul)
-        sphi, sth, spsi = s_eul[..., 0], s_eul[..., 1], s_eul[..., 2]
-        cphi, cth, cpsi = c_eul[..., 0], c_eul[..., 1], c_eul[..., 2]
-        p_r, q_r, r_r = omega[..., 0], omega[..., 1], omega[..., 2]
-        a, b = alpha[..., 0], alpha[..., 1]
-
-        # position loop: SPA on P_d (22), e1, V_d
-        pos_s, case_p, sig_p = self._protect("pos", ref.pos_ned_m, ref.vel_ned_mps, bounds)
-        lam_p, lam_p_dot = self._filter(0, pos_s, dt)
-        e1 = pos - lam_p
-        vel_d = lam_p_dot - k1 * e1
-        # velocity loop (27), the original controller Sigma_d
-        lam_v, lam_v_dot = self._filter(1, vel_d, dt)
-        e2 = vel - lam_v
-        sigma_d = lam_v_dot - k2 * e2 - e1
-        if g.use_sodo:
-            sigma_d = sigma_d - dh1
-        sigma_d[..., 2] -= g.g_mps2
-
-        # inverse solution 1: known non-collective force through the lag, thrust axis, thrust
-        t_hat, t_tr_hat, a_hat, b_hat = (self._lag[..., i] for i in range(4))
-        dfx, dfy = -t_hat * np.sin(a_hat), t_hat * np.sin(b_hat) - t_tr_hat
-        dfz = t_hat * (1.0 - np.cos(a_hat) * np.cos(b_hat))
-        rdf = _rotate(sphi, cphi, sth, cth, spsi, cpsi, dfx, dfy, dfz)
-        fx = g.mass_kg * sigma_d[..., 0] - rdf[0]
-        fy = g.mass_kg * sigma_d[..., 1] - rdf[1]
-        fz = g.mass_kg * sigma_d[..., 2] - rdf[2]
-        f_norm = np.sqrt(fx * fx + fy * fy + fz * fz)
-        f_inv = 1.0 / np.maximum(f_norm, 1e-9)  # f = 0 (free fall asked): level attitude
-        ux, uy, uz = -fx * f_inv, -fy * f_inv, -fz * f_inv
-        phi_d = np.arcsin(np.clip(ux * spsi - uy * cpsi, -1.0, 1.0))
-        theta_d = np.arctan2(ux * cpsi + uy * spsi, uz)
-        if g.thrust_on_shaft:
-            shaft = _rotate(sphi, cphi, sth, cth, spsi, cpsi, 0.0, 0.0, 1.0)
-            t_mr = np.maximum(g.thrust_floor_weight * self._weight_n,
-                              -(fx * shaft[0] + fy * shaft[1] + fz * shaft[2]))
-        else:
-            t_mr = f_norm
-
-        # attitude loop (42): SPA on [phi_d, theta_d] (virtual, dx_d = 0) and psi_d (original)
-        eul_d = _stack(phi_d, theta_d, ref.euler_rad[..., 2])
-        rate_att = np.zeros(np.shape(eul_d))
-        rate_att[..., 2] = ref.euler_rate_radps[..., 2]
-        eul_s, case_e, sig_e = self._protect("euler", eul_d, rate_att, bounds)
-        lam_e, lam_e_dot = self._filter(2, eul_s, dt)
-        e3 = eul - lam_e
-        e3[..., 2] = (e3[..., 2] + np.pi) % (2.0 * np.pi) - np.pi
-        w = lam_e_dot - k3 * e3  # desired Euler rates; omega_d = H^-1 w
-        omega_d = _stack(w[..., 0] - sth * w[..., 2],
-                            cphi * w[..., 1] + sphi * cth * w[..., 2],
-                            -sphi * w[..., 1] + cphi * cth * w[..., 2])
-
-        # body-rate loop (47): M_d
-        lam_w, lam_w_dot = self._filter(3, omega_d, dt)
-        e4 = omega - lam_w
-        tth = sth / cth
-        e3x, e3y, e3z = e3[..., 0], e3[..., 1], e3[..., 2]
-        ht_e3 = _stack(e3x, sphi * tth * e3x + cphi * e3y + sphi / cth * e3z,
-                          cphi * tth * e3x - sphi * e3y + cphi / cth * e3z)
-        jw = self._j * omega
-        gyro = _stack(q_r * jw[..., 2] - r_r * jw[..., 1], r_r * jw[..., 0] - p_r * jw[..., 2],
-                         p_r * jw[..., 1] - q_r * jw[..., 0])  # omega x J omega
-        acc_w = lam_w_dot - k4 * e4 - ht_e3
-        if g.use_sodo:
-            acc_w = acc_w - dh2
-        moment_d = self._j * acc_w + gyro
-
-        # inverse solution 2: tail thrust and desired flapping
-        torque = self.gains.rotor_torque_nm(t_mr)
-        t_tr = (moment_d[..., 2] + torque) / g.l_tr_m
-        k_f = g.k_beta_nm_per_rad + g.h_mr_m * t_mr
-        flap_d = _stack(moment_d[..., 1] / k_f, (moment_d[..., 0] + g.h_tr_m * t_tr) / k_f)
-
-        # flapping loop (61): SPA on [a_d, b_d] (virtual, dx_d = 0), u_alpha
-        flap_s, case_f, sig_f = self._protect("flap", flap_d, 0.0, bounds)
-        lam_a, lam_a_dot = self._filter(4, flap_s, dt)
-        e5 = alpha - lam_a
-        f_alpha = _stack(-q_r - a / g.tau_a_s, -p_r - b / g.tau_b_s)
-        v_alpha = lam_a_dot - k5 * e5 - f_alpha
-        if g.use_sodo:
-            v_alpha = v_alpha - dh3
-        if g.gamma_c:
-            v_alpha = v_alpha - g.gamma_c * _stack(k_f * e4[..., 1] / self._iyy,
-                                                   k_f * e4[..., 0] / self._ixx)
-        u_alpha = v_alpha / self._g_alpha
-
-        u = _stack(t_mr, t_tr, u_alpha[..., 0], u_alpha[..., 1])
-
-        # the observers' nominal dynamics under this command, for the step to the next sample
-        sa, ca, sb, cb = np.sin(a), np.cos(a), np.sin(b), np.cos(b)
-        f_b = _rotate(sphi, cphi, sth, cth, spsi, cpsi, -t_mr * sa, t_mr * sb - t_tr,
-                      -t_mr * ca * cb)
-        inv_m = 1.0 / g.mass_kg
-        f_nom1 = _stack(f_b[0] * inv_m, f_b[1] * inv_m, f_b[2] * inv_m + g.g_mps2)
-        moment = _stack(g.k_beta_nm_per_rad * b + g.h_mr_m * t_mr * sb - g.h_tr_m * t_tr,
-                           g.k_beta_nm_per_rad * a + g.h_mr_m * t_mr * sa,
-                           g.l_tr_m * t_tr - torque)
-        f_nom2 = (moment - gyro) / self._j
-        f_nom3 = f_alpha + self._g_alpha * u_alpha
-        self._prev = {"x": (vel, omega, alpha), "f_nom": (f_nom1, f_nom2, f_nom3),
-                      "e": (e2, e4, e5), "thrust": u[..., :2]}
-
-        values = {
-            "pos_s_ned_m": pos_s, "euler_d_rad": eul_d, "euler_s_rad": eul_s,
-            "flap_d_rad": flap_d, "flap_s_rad": flap_s,
-            "spa_case_pos": case_p, "spa_case_euler": case_e, "spa_case_flap": case_f,
-            "spa_sigma_pos_m": sig_p, "spa_sigma_euler_rad": sig_e, "spa_sigma_flap_rad": sig_f,
-            "lambda_pos_ned_m": lam_p, "lambda_vel_ned_mps": lam_v, "lambda_euler_rad": lam_e,
-            "lambda_omega_frd_radps": lam_w, "lambda_flap_rad": lam_a,
-            "vel_d_ned_mps": vel_d, "omega_d_frd_radps": omega_d,
-            "e1_pos_ned_m": e1, "e2_vel_ned_mps": e2, "e3_euler_rad": e3,
-            "e4_omega_frd_radps": e4, "e5_flap_rad": e5,
-            "dhat1_ned_mps2": dh1, "dhat2_frd_radps2": dh2, "dhat3_radps": dh3,
-            "dhat1_dot_ned_mps3": dh1_dot, "dhat2_dot_frd_radps3": dh2_dot,
-            "dhat3_dot_radps2": dh3_dot,
-            "sigma_d_ned_mps2": sigma_d, "force_d_ned_n": _stack(fx, fy, fz),
-            "t_mr_d_n": u[..., 0], "t_tr_d_n": t_tr, "moment_d_frd_nm": moment_d,
-        }
-        if bounds is not None:
-            lay = self._layout
-            meas = np.concatenate([pos, eul, alpha], -1)[..., lay.margin_state_idx]
-            margin = np.minimum(meas - bounds.lo[..., lay.margin_bound_idx],
-                                bounds.hi[..., lay.margin_bound_idx] - meas)
-            for j, key in enumerate(lay.margin_keys):
-                values[key] = margin[..., j]
-        return ActuatorCmd(u, self.input_names), Diag(values)
+            xin = cp.check_state_batch(who, x, batch)
+            rows = int(np.prod(batch))
+            xr = np.ascontiguousarray(xin.reshape(rows, xin.shape[-1]))
+            rr = cp.as_rows(who, "reference", cp.pack_reference(ref), batch)
+            bnd = np.concatenate(arrays, -1).astype(float)
+            br = cp.as_rows(who, "bounds", bnd, batch)
+            u, d = np.empty((rows, cp.N_U)), np.empty((rows, DIAG.size))
+            status = self._batch_fn(0.0, dt_s, first, xr, rr, br, self._record, lay.chan_idx,
+                                    self._z, u, d)
+            u, d = u.reshape(batch + (cp.N_U,)), d.reshape(batch + (DIAG.size,))
+        if status != cp.STATUS_OK:
+            cp.refuse(who, status, x, ref)
+        self._t_prev_s = t
+        self._first = False
+        return ActuatorCmd(u, self.input_names), Diag(DIAG.values(d, lay.diag_items))

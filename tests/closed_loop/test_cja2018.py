@@ -14,6 +14,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from autopilot.control import _compiled
 from autopilot.control.backstepping import BacksteppingController, BacksteppingGains
 from autopilot.control.base import Reference, VehicleState
 from autopilot.control.blocks.prescribed import performance_bound
@@ -277,9 +278,13 @@ def test_non_finite_inputs_are_refused(cls, where):
             cls().reset(0.0, args[0])
 
 
+@pytest.mark.parametrize("threads", ["serial", "parallel"])
 @pytest.mark.parametrize("cls", CONTROLLERS)
-def test_batch_equals_single_controllers(cls):
-    # GIVEN one controller on a batch of 3 different states and 3 controllers on one each
+def test_batch_equals_single_controllers(cls, threads, monkeypatch):
+    # GIVEN one controller on a batch of 3 different states (run serially, or in parallel
+    # threads as a large batch is) and 3 controllers on one each
+    if threads == "parallel":
+        monkeypatch.setattr(_compiled, "PARALLEL_MIN_MEMBERS", 1)
     rng = np.random.default_rng(3)
     batch = cls()
     singles = [cls() for _ in range(3)]
@@ -297,11 +302,12 @@ def test_batch_equals_single_controllers(cls):
         assert cmd_b.u.shape == (3, 4)
         for i, c in enumerate(singles):
             cmd_i, diag_i = c.update(t_s, _take(x, i), ref)
-            # THEN the batch member's command and diagnostics equal the single controller's
-            np.testing.assert_allclose(cmd_b.u[i], cmd_i.u, rtol=1e-12, atol=1e-12)
+            # THEN the batch member's command and diagnostics equal the single controller's,
+            # bit for bit (the same compiled function runs each member)
+            np.testing.assert_array_equal(cmd_b.u[i], cmd_i.u)
+            assert diag_b.values.keys() == diag_i.values.keys()
             for name, value in diag_i.values.items():
-                np.testing.assert_allclose(diag_b.values[name][i], value, rtol=1e-12,
-                                           atol=1e-12, err_msg=name)
+                np.testing.assert_array_equal(diag_b.values[name][i], value, err_msg=name)
 
 
 @pytest.mark.parametrize("gains_cls", [PpcNnGains, BacksteppingGains])

@@ -9,6 +9,7 @@ held) legitimately differs from the spec's reference simulation (controller insi
 import numpy as np
 import pytest
 
+from autopilot.control import _compiled as cp
 from autopilot.control.base import Bounds, Reference, VehicleState
 from autopilot.control.safe_sodo import (
     VARIANTS,
@@ -222,6 +223,33 @@ def test_commands_are_finite_and_shaped_for_finite_inputs_and_bad_inputs_are_ref
                                        ref.euler_acc_radps2, bad_bounds))
 
 
+@pytest.mark.parametrize("gains,change", [
+    (SafeSodoGains(), "crossed"),  # x_l >= x_u: the SPA's box does not exist
+    (SafeSodoGains.rbp(), "crossed"),
+    (SafeSodoGains.rbp(rbp_buffer_pos_m=50.0), "none"),  # 2 delta > x_u - x_l
+])
+def test_impossible_bounds_are_refused(gains, change):
+    # GIVEN a reset controller and a cave reference whose bounds the protection cannot use
+    x, sc = _state()
+    ref = sc.trajectory.at(20.0)
+    b = ref.bounds
+    lo, hi = b.lo.copy(), b.hi.copy()
+    if change == "crossed":
+        k = b.names.index("pos_d_m")
+        lo[k], hi[k] = hi[k], lo[k]
+    bad = Reference(ref.pos_ned_m, ref.vel_ned_mps, ref.acc_ned_mps2, ref.euler_rad,
+                    ref.euler_rate_radps, ref.euler_acc_radps2,
+                    Bounds(b.names, lo, hi, b.lo_rate, b.hi_rate))
+    ctrl = SafeSodoController(gains)
+    ctrl.reset(20.0, x)
+    # WHEN updated THEN ValueError, and the controller still works with the good reference
+    with pytest.raises(ValueError, match="bounds|buffer"):
+        ctrl.update(20.0, x, bad)
+    if change == "crossed":
+        cmd, _ = ctrl.update(20.0, x, ref)
+        assert np.all(np.isfinite(cmd.u))
+
+
 def test_a_channel_without_a_bound_is_unconstrained():
     # GIVEN a reference whose bounds omit pos_d_m and the flapping, with Z_d far outside the
     # cave's Z box
@@ -251,11 +279,47 @@ def test_a_batch_of_three_equals_three_single_controllers(rng):
     assert batch.u_cmd.shape == (len(batch.t_s), 3, 4)
     for i in range(3):
         single = _fly(SafeSodoGains(), duration_s=1.5, x0=x0[i])
-        # THEN the commands, states and diagnostics agree to rounding
-        np.testing.assert_allclose(batch.u_cmd[:, i], single.u_cmd, rtol=1e-9, atol=1e-9)
-        np.testing.assert_allclose(batch.x[:, i], single.x, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(batch.diag["dhat2_frd_radps2"][:, i],
-                                   single.diag["dhat2_frd_radps2"], atol=1e-9)
+        # THEN the commands, states and diagnostics agree bit for bit (the controller and the
+        # plant run the same compiled function on each member)
+        np.testing.assert_array_equal(batch.u_cmd[:, i], single.u_cmd)
+        np.testing.assert_array_equal(batch.x[:, i], single.x)
+        assert batch.diag.keys() == single.diag.keys()
+        for name, value in single.diag.items():
+            np.testing.assert_array_equal(batch.diag[name][:, i], value, err_msg=name)
+
+
+@pytest.mark.parametrize("variant", ["safe_sodo", "safe_sodo_rbp"])
+def test_a_batch_in_parallel_threads_equals_the_serial_batch_and_the_singles(variant, rng,
+                                                                            monkeypatch):
+    # GIVEN three perturbed states near the cave's start, one reference (shared bounds), and
+    # the same controller as a serial batch, a parallel batch and three singles
+    x_b, sc = _state((3,))
+    x_b = VehicleState(**{k: v + 0.05 * rng.standard_normal(v.shape) for k, v in vars(x_b).items()})
+    take = lambda i: VehicleState(**{k: v[i] for k, v in vars(x_b).items()})  # noqa: E731
+    serial, parallel = (SafeSodoController(VARIANTS[variant]()) for _ in range(2))
+    singles = [SafeSodoController(VARIANTS[variant]()) for _ in range(3)]
+    for c in (serial, parallel):
+        c.reset(18.0, x_b)
+    for i, c in enumerate(singles):
+        c.reset(18.0, take(i))
+    # WHEN all are updated over 20 control periods (filters, observers and the lag evolve)
+    for k in range(20):
+        t_s = 18.0 + 0.004 * k
+        ref = sc.trajectory.at(t_s)
+        cmd_s, diag_s = serial.update(t_s, x_b, ref)
+        monkeypatch.setattr(cp, "PARALLEL_MIN_MEMBERS", 1)
+        cmd_p, diag_p = parallel.update(t_s, x_b, ref)
+        monkeypatch.undo()
+        # THEN the three agree bit for bit
+        np.testing.assert_array_equal(cmd_p.u, cmd_s.u)
+        assert diag_p.values.keys() == diag_s.values.keys()
+        for name, value in diag_s.values.items():
+            np.testing.assert_array_equal(diag_p.values[name], value, err_msg=name)
+        for i, c in enumerate(singles):
+            cmd_i, diag_i = c.update(t_s, take(i), ref)
+            np.testing.assert_array_equal(cmd_s.u[i], cmd_i.u)
+            for name, value in diag_i.values.items():
+                np.testing.assert_array_equal(diag_s.values[name][i], value, err_msg=name)
 
 
 def test_the_variants_are_gains_of_one_class():

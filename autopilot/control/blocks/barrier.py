@@ -20,8 +20,25 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba.extending import register_jitable
 
 from autopilot.control.blocks import _validate
+
+
+@register_jitable
+def barrier_margin_kernel(e, bound):
+    """``k - |e|``, unchecked; scalars or arrays (the math of :func:`barrier_margin`)."""
+    return bound - np.abs(e)
+
+
+@register_jitable
+def barrier_kernel(e, bound):
+    """(value, nu, gap, margin) of the log-type BLF, unchecked (needs |e| < k, k > 0); scalars
+    or arrays (the math of :func:`barrier_terms`)."""
+    margin = barrier_margin_kernel(e, bound)
+    gap = margin * (bound + np.abs(e))
+    ratio = e / bound
+    return -0.5 * np.log1p(-(ratio * ratio)), e / gap, gap, margin
 
 
 class BarrierTerms(NamedTuple):
@@ -52,7 +69,7 @@ def barrier_margin(e, bound):
     ndarray, broadcast shape
         k - |e| [unit].
     """
-    return np.asarray(bound, dtype=float) - np.abs(np.asarray(e, dtype=float))
+    return barrier_margin_kernel(np.asarray(e, dtype=float), np.asarray(bound, dtype=float))
 
 
 def barrier_terms(e, bound) -> BarrierTerms:
@@ -81,10 +98,4 @@ def barrier_terms(e, bound) -> BarrierTerms:
     margin = barrier_margin(e, k)
     if not np.all(margin > 0.0):
         raise ValueError(f"barrier violated: |e| >= k (worst margin k - |e| = {margin.min()!r})")
-    gap = margin * (k + np.abs(e))
-    return BarrierTerms(
-        value=-0.5 * np.log1p(-np.square(e / k)),
-        nu=e / gap,
-        gap=gap,
-        margin=margin,
-    )
+    return BarrierTerms(*barrier_kernel(e, k))

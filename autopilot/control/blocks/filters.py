@@ -22,8 +22,17 @@ Elementwise; arrays of shape (..., n); the gain is diagonal (scalar or broadcast
 from __future__ import annotations
 
 import numpy as np
+from numba.extending import register_jitable
 
 from autopilot.control.blocks import _validate
+
+
+@register_jitable
+def filter_step_kernel(lam, x_in, gain_per_s, dt_s):
+    """(lambda_k, lambda_dot_k) of one exact exponential step, unchecked; scalars or arrays (the
+    math of :func:`filter_step`)."""
+    lam_dot = (x_in - lam) * (-np.expm1(-gain_per_s * dt_s) / dt_s)
+    return lam + dt_s * lam_dot, lam_dot
 
 
 def filter_rate(lam, x_in, gain_per_s):
@@ -63,9 +72,8 @@ def filter_step(lam, x_in, gain_per_s, dt_s):
     tuple of ndarray, each of the broadcast shape
         (lambda at the new sample [unit], mean slope over the step [unit/s]).
     """
-    lam = np.asarray(lam, dtype=float)
-    lam_dot = (np.asarray(x_in, dtype=float) - lam) * (-np.expm1(-gain_per_s * dt_s) / dt_s)
-    return lam + dt_s * lam_dot, lam_dot
+    return filter_step_kernel(np.asarray(lam, dtype=float), np.asarray(x_in, dtype=float),
+                              gain_per_s, dt_s)
 
 
 class FirstOrderFilter:

@@ -28,8 +28,37 @@ dt * kappa1 < 1). Calling order in a control tick: ``estimate(x)`` -> control la
 from __future__ import annotations
 
 import numpy as np
+from numba.extending import register_jitable
 
 from autopilot.control.blocks import _validate
+
+
+# The math, once: unchecked kernels on scalars or arrays (jit-callable from compiled controllers);
+# the public functions below convert their arguments and call them.
+@register_jitable
+def do_estimate_kernel(xi, x, gain):
+    """``d_hat = xi + Lambda x`` (see :func:`do_estimate`)."""
+    return xi + gain * x
+
+
+@register_jitable
+def do_rate_kernel(xi, x, f_nom, gain):
+    """``dxi/dt = -Lambda (f_nom + d_hat)`` (see :func:`do_rate`)."""
+    return -gain * (f_nom + do_estimate_kernel(xi, x, gain))
+
+
+@register_jitable
+def sodo_estimates_kernel(zeta1, zeta2, x, kappa1, kappa2):
+    """``(zeta1 + kappa1 x, zeta2 + kappa2 x)`` (see :func:`sodo_estimates`)."""
+    return zeta1 + kappa1 * x, zeta2 + kappa2 * x
+
+
+@register_jitable
+def sodo_rates_kernel(zeta1, zeta2, x, f_nom, error, kappa1, kappa2):
+    """``(dzeta1/dt, dzeta2/dt)`` (see :func:`sodo_rates`)."""
+    d_hat, d_dot_hat = sodo_estimates_kernel(zeta1, zeta2, x, kappa1, kappa2)
+    innovation = f_nom + d_hat
+    return -kappa1 * innovation + d_dot_hat + error, -kappa2 * innovation
 
 
 def do_estimate(xi, x, gain):
@@ -49,7 +78,7 @@ def do_estimate(xi, x, gain):
     ndarray, shape (..., n)
         d_hat [unit of dx/dt].
     """
-    return np.asarray(xi, dtype=float) + gain * np.asarray(x, dtype=float)
+    return do_estimate_kernel(np.asarray(xi, dtype=float), np.asarray(x, dtype=float), gain)
 
 
 def do_rate(xi, x, f_nom, gain):
@@ -69,7 +98,8 @@ def do_rate(xi, x, f_nom, gain):
     ndarray, shape (..., n)
         dxi/dt.
     """
-    return -gain * (np.asarray(f_nom, dtype=float) + do_estimate(xi, x, gain))
+    return do_rate_kernel(np.asarray(xi, dtype=float), np.asarray(x, dtype=float),
+                          np.asarray(f_nom, dtype=float), gain)
 
 
 def sodo_estimates(zeta1, zeta2, x, kappa1, kappa2):
@@ -89,8 +119,8 @@ def sodo_estimates(zeta1, zeta2, x, kappa1, kappa2):
     tuple of ndarray, each shape (..., n)
         (d_hat [unit of dx/dt], d_dot_hat [unit of dx/dt per s]).
     """
-    x = np.asarray(x, dtype=float)
-    return np.asarray(zeta1, dtype=float) + kappa1 * x, np.asarray(zeta2, dtype=float) + kappa2 * x
+    return sodo_estimates_kernel(np.asarray(zeta1, dtype=float), np.asarray(zeta2, dtype=float),
+                                 np.asarray(x, dtype=float), kappa1, kappa2)
 
 
 def sodo_rates(zeta1, zeta2, x, f_nom, error, kappa1, kappa2):
@@ -112,9 +142,9 @@ def sodo_rates(zeta1, zeta2, x, f_nom, error, kappa1, kappa2):
     tuple of ndarray, each shape (..., n)
         (dzeta1/dt, dzeta2/dt).
     """
-    d_hat, d_dot_hat = sodo_estimates(zeta1, zeta2, x, kappa1, kappa2)
-    innovation = np.asarray(f_nom, dtype=float) + d_hat
-    return -kappa1 * innovation + d_dot_hat + error, -kappa2 * innovation
+    return sodo_rates_kernel(np.asarray(zeta1, dtype=float), np.asarray(zeta2, dtype=float),
+                             np.asarray(x, dtype=float), np.asarray(f_nom, dtype=float),
+                             np.asarray(error, dtype=float), kappa1, kappa2)
 
 
 class DisturbanceObserver:

@@ -21,11 +21,30 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba.extending import register_jitable
 
 from autopilot.control.blocks import _validate
 
 RATIO_CLIP = 1.0 - 1e-6
 """Largest |e / rho| passed to atanh; beyond it the ratio is clipped and ``clipped`` is True."""
+
+
+@register_jitable
+def performance_bound_kernel(t_s, rho0, rho_inf, decay_per_s):
+    """(rho, rho_dot) of the performance function, unchecked; scalars or arrays (the math of
+    :func:`performance_bound`)."""
+    excess = (rho0 - rho_inf) * np.exp(-decay_per_s * t_s)
+    return excess + rho_inf, -decay_per_s * excess
+
+
+@register_jitable
+def transform_error_kernel(e, rho):
+    """(varpi, r, clipped) of the error transformation, unchecked (rho > 0); scalars or arrays
+    (the math of :func:`transform_error`)."""
+    ratio = e / rho
+    clipped = np.abs(ratio) > RATIO_CLIP
+    ratio = np.minimum(np.maximum(ratio, -RATIO_CLIP), RATIO_CLIP)
+    return np.arctanh(ratio), 1.0 / (rho * (1.0 - ratio) * (1.0 + ratio)), clipped
 
 
 class PerformanceBound(NamedTuple):
@@ -81,8 +100,7 @@ def performance_bound(t_s, rho0, rho_inf, decay_per_s) -> PerformanceBound:
     if not np.all(rho0 >= rho_inf):
         raise ValueError("rho0 must be >= rho_inf (the bound may not grow)")
     t_s = _validate.finite("t_s", t_s)
-    excess = (rho0 - rho_inf) * np.exp(-decay * t_s)
-    return PerformanceBound(rho=excess + rho_inf, rho_dot=-decay * excess)
+    return PerformanceBound(*performance_bound_kernel(t_s, rho0, rho_inf, decay))
 
 
 def transform_error(e, rho) -> ErrorTransform:
@@ -108,14 +126,7 @@ def transform_error(e, rho) -> ErrorTransform:
         If ``rho`` is not finite and > 0.
     """
     rho = _validate.positive("rho", rho)
-    ratio = np.asarray(e, dtype=float) / rho
-    clipped = np.abs(ratio) > RATIO_CLIP
-    ratio = np.clip(ratio, -RATIO_CLIP, RATIO_CLIP)
-    return ErrorTransform(
-        varpi=np.arctanh(ratio),
-        r=1.0 / (rho * (1.0 - ratio) * (1.0 + ratio)),
-        clipped=clipped,
-    )
+    return ErrorTransform(*transform_error_kernel(np.asarray(e, dtype=float), rho))
 
 
 def transformed_error_rate(e, e_dot, rho, rho_dot, r):

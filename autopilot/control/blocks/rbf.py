@@ -14,13 +14,55 @@ reconstructed in ``spec/paper-cja2018-flapping-ppc.md`` Sections 4.2-4.4.
 
 Shapes: inputs Z (..., q), basis S (..., N), weights W (..., N, m), errors and outputs (..., m).
 A diagonal Gamma is the array ``gamma[:, None]`` (shape (N, 1)); a scalar is Gamma = gain I.
+
+Compiled controllers call the jit-callable kernels: ``rbf_node_kernel`` and
+``sigma_modification_kernel`` are the elementwise math the public functions use too;
+``rbf_basis_into`` and ``rbf_output_into`` are the loop forms (one member, into given buffers) of
+the squared distance and of ``W^T S``, which the numpy functions write as einsum (a unit test
+compares both to 1e-12).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba.extending import register_jitable
 
 from autopilot.control.blocks import _validate
+
+
+@register_jitable
+def rbf_node_kernel(dist2, width):
+    """``exp(-||Z - c_j||^2 / b_w^2)`` from the squared distance, unchecked; scalars or arrays."""
+    return np.exp(-dist2 / width**2)
+
+
+@register_jitable
+def sigma_modification_kernel(weights, basis, error, gain, sigma):
+    """``Gamma (S_j e_m - sigma W_jm)``, elementwise, unchecked; scalars or broadcast arrays."""
+    return gain * (basis * error - sigma * weights)
+
+
+@register_jitable
+def rbf_basis_into(z, centres, width, out):
+    """S(z) of one member into ``out`` (N,), for z (q,) and centres (N, q); the loop form of
+    :func:`rbf_basis` (unchecked, no overflow guard needed for finite z)."""
+    for j in range(centres.shape[0]):
+        dist2 = 0.0
+        for i in range(centres.shape[1]):
+            d = z[i] - centres[j, i]
+            dist2 += d * d
+        out[j] = rbf_node_kernel(dist2, width)
+
+
+@register_jitable
+def rbf_output_into(weights, basis, out):
+    """W^T S of one member into ``out`` (m,), for W (N, m), S (N,); the loop form of
+    :func:`rbf_output`."""
+    for m in range(weights.shape[1]):
+        acc = 0.0
+        for j in range(weights.shape[0]):
+            acc += weights[j, m] * basis[j]
+        out[m] = acc
 
 
 def diagonal_centres(n_nodes: int = 11, n_inputs: int = 1, lo: float = -2.0, hi: float = 2.0):
@@ -69,7 +111,7 @@ def rbf_basis(z, centres, width=2.0):
     diff = np.asarray(z, dtype=float)[..., None, :] - np.asarray(centres, dtype=float)
     with np.errstate(over="ignore"):  # |Z| ~ 1e200: squared distance -> inf -> basis exactly 0
         dist2 = np.einsum("...jq,...jq->...j", diff, diff)
-    return np.exp(-dist2 / width**2)
+    return rbf_node_kernel(dist2, width)
 
 
 def rbf_output(weights, basis):
@@ -115,7 +157,8 @@ def sigma_modification_rate(weights, basis, error, gain, sigma):
     basis = np.asarray(basis, dtype=float)
     error = np.asarray(error, dtype=float)
     weights = np.asarray(weights, dtype=float)
-    return gain * (basis[..., :, None] * error[..., None, :] - sigma * weights)
+    return sigma_modification_kernel(weights, basis[..., :, None], error[..., None, :], gain,
+                                     sigma)
 
 
 class AdaptiveRbf:

@@ -31,6 +31,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba.extending import register_jitable
 
 from autopilot.control.blocks import _validate
 
@@ -40,6 +41,28 @@ CASE_LOWER = 2
 """Active case: a lower safety-boundary violation is predicted."""
 CASE_NORMAL = 3
 """Active case: normal tracking, x_s = x_d."""
+
+
+@register_jitable
+def spa_kernel(x_d, x_l, x_u, beta, incr_d, incr_l, incr_u):
+    """(x_s, case, mu_u, mu_l, sigma) of the SPA, unchecked; scalars (in compiled code) or
+    broadcast arrays. The selection is written arithmetically (the cases exclude each other),
+    which gives the same values as nested ``where`` and needs no array for one channel."""
+    sigma = (x_u - x_l) / beta
+    safe_lo, safe_hi = x_l + sigma, x_u - sigma
+    mu_u = (x_u + incr_u) - (x_d + incr_d) - sigma
+    mu_l = (x_d + incr_d) - (x_l + incr_l) - sigma
+    upper = (mu_u < 0.0) | (x_d > safe_hi)
+    lower = np.logical_not(upper) & ((mu_l < 0.0) | (x_d < safe_lo))
+    x_s = x_d + upper * np.minimum(mu_u, 0.0) - lower * np.minimum(mu_l, 0.0)
+    case = CASE_NORMAL - (CASE_NORMAL - CASE_UPPER) * upper - (CASE_NORMAL - CASE_LOWER) * lower
+    return np.minimum(np.maximum(x_s, safe_lo), safe_hi), case, mu_u, mu_l, sigma
+
+
+@register_jitable
+def rbp_kernel(x_d, x_l, x_u, buffer):
+    """RBP ``clip(x_d, x_l + delta, x_u - delta)``, unchecked; scalars or arrays."""
+    return np.minimum(np.maximum(x_d, x_l + buffer), x_u - buffer)
 
 
 class SafeSignal(NamedTuple):
@@ -100,16 +123,8 @@ def safety_protection_from_increments(x_d, x_l, x_u, beta, *, incr_d=0.0, incr_l
     incr_l = _validate.finite("incr_l", incr_l)
     incr_u = _validate.finite("incr_u", incr_u)
 
-    sigma = (x_u - x_l) / beta
-    safe_lo, safe_hi = x_l + sigma, x_u - sigma
-    mu_u = (x_u + incr_u) - (x_d + incr_d) - sigma
-    mu_l = (x_d + incr_d) - (x_l + incr_l) - sigma
-    upper = (mu_u < 0.0) | (x_d > safe_hi)
-    lower = ~upper & ((mu_l < 0.0) | (x_d < safe_lo))
-    x_s = np.where(upper, x_d + np.minimum(mu_u, 0.0),
-                   np.where(lower, x_d - np.minimum(mu_l, 0.0), x_d))
-    case = np.where(upper, CASE_UPPER, np.where(lower, CASE_LOWER, CASE_NORMAL)).astype(np.int8)
-    fields = (np.clip(x_s, safe_lo, safe_hi), case, mu_u, mu_l, sigma)
+    x_s, case, mu_u, mu_l, sigma = spa_kernel(x_d, x_l, x_u, beta, incr_d, incr_l, incr_u)
+    fields = (x_s, np.asarray(case).astype(np.int8), mu_u, mu_l, sigma)
     shape = np.broadcast_shapes(*(np.shape(f) for f in fields))
     return SafeSignal(*(np.broadcast_to(f, shape).copy() for f in fields))
 
@@ -179,4 +194,4 @@ def reactionary_boundary_protection(x_d, x_l, x_u, buffer):
     delta = _validate.nonnegative("buffer", buffer)
     if not np.all(2.0 * delta <= x_u - x_l):
         raise ValueError("buffer too large: need 2 * buffer <= x_u - x_l")
-    return np.clip(_validate.finite("x_d", x_d), x_l + delta, x_u - delta)
+    return rbp_kernel(_validate.finite("x_d", x_d), x_l, x_u, delta)

@@ -7,13 +7,29 @@ FOUND: a tanh-type function replaces sat().  RECONSTRUCTED: the scaling ``l tanh
 (|Tr_l(x)| < l, Tr_l(x) ~ x for |x| << l) and reading the paper's l_pq, l_Vr as the limits.
 
 Elementwise on arrays of any shape (..., n); ``limit`` broadcasts (one limit per channel).
+The math is written once, in the unchecked kernels ``*_kernel`` (jit-callable from compiled
+controllers, numpy-callable on arrays); the public functions check their arguments and call them.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba.extending import register_jitable
 
 from autopilot.control.blocks import _validate
+
+
+@register_jitable
+def smooth_saturation_kernel(x, limit):
+    """``l tanh(x / l)``, unchecked (``limit`` > 0); scalars or arrays."""
+    return limit * np.tanh(x / limit)
+
+
+@register_jitable
+def smooth_saturation_slope_kernel(x, limit):
+    """``1 - tanh(x / l)^2``, unchecked (``limit`` > 0); scalars or arrays."""
+    th = np.tanh(x / limit)
+    return 1.0 - th * th
 
 
 def smooth_saturation(x, limit):
@@ -37,7 +53,7 @@ def smooth_saturation(x, limit):
         If ``limit`` is not finite and > 0.
     """
     limit = _validate.positive("limit", limit)
-    return limit * np.tanh(np.asarray(x, dtype=float) / limit)
+    return smooth_saturation_kernel(np.asarray(x, dtype=float), limit)
 
 
 def smooth_saturation_slope(x, limit):
@@ -61,4 +77,4 @@ def smooth_saturation_slope(x, limit):
         If ``limit`` is not finite and > 0.
     """
     limit = _validate.positive("limit", limit)
-    return 1.0 - np.square(np.tanh(np.asarray(x, dtype=float) / limit))
+    return smooth_saturation_slope_kernel(np.asarray(x, dtype=float), limit)

@@ -1,0 +1,298 @@
+"""The plumbing of the compiled controllers: flat input vectors, gain records, diagnostic layouts.
+
+The papers' controllers write their per-tick math once, as a numba-compiled function of one
+helicopter over flat float64 arrays (state vector, measured state, reference, a gains record);
+a batch runs the same compiled function on each member in a ``prange`` loop, exactly as the
+plant's ``sitl_plant.integrate`` does, so a batch member equals the single controller bit for
+bit. The controller classes are thin wrappers that keep the ``Controller`` contract: they pack
+the records below, call the compiled function, and unpack the command and the ``Diag``.
+
+No math lives here (OURS: implementation plumbing).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields, is_dataclass
+
+import numba
+import numpy as np
+from numba.extending import register_jitable
+
+from .base import Reference, VehicleState
+
+STATE_FIELDS = ("pos_ned_m", "vel_ned_mps", "euler_rad", "omega_frd_radps", "flap_rad")
+REF_FIELDS = ("pos_ned_m", "vel_ned_mps", "acc_ned_mps2", "euler_rad", "euler_rate_radps",
+              "euler_acc_radps2")
+
+# Offsets into the packed measured-state vector (14,) and reference vector (18,), NED/FRD.
+X_POS, X_VEL, X_EUL, X_OMEGA, X_FLAP, N_X = 0, 3, 6, 9, 12, 14
+R_POS, R_VEL, R_ACC, R_EUL, R_EUL_RATE, R_EUL_ACC, N_REF = 0, 3, 6, 9, 12, 15, 18
+
+STATUS_OK, STATUS_BAD_STATE, STATUS_BAD_REF, STATUS_BAD_BOUNDS = 0, 1, 2, 3
+STATUS_BOUNDS_ORDER, STATUS_BUFFER, STATUS_BAD_SHAPE, STATUS_BAD_REF_SHAPE = 4, 5, 6, 7
+N_U = 4  # commands of every compiled controller
+PARALLEL_MIN_MEMBERS = 4096
+"""Smallest batch run in parallel threads. A member costs about 1 us, so a smaller batch's
+update lasts about a scheduler time slice; on the shared 2-core machine a parallel region then
+mostly waits for its second thread (measured under load, 1000 members: 2-8 ms per update in two
+threads against 0.7-1.8 ms in one, while on a quiet moment two threads took 0.6 ms against 1.4).
+Serial and parallel runs call the same compiled member function: the results are identical."""
+NO_BOUNDS = np.zeros(0)
+
+
+@register_jitable
+def all_finite(a):
+    """True if every entry of the 1-D array ``a`` is finite."""
+    for v in a:
+        if not np.isfinite(v):
+            return False
+    return True
+
+
+@register_jitable
+def put(dst, offset, a, n):
+    """Copy the n entries of ``a`` (any shape) into ``dst[offset:]``; False if ``a`` has not n."""
+    if a.size != n:
+        return False
+    i = offset
+    for v in a.flat:
+        dst[i] = v
+        i += 1
+    return True
+
+
+@register_jitable
+def check_finite_inputs(xin, ref, bnd, p, aux):
+    """The contract's refusal as a status: non-finite state, reference or bounds."""
+    if not all_finite(xin):
+        return STATUS_BAD_STATE
+    if not all_finite(ref):
+        return STATUS_BAD_REF
+    if not all_finite(bnd):
+        return STATUS_BAD_BOUNDS
+    return STATUS_OK
+
+
+def compile_controller(member, check=check_finite_inputs):
+    """(one, batch) compiled around ``member(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u,
+    d)`` (one helicopter: measured state, reference, bounds, gains record, auxiliary array, state
+    vector updated in place, command and diagnostics written) and ``check(xin, ref, bnd, p,
+    aux) -> status``. ``one(t_rel_s, dt_s, first, <the 5 VehicleState arrays>, <the 6
+    Reference arrays>, <the 4 Bounds arrays, empty if none>, p, aux, z, out)`` takes one
+    helicopter's record fields as they are (passing them is cheaper than packing them in
+    Python), packs them, checks, updates, writes ``out = [u (4), d]`` and returns the status;
+    ``batch`` takes rows ``(B, k)`` of every per-member array, checks every member first
+    (nothing changes on a refusal), then runs ``member`` on each row, in parallel threads from
+    ``PARALLEL_MIN_MEMBERS`` members on."""
+    member_c, check_c = numba.njit(member), numba.njit(check)
+
+    def one(t_rel_s, dt_s, first, x_pos, x_vel, x_eul, x_omega, x_flap, r_pos, r_vel, r_acc,
+            r_eul, r_eul_rate, r_eul_acc, b_lo, b_hi, b_lo_rate, b_hi_rate, p, aux, z, out):
+        nb = b_lo.size
+        inp = np.empty(N_X + N_REF + 4 * nb)
+        ok = (put(inp, X_POS, x_pos, 3) and put(inp, X_VEL, x_vel, 3)
+              and put(inp, X_EUL, x_eul, 3) and put(inp, X_OMEGA, x_omega, 3)
+              and put(inp, X_FLAP, x_flap, 2))
+        if not ok:
+            return STATUS_BAD_SHAPE
+        o = N_X
+        ok = (put(inp, o + R_POS, r_pos, 3) and put(inp, o + R_VEL, r_vel, 3)
+              and put(inp, o + R_ACC, r_acc, 3) and put(inp, o + R_EUL, r_eul, 3)
+              and put(inp, o + R_EUL_RATE, r_eul_rate, 3)
+              and put(inp, o + R_EUL_ACC, r_eul_acc, 3))
+        o = N_X + N_REF
+        if not (ok and put(inp, o, b_lo, nb) and put(inp, o + nb, b_hi, nb)
+                and put(inp, o + 2 * nb, b_lo_rate, nb) and put(inp, o + 3 * nb, b_hi_rate, nb)):
+            return STATUS_BAD_REF_SHAPE
+        xin, ref, bnd = inp[:N_X], inp[N_X:N_X + N_REF], inp[N_X + N_REF:]
+        status = check_c(xin, ref, bnd, p[0], aux)
+        if status == STATUS_OK:
+            member_c(t_rel_s, dt_s, first, xin, ref, bnd, p[0], aux, z, out[:N_U], out[N_U:])
+        return status
+
+    @numba.njit
+    def check_all(xin, ref, bnd, p, aux):
+        for i in range(xin.shape[0]):
+            status = check_c(xin[i], ref[i], bnd[i], p[0], aux)
+            if status != STATUS_OK:
+                return status
+        return STATUS_OK
+
+    def serial(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
+        status = check_all(xin, ref, bnd, p, aux)
+        if status == STATUS_OK:
+            for i in range(xin.shape[0]):
+                member_c(t_rel_s, dt_s, first, xin[i], ref[i], bnd[i], p[0], aux, z[i], u[i],
+                         d[i])
+        return status
+
+    def parallel(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
+        status = check_all(xin, ref, bnd, p, aux)
+        if status == STATUS_OK:
+            for i in numba.prange(xin.shape[0]):  # members are independent: one thread each
+                member_c(t_rel_s, dt_s, first, xin[i], ref[i], bnd[i], p[0], aux, z[i], u[i],
+                         d[i])
+        return status
+
+    one_c = numba.njit(one)
+    serial_c = numba.njit(serial)
+    parallel_c = numba.njit(parallel=True)(parallel)
+
+    def batch_dispatch(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
+        fn = parallel_c if xin.shape[0] >= PARALLEL_MIN_MEMBERS else serial_c
+        return fn(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d)
+
+    return one_c, batch_dispatch
+
+
+_COMPILED: dict = {}
+
+
+def compiled(member, check=check_finite_inputs):
+    """The (one, batch) pair of ``member``, compiled at first use, once per process."""
+    key = (member, check)
+    if key not in _COMPILED:
+        _COMPILED[key] = compile_controller(member, check)
+    return _COMPILED[key]
+
+
+def batch_shape_of(who: str, x: VehicleState) -> tuple[int, ...]:
+    """The state's batch shape; ValueError if its fields disagree."""
+    shapes = {np.shape(getattr(x, f))[:-1] for f in STATE_FIELDS}
+    if len(shapes) != 1:
+        raise ValueError(f"{who}: state fields have different batch shapes {sorted(shapes)}")
+    return shapes.pop()
+
+
+def pack_state(x: VehicleState) -> np.ndarray:
+    """The measured state as one float64 vector ``(..., 14)`` in ``STATE_FIELDS`` order."""
+    return np.concatenate([x.pos_ned_m, x.vel_ned_mps, x.euler_rad, x.omega_frd_radps,
+                           x.flap_rad], -1).astype(float, copy=False)
+
+
+def pack_reference(ref: Reference) -> np.ndarray:
+    """The reference as one float64 vector ``(..., 18)`` in ``REF_FIELDS`` order."""
+    return np.concatenate([ref.pos_ned_m, ref.vel_ned_mps, ref.acc_ned_mps2, ref.euler_rad,
+                           ref.euler_rate_radps, ref.euler_acc_radps2],
+                          -1).astype(float, copy=False)
+
+
+def as_rows(who: str, what: str, a: np.ndarray, batch: tuple[int, ...]) -> np.ndarray:
+    """``a (..., k)`` broadcast to ``batch + (k,)`` and flattened to C-contiguous rows ``(B, k)``;
+    ValueError if it does not broadcast."""
+    try:
+        a = np.broadcast_to(a, batch + a.shape[-1:])
+    except ValueError:
+        raise ValueError(f"{who}: {what} batch {a.shape[:-1]} does not broadcast to the state's "
+                         f"{batch}") from None
+    return np.ascontiguousarray(a.reshape(-1, a.shape[-1]))
+
+
+def check_state_batch(who: str, x: VehicleState, batch: tuple[int, ...]) -> np.ndarray:
+    """The packed state ``batch + (14,)``; ValueError if its batch shape is not ``batch`` (the
+    one set at reset)."""
+    xin = pack_state(x)
+    if xin.shape[:-1] != batch:
+        raise ValueError(f"{who}: state batch shape {xin.shape[:-1]}, expected {batch} (set at "
+                         f"reset)")
+    return xin
+
+
+def require_finite_time(who: str, t_s: float) -> float:
+    t = float(t_s)
+    if not math.isfinite(t):
+        raise ValueError(f"{who}: time: non-finite value {t_s!r}")
+    return t
+
+
+def refuse(who: str, status: int, x: VehicleState, ref: Reference | None) -> None:
+    """The contract's ValueError for a non-finite state, reference or bound, or impossible bounds
+    or shapes (``status`` from the compiled check), naming the fields."""
+    if status == STATUS_BAD_STATE:
+        raise ValueError(f"{who}: state {STATE_FIELDS}: non-finite value in "
+                         f"{[f for f in STATE_FIELDS if not np.all(np.isfinite(getattr(x, f)))]}")
+    if status == STATUS_BAD_REF:
+        raise ValueError(f"{who}: reference {REF_FIELDS}: non-finite value in "
+                         f"{[f for f in REF_FIELDS if not np.all(np.isfinite(getattr(ref, f)))]}")
+    if status == STATUS_BAD_BOUNDS:
+        raise ValueError(f"{who}: reference bounds: non-finite value")
+    if status == STATUS_BOUNDS_ORDER:
+        raise ValueError(f"{who}: reference bounds: need lo < hi on every constrained channel")
+    if status == STATUS_BAD_SHAPE:
+        raise ValueError(f"{who}: state fields must have lengths (3, 3, 3, 3, 2) for one "
+                         f"helicopter (batch shape () set at reset)")
+    if status == STATUS_BAD_REF_SHAPE:
+        raise ValueError(f"{who}: reference or bounds batch does not broadcast to the state's ()")
+    if status == STATUS_BUFFER:
+        raise ValueError(f"{who}: RBP buffer too large: need 2 * buffer <= hi - lo")
+    raise RuntimeError(f"{who}: unknown status {status}")
+
+
+def gains_record(values: dict) -> np.ndarray:
+    """A one-element structured float64 array from ``name -> float or array``: the compiled
+    functions read it by attribute (``p.k_a_ps[1]``) and it costs one array to pass."""
+    arrays = {k: np.asarray(v, dtype=float) for k, v in values.items()}
+    rec = np.zeros(1, dtype=[(k, "f8", a.shape) if a.shape else (k, "f8")
+                             for k, a in arrays.items()])
+    for k, a in arrays.items():
+        rec[0][k] = a
+    return rec
+
+
+def dataclass_values(obj) -> dict:
+    """name -> value of a (gains) dataclass's numeric fields."""
+    assert is_dataclass(obj)
+    return {f.name: getattr(obj, f.name) for f in fields(obj)
+            if not isinstance(getattr(obj, f.name), str)}
+
+
+class DiagLayout:
+    """Where each named diagnostic lives in the flat diagnostic vector the compiled function
+    writes: ``entries`` is a sequence of (name, width), width 0 for one scalar per member;
+    ``kinds`` maps a flag's name to ``bool`` (stored as 0 / 1, returned as bool)."""
+
+    def __init__(self, entries, kinds=None):
+        self.index, self.size = {}, 0
+        self.kinds = dict(kinds or {})
+        for name, width in entries:
+            if width == 0:
+                self.index[name] = self.size
+                self.size += 1
+            else:
+                self.index[name] = slice(self.size, self.size + width)
+                self.size += width
+
+    def __getitem__(self, name):
+        return self.index[name]
+
+    def items(self, skip=()) -> tuple:
+        """The (plain, flags) entry lists of :meth:`values`, without the names in ``skip``
+        (computed once per skip set by the caller)."""
+        plain = tuple((k, w) for k, w in self.index.items()
+                      if k not in skip and self.kinds.get(k) is not bool)
+        flags = tuple((k, w) for k, w in self.index.items()
+                      if k not in skip and self.kinds.get(k) is bool)
+        return plain, flags
+
+    def values(self, d: np.ndarray, items=None) -> dict:
+        """name -> entry of the diagnostic array ``d (..., size)``: for one helicopter a view
+        (a scalar entry is a numpy float64, the cheapest to make), for a batch a contiguous
+        array ``batch + (width,)``; flags are compared with 0. ``items`` from :meth:`items`
+        (default: every entry)."""
+        plain, flags = items or self._all
+        if d.ndim == 1:
+            out = {name: d[where] for name, where in plain}
+            for name, where in flags:
+                out[name] = d[where] != 0.0
+        else:  # a contiguous copy per entry: column views of d are slow to record and stack
+            out = {name: np.ascontiguousarray(d[..., where]) for name, where in plain}
+            for name, where in flags:
+                out[name] = d[..., where] != 0.0
+        return out
+
+    @property
+    def _all(self):
+        if not hasattr(self, "_all_items"):
+            self._all_items = self.items()
+        return self._all_items
