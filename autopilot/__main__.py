@@ -49,6 +49,27 @@ def _scenario_tables(path: str | None) -> tuple[Trajectory | None, Trajectory | 
     return bounds, ref
 
 
+def warm_up(model_name: str, controller: str) -> float:
+    """Run a throwaway controller once so that compiled kernels are built before the HIL link
+    starts (a first-call compile in flight would stall the lockstep); returns the seconds."""
+    import time
+
+    import numpy as np
+
+    from .control.base import Reference, VehicleState
+    from .control.registry import make_controller
+
+    t0 = time.perf_counter()
+    ctrl = make_controller(controller, model_name)
+    z3 = np.zeros(3)
+    state = VehicleState(pos_ned_m=np.array([0.0, 0.0, -10.0]), vel_ned_mps=z3, euler_rad=z3,
+                         omega_frd_radps=z3, flap_rad=np.zeros(2))
+    ref = Reference(np.array([0.0, 0.0, -10.0]), z3, z3, z3, z3, z3)
+    ctrl.reset(0.0, state)
+    ctrl.update(0.004, state, ref)
+    return time.perf_counter() - t0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m autopilot", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -87,8 +108,10 @@ def main(argv: list[str] | None = None) -> int:
     except (LinkError, ValueError, OSError, tomllib.TOMLDecodeError) as exc:
         print(f"autopilot: {exc}", file=sys.stderr)
         return 2
+    compile_s = warm_up(args.model, vehicle.controller_name)
     print(ports.table(), flush=True)
-    print(f"autopilot: {args.model}, controller {vehicle.controller_name}, identity "
+    print(f"autopilot: {args.model}, controller {vehicle.controller_name} (ready in "
+          f"{compile_s:.1f} s), identity "
           f"{args.identity}, parameters in {params_path}", flush=True)
     stop = {"flag": False}
 

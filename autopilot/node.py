@@ -24,6 +24,7 @@ import dataclasses
 import logging
 import math
 import select
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -44,8 +45,9 @@ from .protocol.param_server import ParamServer
 from .protocol.streams import StreamScheduler
 from .protocol.telemetry import TelemetryContext
 from .guidance import mission as msn
-from .guidance.mode_table import (MODE_TABLE, mode_from_custom, mode_from_px4_main_sub,
+from .guidance.mode_table import (MODE_TABLE, Mode, mode_from_custom, mode_from_px4_main_sub,
                                    mode_from_standard)
+from .guidance.modes import make_mode
 from .udp import UdpLink
 from .vehicle import Vehicle, idle_command
 
@@ -132,6 +134,10 @@ class AutopilotNode:
         self._next_heartbeat_s = 0.0
         self._last_tick_t_us: int | None = None
         self._last_cmd = None
+        # the heartbeat watchdog thread (see _heartbeat_watchdog) packs and sends too
+        self._tx_lock = threading.Lock()
+        self._last_heartbeat_s = -math.inf
+        self._watchdog_stop = threading.Event()
 
     # ------------------------------------------------------------------ wiring
     def _make_link(self, name: str, udp: UdpLink) -> GcsLink:
@@ -181,6 +187,9 @@ class AutopilotNode:
             mode = mode_from_px4_main_sub(int(c.p2 or 0), int(c.p3 or 0))
         if mode is None:
             return d.MAV_RESULT_DENIED, f"DO_SET_MODE: no mode {c.p2}/{c.p3} in the mode table"
+        if self.opt.identity == "ardupilot" and mode is Mode.OFFBOARD:
+            # ArduCopter's GUIDED: accepted without setpoints, holds until they come
+            return self.vehicle.set_mode(mode, make_mode(Mode.OFFBOARD, guided=True))
         return self.vehicle.set_mode(mode)
 
     def _cmd_set_standard_mode(self, now_s: float, c: Command):
@@ -233,6 +242,8 @@ class AutopilotNode:
         if mission_type == msn.MAV_MISSION_TYPE_FENCE:
             result, reason = self.vehicle.set_fence(converted)
         else:
+            if self.opt.identity == "ardupilot":  # ArduPilot's convention: seq 0 is home
+                converted = msn.with_home_item_skipped(converted)
             result, reason = self.vehicle.set_mission(converted)
         if result != d.MAV_RESULT_ACCEPTED:
             self._statustext(d.MAV_SEVERITY_WARNING, reason)
@@ -247,7 +258,10 @@ class AutopilotNode:
 
     # ------------------------------------------------------------------ sending
     def _pack(self, msg) -> bytes:
-        return msg.pack(self.codec)
+        with self._tx_lock:  # one sequence counter for the loop and the heartbeat watchdog
+            data = msg.pack(self.codec)
+            self.codec.seq = (self.codec.seq + 1) % 256  # pack() alone never advances it
+            return data
 
     def _send_hil(self, msg) -> None:
         self.hil_udp.send(self._pack(msg), self.clock.now_s())
@@ -315,12 +329,33 @@ class AutopilotNode:
             self._broadcast(telemetry.mission_item_reached(seq))
         for event in self.hil.take_events():
             self._statustext(d.MAV_SEVERITY_NOTICE, event)
+        if t_us // 1_000_000 != (t_us - self.stats.period_us) // 1_000_000:
+            self._send_loop_stats(t_us)  # once per simulated second
         for link in self.links:
             for mid in link.streams.due(t_s):
                 if mid == d.MAVLINK_MSG_ID_HEARTBEAT:
                     continue  # heartbeats run on wall time
-                for msg in telemetry.build(mid, snap, self.ctx):
-                    self._send_gcs(link, msg)
+                try:
+                    for msg in telemetry.build(mid, snap, self.ctx):
+                        self._send_gcs(link, msg)
+                except Exception:  # noqa: BLE001 - one bad message never ends the loop
+                    self.stats.handler_errors += 1
+                    if self.stats.handler_errors <= 3:
+                        log.exception("%s link: cannot send message %d", link.name, mid)
+
+    def _send_loop_stats(self, t_us: int) -> None:
+        """Loop statistics as NAMED_VALUE_FLOAT (names of at most 10 characters; MAVProxy, QGC
+        and scripts show these): CTL_HZ the control rate, CTL_MEANUS / CTL_MAXUS the compute
+        time per tick, CTL_OVERRN ticks whose compute exceeded the period, CTL_ERRORS handler
+        and controller errors."""
+        st = self.stats
+        values = {"CTL_HZ": 1e6 / max(st.period_us, 1),
+                  "CTL_MEANUS": 1e6 * st.compute_s_sum / max(st.ticks, 1),
+                  "CTL_MAXUS": 1e6 * st.compute_s_max, "CTL_OVERRN": float(st.overruns),
+                  "CTL_ERRORS": float(st.handler_errors + self.vehicle.controller_errors)}
+        for name, value in values.items():
+            self._broadcast(d.MAVLink_named_value_float_message(
+                t_us // 1000 % (2 ** 32), name.encode("ascii"), float(value)))
 
     def _on_gcs_datagram(self, now_s: float, link: GcsLink, data: bytes) -> None:
         msgs, bad = parse(self.rx_codec, data)
@@ -381,11 +416,31 @@ class AutopilotNode:
         snap = self.vehicle.snapshot()
         for link in self.links:
             self._send_gcs(link, telemetry.heartbeat(snap, self.ctx))
+        self._last_heartbeat_s = now_s
+
+    def _heartbeat_watchdog(self) -> None:
+        """Heartbeats while the loop is held up (a controller's first update compiling its
+        kernels held one tick for 4-9 s; any slow tick): MAVSDK drops a system after 3 s
+        without one, so a slow tick must not look like a lost vehicle. Sends from the last
+        published snapshot; the loop's own heartbeats make it idle otherwise."""
+        while not self._watchdog_stop.wait(0.25):
+            now = self.clock.now_s()
+            if now - self._last_heartbeat_s < 1.5:
+                continue
+            try:
+                data = self._pack(telemetry.heartbeat(self._snapshot, self.ctx))
+                for link in self.links:
+                    link.udp.send(data, now)
+                self._last_heartbeat_s = now
+            except Exception:  # noqa: BLE001 - e.g. the peer table changed under us: next time
+                log.debug("heartbeat watchdog: send failed", exc_info=True)
 
     def run(self, should_stop: Callable[[], bool]) -> None:
         """Serve until ``should_stop()``; never raises for anything a peer sends."""
         sockets = {self.hil_udp.fileno(): None}
         sockets.update({link.udp.fileno(): link for link in self.links})
+        threading.Thread(target=self._heartbeat_watchdog, name="heartbeat-watchdog",
+                         daemon=True).start()
         while not should_stop():
             now = self.clock.now_s()
             if now >= self._next_heartbeat_s:
@@ -396,12 +451,17 @@ class AutopilotNode:
             now = self.clock.now_s()
             for fd in readable:
                 link = sockets[fd]
-                if link is None:
-                    for data, _addr in self.hil_udp.receive(now):
-                        self._on_hil_datagram(now, data)
-                else:
-                    for data, _addr in link.udp.receive(now):
-                        self._on_gcs_datagram(now, link, data)
+                try:
+                    if link is None:
+                        for data, _addr in self.hil_udp.receive(now):
+                            self._on_hil_datagram(now, data)
+                    else:
+                        for data, _addr in link.udp.receive(now):
+                            self._on_gcs_datagram(now, link, data)
+                except Exception:  # noqa: BLE001 - the last safety net: log, count, go on
+                    self.stats.handler_errors += 1
+                    log.exception("error in the %s link's handling",
+                                  "HIL" if link is None else link.name)
             self.hil.on_tick(now)
             for link in self.links:
                 try:
@@ -412,6 +472,7 @@ class AutopilotNode:
                     log.exception("%s link: error in a protocol tick", link.name)
 
     def close(self) -> None:
+        self._watchdog_stop.set()
         self.hil_udp.close()
         for link in self.links:
             link.udp.close()

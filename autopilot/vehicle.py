@@ -84,6 +84,7 @@ from autopilot.guidance.reference import Trajectory
 from autopilot.guidance.setpoint_filter import SetpointShaper, ShaperLimits
 from autopilot.mavlink.frames import euler_from_quat_wxyz
 from autopilot.params import TABLE as PARAM_TABLE
+from autopilot.params import ParamStore, check as check_params
 from autopilot.snapshot import GeoOrigin, Snapshot
 
 # MAV_RESULT
@@ -438,6 +439,11 @@ class Vehicle:
         if abs(down) > GROUND_TOL_M or speed > GROUND_SPEED_TOL_MPS:
             out.append(f"not on the ground ({-down:.1f} m up, {speed:.1f} m/s)")
         out += self.params.problems()
+        # the parameter table's cross-field rules (params.check: LND_SPEED within
+        # MPC_Z_VEL_MAX_DN, CTL_CONTROLLER naming a controller), when the values are the
+        # node's parameter store; its docstring promises arming is refused while they fail
+        if isinstance(self.params._values, ParamStore):
+            out += check_params(self.params._values, self.model_name)
         if self.mode in (Mode.LAND, Mode.RTL, Mode.TAKEOFF):
             out.append(f"cannot arm in mode {self.mode.value}")
         else:
@@ -473,13 +479,16 @@ class Vehicle:
         self._runup_end_s = self.t_s + runup_s if runup_s > 0 and not in_air else None
         self._emit(SEV_INFO, "Armed" + (" (forced)" if problems else ""))
         mode = self.mode
+        # the mode chosen while disarmed keeps its object (ArduCopter's GUIDED stays GUIDED)
+        keep = self._mode_obj if getattr(self._mode_obj, "kind", None) is mode else None
         if (problems and self._mode_problem(mode)) or mode in (Mode.LAND, Mode.RTL):
             mode = Mode.HOLD if self.has_position else Mode.ALT_ATT
-        elif mode is Mode.OFFBOARD and self._mode_problem(mode):
+        elif mode is Mode.OFFBOARD and self._mode_problem(mode, keep):
             mode = Mode.HOLD
             self._emit(SEV_INFO, "no offboard setpoints yet: holding")
+        keep = keep if mode is self.mode else None
         self._mode_obj = None
-        self._enter(mode, announce=mode is not self.mode)
+        self._enter(mode, keep, announce=mode is not self.mode)
         if self._runup_end_s is None:
             self._start_flight(self.t_s, self.state, reset_controller=False)
         else:
@@ -518,10 +527,12 @@ class Vehicle:
         self._do_disarm("forced" if force else "command")
         return ACCEPTED, ""
 
-    def set_mode(self, mode: Mode) -> tuple[int, str]:
+    def set_mode(self, mode: Mode, obj: FlightMode | None = None) -> tuple[int, str]:
+        """Enter ``mode`` (``obj``: a prepared mode object, e.g. ArduCopter's GUIDED flavour of
+        OFFBOARD; default a fresh one)."""
         if self.armed and mode is self.mode:
             return ACCEPTED, ""
-        obj = make_mode(mode)
+        obj = obj or make_mode(mode)
         problem = self._mode_problem(mode, obj)
         if problem is None and mode in (Mode.TAKEOFF, Mode.LAND, Mode.RTL) and not self.armed:
             problem = "not armed"

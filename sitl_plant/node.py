@@ -14,7 +14,9 @@ plant holds its initial state and sends nothing.
   ``report_every_s`` while it lasts. Deterministic: the same scenario, seed and commands give
   bit-identical states.
 * **Real time** (``speedup``): the plant steps on a sleep-debt pacer at ``speedup`` times wall
-  time with the latest accepted command held, sending every state; a silent autopilot is
+  time with the latest accepted command held, sending every state and waiting up to
+  ``answer_wait_s`` of wall time for its answer before the next step (so the command applied
+  does not depend on the speed factor while the autopilot keeps up); a silent autopilot is
   reported the same way.
 
 Answers are checked by timestamp (``HilServer``): duplicates, late, unknown and non-finite ones
@@ -73,6 +75,7 @@ class NodeOptions:
     resend_after_s: float = 0.5
     stall_after_s: float = 2.0
     report_every_s: float = 5.0
+    answer_wait_s: float = 0.02  # real time: the longest wait for the answer to a state
 
     @property
     def lockstep(self) -> bool:
@@ -132,6 +135,9 @@ class PlantNode:
         self._pacer: LockstepPacer | None = None
         self._last_answer_s: float | None = None
         self._t0_wall = self.clock.now_s()
+        self._periods_s: list[float] = []  # real time: wall time between steps
+        self._last_tick_s: float | None = None
+        self._realtime_overruns = 0
         self._stop = False
         self._acc_ned = np.zeros(3)
         self._frame = self._encode_state()
@@ -233,6 +239,7 @@ class PlantNode:
                 self._last_answer_s = self.clock.now_s()
                 pacer.restart()
             self._drain()
+            self._await_answer()
             self._step(self.u_hold)
             self._send(self._frame)
             self._flush_texts()
@@ -248,8 +255,30 @@ class PlantNode:
             else:
                 stalled = False
             pacer.pace(period_s)
+            tick_s = self.clock.now_s()
+            if self._last_tick_s is not None and len(self._periods_s) < 1_000_000:
+                self._periods_s.append(tick_s - self._last_tick_s)
+            self._last_tick_s = tick_s
+            self._realtime_overruns = pacer.overruns
 
     # ---- receiving
+    def _await_answer(self) -> None:
+        """Real time: give the autopilot up to ``answer_wait_s`` of wall time to answer the
+        state just sent, then step on (with the held command if no answer came). Why: above
+        speed 1 the wall period is shorter than the pacer's shortest sleep, so the pacer steps
+        back to back between sleeps; without this wait every other step would hold the previous
+        command, a control delay that grows with the speed factor and the machine's load
+        (without it the same script flown at x1 and x3 differed by 0.08 rad in attitude, and
+        one x3 flight on a loaded machine lost control; with it they agree to 1e-4). The
+        sleep-debt pacer absorbs the wait."""
+        s = self.server
+        deadline = self.clock.now_s() + self.opts.answer_wait_s
+        while s.latest_sent_t_us is not None and s.last_accepted_t_us != s.latest_sent_t_us:
+            left = deadline - self.clock.now_s()
+            if left <= 0 or not select.select([self.sock], [], [], left)[0]:
+                return
+            self._drain()
+
     def _drain(self) -> None:
         for _ in range(512):  # bounded, so a flood cannot starve the loop
             try:
@@ -385,7 +414,17 @@ class PlantNode:
                 f"({sim / max(wall, 1e-9):.1f}x); answers accepted {c.accepted}, lost {c.lost}, "
                 f"duplicated {c.duplicated}, late {c.late}, unknown {c.unknown}, bad {c.bad}; "
                 f"states resent {self.resent}, stalls {self.stall_count}, bad frames "
-                f"{self.bad_frames}")
+                f"{self.bad_frames}" + self._jitter_text())
+
+    def _jitter_text(self) -> str:
+        """Real-time pacing: how far each step's wall period strayed from the target."""
+        if len(self._periods_s) < 2:
+            return ""
+        target_s = self.period_us * 1e-6 / self.opts.speedup
+        dev_ms = 1e3 * np.abs(np.array(self._periods_s) - target_s)
+        return (f"; period jitter p50 {np.percentile(dev_ms, 50):.3f} ms, p99 "
+                f"{np.percentile(dev_ms, 99):.3f} ms, max {dev_ms.max():.3f} ms over "
+                f"{len(dev_ms)} steps, pacer overruns {self._realtime_overruns}")
 
     @staticmethod
     def _print(stream: TextIO, text: str) -> None:

@@ -232,6 +232,18 @@ class SequencerStep:
     finished: str | None = None   # None while flying; "HOLD", "LAND" or "RTL" at the end
 
 
+def with_home_item_skipped(items: list[MissionItem]) -> list[MissionItem]:
+    """ArduPilot's convention (the ArduPilot identity, and QGC WPL files as MAVProxy sends
+    them): seq 0 is home. It stays in the stored plan (a download returns it) but is not flown:
+    the sequencer gets a no-op in its place (DO_CHANGE_SPEED without a change), so every other
+    item keeps its seq for MISSION_CURRENT and MISSION_ITEM_REACHED."""
+    if not items or items[0].mission_type != MAV_MISSION_TYPE_MISSION:
+        return list(items)
+    noop = MissionItem(seq=items[0].seq, frame=MAV_FRAME_MISSION, command=DO_CHANGE_SPEED,
+                       params=(0.0, -1.0, -1.0, 0.0), x_deg_or_m=0.0, y_deg_or_m=0.0, z_m=0.0)
+    return [noop] + list(items[1:])
+
+
 class MissionSequencer:
     """Steps through a validated mission: acceptance radius, hold/loiter times, speed changes.
 

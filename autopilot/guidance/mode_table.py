@@ -12,7 +12,12 @@ messages and the guidance.
 | OFFBOARD  | track external setpoints (offboard / guided)   | OFFBOARD 6.0  | GUIDED 4   | NON_STANDARD 0  | yes (position setpoints) |
 
 (*) ArduCopter has no takeoff mode; an ArduPilot-identity takeoff runs in GUIDED, and GUIDED
-decodes to OFFBOARD. PX4's custom_mode layout is ``main << 16 | sub << 24``.
+decodes to OFFBOARD (in its GUIDED flavour: entered without setpoints, it holds). PX4's
+custom_mode layout is ``main << 16 | sub << 24``.
+
+Accepted on input only (DO_SET_MODE), ArduPilot identity: BRAKE 17 is HOLD. MAVSDK's
+``Action.hold()`` sends BRAKE to an ArduPilot vehicle, and MAVSDK 4.1 aborts the whole process
+when that is refused; the heartbeat then reports LOITER 5.
 """
 
 from __future__ import annotations
@@ -56,6 +61,7 @@ MODE_TABLE: tuple[ModeRow, ...] = (
     ModeRow(Mode.OFFBOARD, 6, 0, 4, 0, True, "track external setpoints"),
 )
 ROW = {r.mode: r for r in MODE_TABLE}
+ARDUCOPTER_INPUT_ALIASES = {17: Mode.HOLD}  # BRAKE (see the module docstring)
 
 
 def custom_mode(mode: Mode, identity: str) -> int:
@@ -69,6 +75,8 @@ def mode_from_custom(custom: int, identity: str) -> Mode | None:
     """Decode DO_SET_MODE's / a heartbeat's custom mode; None if no mode of ours matches. For
     PX4, ``custom`` is ``main << 16 | sub << 24`` (sub 0 accepted for AUTO as AUTO.LOITER)."""
     if identity == "ardupilot":
+        if custom in ARDUCOPTER_INPUT_ALIASES:
+            return ARDUCOPTER_INPUT_ALIASES[custom]
         for row in MODE_TABLE:  # GUIDED (4) is shared: it decodes to OFFBOARD, not TAKEOFF
             if row.arducopter == custom and row.mode is not Mode.TAKEOFF:
                 return row.mode

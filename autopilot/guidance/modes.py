@@ -23,7 +23,9 @@ Behaviour (numbers are parameters, declared with defaults in ``autopilot/params.
   as the last item says.
 * OFFBOARD: tracks the latest SET_POSITION_TARGET_LOCAL_NED (position, velocity or both per
   axis, from the type_mask ignore bits); HOLD when setpoints stop for COM_OF_LOSS_T; entry is
-  refused before any fresh setpoint.
+  refused before any fresh setpoint. As ArduCopter's GUIDED (``Offboard(guided=True)``, the
+  ArduPilot identity) it may be entered without setpoints and holds, staying in the mode, while
+  none are fresh.
 * ALT_ATT: altitude hold (MIS_TAKEOFF_ALT when entered on the ground, else where entered; an
   attitude setpoint's thrust moves it like PX4's ALTCTL stick) plus roll/pitch/yaw references
   from a fresh SET_ATTITUDE_TARGET or else the scenario's attitude reference (time counted from
@@ -296,20 +298,38 @@ class MissionMode(FlightMode):
 
 
 class Offboard(FlightMode):
-    """Track external position/velocity setpoints; HOLD when they stop."""
+    """Track external position/velocity setpoints; HOLD when they stop.
+
+    ``guided=True`` is ArduCopter's GUIDED (the ArduPilot identity, where GUIDED decodes to
+    OFFBOARD): entered without a setpoint it holds where it is, and when setpoints stop it holds
+    there and stays in the mode, as ArduCopter does (MAVProxy's ``mode GUIDED``, and MAVSDK,
+    which switches an ArduPilot vehicle to GUIDED before takeoff and goto)."""
 
     kind = Mode.OFFBOARD
 
+    def __init__(self, guided: bool = False):
+        self.guided = guided
+        self.yaw_rad = 0.0
+        self._hold_ned_m: np.ndarray | None = None  # guided, no fresh setpoint: hold here
+
     def entry_problem(self, ctx):
+        if self.guided:
+            return None
         if ctx.setpoints.fresh_position(ctx.t_s, ctx.params["COM_OF_LOSS_T"]) is None:
             return "no offboard setpoint received in the last COM_OF_LOSS_T seconds"
         return None
 
     def on_enter(self, ctx):
         self.yaw_rad = _yaw(ctx)
+        self._hold_ned_m = None
 
     def on_step(self, ctx):
         sp = ctx.setpoints.fresh_position(ctx.t_s, ctx.params["COM_OF_LOSS_T"])
+        if sp is None and self.guided:
+            if self._hold_ned_m is None:
+                self._hold_ned_m = ctx.stopping_point_ned_m.copy()
+            return ModeOutput(Target(self._hold_ned_m, yaw_rad=self.yaw_rad))
+        self._hold_ned_m = None
         if sp is None:
             ctx.emit(SEV_WARNING, "Offboard setpoints lost: holding")
             return ModeOutput(Target(ctx.stopping_point_ned_m, yaw_rad=self.yaw_rad),
@@ -404,7 +424,7 @@ class AltAtt(FlightMode):
 
 def make_mode(mode: Mode, **kwargs) -> FlightMode:
     """A fresh mode object for a mode-table entry (kwargs: Hold pos/yaw/speed, Takeoff and
-    ALT_ATT alt_m)."""
+    ALT_ATT alt_m, Offboard guided)."""
     cls = {Mode.HOLD: Hold, Mode.TAKEOFF: Takeoff, Mode.LAND: Land, Mode.RTL: ReturnToLaunch,
            Mode.MISSION: MissionMode, Mode.OFFBOARD: Offboard, Mode.ALT_ATT: AltAtt}[mode]
     return cls(**kwargs)

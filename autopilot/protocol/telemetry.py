@@ -129,13 +129,22 @@ def _cdeg_0_36000(rad: float) -> int:
     return int(round(math.degrees(rad) % 360.0 * 100.0)) % 36000
 
 
+_F32_MAX = float(np.finfo(np.float32).max)
+
+
+def _f32(v: float) -> float:
+    """``v`` as MAVLink's float32 can carry it: beyond float32's range, +-inf (packing a larger
+    finite value raises OverflowError, which must never end the loop)."""
+    return math.copysign(math.inf, v) if math.isfinite(v) and abs(v) > _F32_MAX else v
+
+
 def _f(x) -> float:
-    return float(np.asarray(x, dtype=float).reshape(-1)[0]) if np.size(x) else math.nan
+    return _f32(float(np.asarray(x, dtype=float).reshape(-1)[0])) if np.size(x) else math.nan
 
 
 def _vec(x, n: int) -> list[float]:
-    """``x`` flattened to exactly ``n`` floats (NaN-padded)."""
-    v = [float(a) for a in np.asarray(x, dtype=float).reshape(-1)[:n]]
+    """``x`` flattened to exactly ``n`` floats (NaN-padded, float32-safe)."""
+    v = [_f32(float(a)) for a in np.asarray(x, dtype=float).reshape(-1)[:n]]
     return v + [math.nan] * (n - len(v))
 
 

@@ -27,9 +27,11 @@ def sitl(instance: int, tmp_path, *extra: str, startup_timeout_s: float = 60.0):
     ports = Ports(instance)
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{ports.api_remote}",
                                       source_system=245, source_component=190)
+    conn.sitl_log = log.name  # SimWaits quotes its tail when a wait fails
     try:
         hb = conn.wait_heartbeat(timeout=startup_timeout_s)
-        assert hb is not None, f"no heartbeat within {startup_timeout_s} s; see {log.name}"
+        assert hb is not None, (f"no heartbeat within {startup_timeout_s} s\n"
+                                f"{log_tail(log.name)}")
         yield conn
     finally:
         conn.close()
@@ -41,6 +43,15 @@ def sitl(instance: int, tmp_path, *extra: str, startup_timeout_s: float = 60.0):
                 proc.kill()
                 proc.wait()
         log.close()
+
+
+def log_tail(path: str, lines: int = 40) -> str:
+    """The end of a SITL log, for failure messages (CI shows what the processes said)."""
+    try:
+        with open(path) as f:
+            return "--- SITL log tail ---\n" + "".join(f.readlines()[-lines:])
+    except OSError as exc:
+        return f"(no SITL log: {exc})"
 
 
 class SimWaits:
@@ -63,17 +74,20 @@ class SimWaits:
         simulated time (or the wall guard) saying what it waited for."""
         start_ms, wall0 = None, time.monotonic()
         while True:
-            msg = self.recv(types, timeout_s=10.0)
+            msg = self.recv(types, timeout_s=30.0)
             if msg is None:
-                raise AssertionError(f"no telemetry while waiting for {what}")
+                raise AssertionError(f"no telemetry for 30 s while waiting for {what}\n"
+                                     f"{log_tail(getattr(self.conn, 'sitl_log', ''))}")
             if start_ms is None and self.t_boot_ms:
                 start_ms = self.t_boot_ms
             if predicate(msg):
                 return msg
             if start_ms is not None and self.t_boot_ms - start_ms > sim_timeout_s * 1e3:
-                raise AssertionError(f"{what}: not within {sim_timeout_s} s of simulated time")
+                raise AssertionError(f"{what}: not within {sim_timeout_s} s of simulated time\n"
+                                     f"{log_tail(getattr(self.conn, 'sitl_log', ''))}")
             if time.monotonic() - wall0 > self.wall_limit_s:
-                raise AssertionError(f"{what}: not within {self.wall_limit_s} s of wall time")
+                raise AssertionError(f"{what}: not within {self.wall_limit_s} s of wall time\n"
+                                     f"{log_tail(getattr(self.conn, 'sitl_log', ''))}")
 
     def command(self, command: int, *params: float, timeout_s: float = 10.0):
         """COMMAND_LONG, then its COMMAND_ACK (within ``timeout_s`` of wall time)."""

@@ -49,6 +49,10 @@ def test_a_scripted_flight_through_the_whole_mavlink_stack(tmp_path):
         assert ack.result == c.MAV_RESULT_ACCEPTED
         w.until(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.z < -9.5,
                 "climb to 10 m", sim_timeout_s=40, types="LOCAL_POSITION_NED")
+        # the control loop's statistics are visible over MAVLink
+        rate = w.until(lambda m: m.name == "CTL_HZ", "loop statistics", sim_timeout_s=5,
+                       types="NAMED_VALUE_FLOAT")
+        assert rate.value == 250.0
         hold = [_local(w) for _ in range(40)]
         assert max(abs(m.z + 10.0) for m in hold) < 0.5
 

@@ -1,0 +1,199 @@
+"""The SITL over UDP: lockstep real-time factor per controller, the split of one lockstep step,
+real-time period jitter at speed 1, and the COMMAND_LONG -> COMMAND_ACK round trip in flight.
+
+Each case launches ``heli-sitl`` (two processes) on its own instance, arms and takes off from a
+pymavlink script on the API link, then measures:
+
+* lockstep: simulated seconds (SYSTEM_TIME.time_boot_ms) per wall second while hovering;
+* the step split, in-process on the same messages: plant integration per control period,
+  MAVLink encode + decode of one state (ODOMETRY, HELI_ROTOR_STATE, HIL_STATE_QUATERNION) and
+  one HIL_ACTUATOR_CONTROLS, the controller update; transport and loop overhead = the rest;
+* real time at speed 1 for ``--realtime-s``: the plant's own report of its step-period jitter
+  (p50/p99/max of |wall period - target|) and pacer overruns, printed at exit;
+* command round trip: REQUEST_MESSAGE(AUTOPILOT_VERSION) answered by COMMAND_ACK, median/p99.
+
+    python benchmarks/sitl_speed.py [--seconds 10] [--realtime-s 60] [--json f]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+import numpy as np  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+
+from autopilot.control.registry import make_controller  # noqa: E402
+from autopilot.mavlink.codec import make_codec, parse  # noqa: E402
+from autopilot.mavlink.ports import Ports  # noqa: E402
+from autopilot.protocol.hil import actuator_controls_message  # noqa: E402
+from sitl_plant.hil_server import (hil_state_quaternion_message, odometry_message,  # noqa: E402
+                                   rotor_state_message)
+from autopilot.snapshot import GeoOrigin  # noqa: E402
+from sitl_plant.scenario import load_scenario  # noqa: E402
+
+try:
+    from .report import print_table, write_json
+except ImportError:  # run as a script
+    from report import print_table, write_json
+
+CASES = [("six_dof", "safe_sodo"), ("six_dof", "hover"), ("flapping_attitude", "ppc_nn"),
+         ("flapping_attitude", "backstepping")]
+SCENARIO = {"six_dof": "sitl_six_dof", "flapping_attitude": "sitl_flapping"}
+INSTANCE = 97
+
+
+def _launch(model, controller, *pacing):
+    state = tempfile.mkdtemp(prefix="heli-bench-")
+    env = dict(os.environ, HELI_SITL_STATE=state)
+    proc = subprocess.Popen([sys.executable, "-m", "sitl_plant.launcher", "-I", str(INSTANCE),
+                             "--model", model, "--controller", controller, *pacing],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env)
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{Ports(INSTANCE).api_remote}",
+                                      source_system=245, source_component=190)
+    if conn.wait_heartbeat(timeout=60) is None:
+        raise RuntimeError("no heartbeat from the SITL")
+    return proc, conn
+
+
+def _stop(proc, conn) -> str:
+    conn.close()
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=30)
+    return out
+
+
+def _armed_and_up(conn, model):
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        s = conn.recv_match(type="SYS_STATUS", blocking=True, timeout=5)
+        if s and s.onboard_control_sensors_health & mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK:
+            break
+    conn.mav.command_long_send(conn.target_system, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=10)
+    conn.mav.command_long_send(conn.target_system, 1, 22, 0, 0, 0, 0, float("nan"),
+                               float("nan"), float("nan"), 10.0)
+    conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=10)
+
+
+def _rtf(conn, seconds: float) -> float:
+    first = conn.recv_match(type="SYSTEM_TIME", blocking=True, timeout=10)
+    t0 = time.monotonic()
+    last = first
+    while time.monotonic() - t0 < seconds:
+        m = conn.recv_match(type="SYSTEM_TIME", blocking=True, timeout=10)
+        last = m or last
+    return (last.time_boot_ms - first.time_boot_ms) * 1e-3 / (time.monotonic() - t0)
+
+
+def _command_rtt(conn, n: int = 200) -> tuple[float, float]:
+    rtts = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        conn.mav.command_long_send(conn.target_system, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0)
+        while True:
+            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+            if ack is None or ack.command == 512:
+                break
+        rtts.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(rtts), 1e3 * float(np.percentile(rtts, 99))
+
+
+def _split_us(model, controller) -> dict[str, float]:
+    """In-process costs of one lockstep step's parts, median of repeats [us]."""
+    sc = load_scenario(SCENARIO[model])
+    plant = sc.make_plant()
+    x0, u0 = sc.model.hover_trim(sc.params)
+    plant.reset(x0, u0)
+    tx, rx = make_codec(1, 25), make_codec(1, 1)
+    home = GeoOrigin(47.397742, 8.545594, 488.0)
+    ctrl = make_controller(controller, model)
+    ctrl.reset(0.0, plant.vehicle_state())
+    ref = sc.trajectory.at(0.0)
+
+    def timed(fn, n=300):
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        return 1e6 * (time.perf_counter() - t0) / n
+
+    def codec_round():
+        t_us, vs = plant.t_us, plant.vehicle_state()
+        data = b"".join(m.pack(tx) for m in (
+            odometry_message(tx, t_us, vs),
+            rotor_state_message(tx, t_us, vs, plant.u_applied),
+            hil_state_quaternion_message(tx, t_us, vs, home, np.zeros(3))))
+        parse(rx, data)
+        back = actuator_controls_message(rx, t_us, u0).pack(rx)
+        parse(tx, back)
+
+    return {"plant_us": timed(lambda: plant.step(u0, sc.control_period_us)),
+            "codec_us": timed(codec_round),
+            "controller_us": timed(lambda: ctrl.update(0.004, plant.vehicle_state(), ref))}
+
+
+def main(argv=None) -> list[dict]:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=10.0, help="lockstep measuring window")
+    ap.add_argument("--realtime-s", type=float, default=60.0, help="real-time window at speed 1")
+    ap.add_argument("--cases", type=int, default=len(CASES), help="only the first N cases")
+    ap.add_argument("--json")
+    args = ap.parse_args(argv)
+    rows = []
+    for model, controller in CASES[:args.cases]:
+        proc, conn = _launch(model, controller, "--lockstep")
+        try:
+            _armed_and_up(conn, model)
+            time.sleep(1.0)
+            rtf = _rtf(conn, args.seconds)
+        finally:
+            _stop(proc, conn)
+        split = _split_us(model, controller)
+        step_us = 4000.0 / rtf  # the default control period is 4 ms
+        rows.append({"case": f"lockstep {model} {controller}", "rtf": rtf, "step_us": step_us,
+                     **split, "transport_loop_us": step_us - sum(split.values())})
+    proc, conn = _launch("six_dof", "safe_sodo", "--speedup", "1")
+    try:
+        _armed_and_up(conn, "six_dof")
+        t_end = time.monotonic() + args.realtime_s
+        rtt_med, rtt_p99 = _command_rtt(conn)
+        while time.monotonic() < t_end:
+            conn.recv_match(blocking=True, timeout=1)
+    finally:
+        out = _stop(proc, conn)
+    jitter = re.search(r"period jitter p50 ([\d.]+) ms, p99 ([\d.]+) ms, max ([\d.]+) ms over "
+                       r"(\d+) steps, pacer overruns (\d+)", out)
+    rows.append({"case": "real time x1, six_dof safe_sodo", "rtf": float("nan"),
+                 "step_us": float("nan"), "plant_us": float("nan"), "codec_us": float("nan"),
+                 "controller_us": float("nan"), "transport_loop_us": float("nan"),
+                 "jitter_p50_ms": float(jitter.group(1)) if jitter else float("nan"),
+                 "jitter_p99_ms": float(jitter.group(2)) if jitter else float("nan"),
+                 "jitter_max_ms": float(jitter.group(3)) if jitter else float("nan"),
+                 "overruns": int(jitter.group(5)) if jitter else -1,
+                 "cmd_rtt_median_ms": rtt_med, "cmd_rtt_p99_ms": rtt_p99})
+    print_table([("case", "case", "s"), ("real-time factor", "rtf", ".1f"),
+                 ("step [us]", "step_us", ".0f"), ("plant [us]", "plant_us", ".0f"),
+                 ("codec [us]", "codec_us", ".0f"), ("controller [us]", "controller_us", ".0f"),
+                 ("transport + loop [us]", "transport_loop_us", ".0f")], rows[:-1])
+    rt = rows[-1]
+    print(f"\nreal time x1 ({args.realtime_s:.0f} s, six_dof safe_sodo): period jitter p50 "
+          f"{rt['jitter_p50_ms']:.3f} ms, p99 {rt['jitter_p99_ms']:.3f} ms, max "
+          f"{rt['jitter_max_ms']:.3f} ms, overruns {rt['overruns']}; COMMAND_LONG -> ACK "
+          f"median {rt['cmd_rtt_median_ms']:.2f} ms, p99 {rt['cmd_rtt_p99_ms']:.2f} ms")
+    write_json(args.json, rows)
+    return rows
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,75 @@
+"""Start the real SITL (``python -m sitl_plant.launcher``, two processes) for third-party clients
+that bind the ground-station port themselves (MAVSDK, MAVProxy), so no pymavlink connection is
+opened on it here. The process is always stopped (SIGINT, then kill) when the block ends."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+
+from autopilot.mavlink.ports import Ports
+
+# instances other test files use by fixed number (71-74 pymavlink, 80-86 lockstep and edges,
+# 90-91 two instances); 0-39 belong to other engineers' tests
+_TAKEN = set(range(71, 75)) | set(range(80, 87)) | {90, 91}
+
+
+def free_instance(preferred: int) -> int:
+    """``preferred`` if all its UDP ports can be bound right now, else the first such instance
+    in 40-99 outside the fixed ones (so a concurrent run of the same test on this machine does
+    not meet our vehicle)."""
+    for n in [preferred] + [n for n in range(40, 100) if n not in _TAKEN and n != preferred]:
+        p = Ports(n)
+        socks = []
+        try:
+            for port in (p.hil, p.gcs_local, p.api_local, p.api_remote):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("0.0.0.0" if port == p.api_remote else "127.0.0.1", port))
+            return n
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise AssertionError("no instance in 40-99 has all its UDP ports free")
+
+
+@contextmanager
+def sitl_process(instance: int, tmp_path: Path, *extra: str):
+    """Run ``heli-sitl -I instance ...``; yield the Popen (its output goes to a log file in
+    ``tmp_path``, named in every failure message through ``log_path``)."""
+    env = dict(os.environ, HELI_SITL_STATE=str(tmp_path / "state"), MAVLINK20="1")
+    log_path = tmp_path / f"sitl-{instance}.log"
+    log = open(log_path, "w")
+    proc = subprocess.Popen([sys.executable, "-m", "sitl_plant.launcher", "-I", str(instance),
+                             *extra], stdout=log, stderr=subprocess.STDOUT, env=env)
+    proc.log_path = log_path
+    try:
+        yield proc
+    finally:
+        stop_process(proc, signal.SIGINT)
+        log.close()
+
+
+def stop_process(proc: subprocess.Popen, sig: int = signal.SIGTERM, grace_s: float = 20.0):
+    """Stop one process we started: ``sig``, then kill after ``grace_s``."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def log_tail(path: Path, n: int = 30) -> str:
+    try:
+        return "".join(Path(path).read_text(errors="replace").splitlines(True)[-n:])
+    except OSError:
+        return "(no log)"
