@@ -68,8 +68,10 @@ def stop_process(proc: subprocess.Popen, sig: int = signal.SIGTERM, grace_s: flo
             proc.wait()
 
 
-def log_tail(path: Path, n: int = 30) -> str:
+def log_tail(path: Path, n: int = 40) -> str:
+    """The end of a SITL log, for failure messages (CI shows what the processes said)."""
     try:
-        return "".join(Path(path).read_text(errors="replace").splitlines(True)[-n:])
-    except OSError:
-        return "(no log)"
+        return "--- SITL log tail ---\n" + "".join(
+            Path(path).read_text(errors="replace").splitlines(True)[-n:])
+    except OSError as exc:
+        return f"(no SITL log: {exc})"

@@ -5,9 +5,6 @@ fixture that started it."""
 from __future__ import annotations
 
 import os
-import signal
-import subprocess
-import sys
 import time
 from contextlib import contextmanager
 
@@ -16,42 +13,23 @@ from pymavlink import mavutil  # noqa: E402
 
 from autopilot.mavlink.ports import Ports  # noqa: E402
 
+from .launch import log_tail, sitl_process  # noqa: E402
+
 
 @contextmanager
 def sitl(instance: int, tmp_path, *extra: str, startup_timeout_s: float = 60.0):
     """Run ``heli-sitl -I instance ...`` and yield a pymavlink connection on the API link."""
-    env = dict(os.environ, HELI_SITL_STATE=str(tmp_path / "state"), MAVLINK20="1")
-    log = open(tmp_path / f"sitl-{instance}.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "sitl_plant.launcher", "-I", str(instance),
-                             *extra], stdout=log, stderr=subprocess.STDOUT, env=env)
-    ports = Ports(instance)
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{ports.api_remote}",
-                                      source_system=245, source_component=190)
-    conn.sitl_log = log.name  # SimWaits quotes its tail when a wait fails
-    try:
-        hb = conn.wait_heartbeat(timeout=startup_timeout_s)
-        assert hb is not None, (f"no heartbeat within {startup_timeout_s} s\n"
-                                f"{log_tail(log.name)}")
-        yield conn
-    finally:
-        conn.close()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        log.close()
-
-
-def log_tail(path: str, lines: int = 40) -> str:
-    """The end of a SITL log, for failure messages (CI shows what the processes said)."""
-    try:
-        with open(path) as f:
-            return "--- SITL log tail ---\n" + "".join(f.readlines()[-lines:])
-    except OSError as exc:
-        return f"(no SITL log: {exc})"
+    with sitl_process(instance, tmp_path, *extra) as proc:
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{Ports(instance).api_remote}",
+                                          source_system=245, source_component=190)
+        conn.sitl_log = proc.log_path  # SimWaits quotes its tail when a wait fails
+        try:
+            hb = conn.wait_heartbeat(timeout=startup_timeout_s)
+            assert hb is not None, (f"no heartbeat within {startup_timeout_s} s\n"
+                                    f"{log_tail(proc.log_path)}")
+            yield conn
+        finally:
+            conn.close()
 
 
 class SimWaits:
