@@ -67,16 +67,24 @@ class SimWaits:
                 raise AssertionError(f"{what}: not within {self.wall_limit_s} s of wall time\n"
                                      f"{log_tail(getattr(self.conn, 'sitl_log', ''))}")
 
-    def command(self, command: int, *params: float, timeout_s: float = 10.0):
-        """COMMAND_LONG, then its COMMAND_ACK (within ``timeout_s`` of wall time)."""
+    def command(self, command: int, *params: float, timeout_s: float = 20.0):
+        """COMMAND_LONG, then its COMMAND_ACK, resent every 1.5 s with a growing
+        ``confirmation`` as MAVSDK and MAVProxy do (a lockstep run at full speed can overrun
+        this script's socket buffer, so a lost ACK is part of real life)."""
         p = list(params) + [0.0] * (7 - len(params))
-        self.conn.mav.command_long_send(self.conn.target_system, 1, command, 0, *p)
         deadline = time.monotonic() + timeout_s
+        confirmation = 0
         while time.monotonic() < deadline:
-            ack = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0)
-            if ack is not None and ack.command == command:
-                return ack
-        raise AssertionError(f"no COMMAND_ACK for command {command} within {timeout_s} s")
+            self.conn.mav.command_long_send(self.conn.target_system, 1, command, confirmation,
+                                            *p)
+            resend_at = time.monotonic() + 1.5
+            while time.monotonic() < min(resend_at, deadline):
+                ack = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
+                if ack is not None and ack.command == command:
+                    return ack
+            confirmation = min(confirmation + 1, 255)
+        raise AssertionError(f"no COMMAND_ACK for command {command} within {timeout_s} s\n"
+                             f"{log_tail(getattr(self.conn, 'sitl_log', ''))}")
 
 
 def upload_mission(conn, items: list[tuple[float, float, float]], timeout_s: float = 20.0):
