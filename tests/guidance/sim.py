@@ -8,8 +8,9 @@ process does.
 ``make_sim(..., ground="clamp")`` instead applies a simpler clamp, TEST HELPER ONLY: a vehicle
 that sinks below the ground is put back on it level, with no downward or horizontal velocity
 and no body rates; it is free whenever it is above the ground (rotor flapping always free).
-The safe SODO tracker takes off cleanly with it in calm air, but not (yet) in the scenario's
-light gusts, with either ground (see the strict xfail in test_vehicle_closed_loop.py).
+The safe SODO tracker takes off cleanly with either ground, in calm air and in the scenario's
+light gusts now that the scenario frees the cyclic slew (its observers integrate the commanded
+input; see sitl_six_dof.toml).
 """
 
 from __future__ import annotations
