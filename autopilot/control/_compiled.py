@@ -199,6 +199,16 @@ def check_state_batch(who: str, x: VehicleState, batch: tuple[int, ...]) -> np.n
     return xin
 
 
+def batch_rows(who: str, x: VehicleState, ref: Reference, batch: tuple[int, ...]
+               ) -> tuple[int, np.ndarray, np.ndarray]:
+    """A batch's state and reference as C-contiguous rows: ``(B, state rows, reference rows)``;
+    ValueError if the state's batch shape is not ``batch`` or the reference does not broadcast."""
+    xin = check_state_batch(who, x, batch)
+    rows = int(np.prod(batch))
+    return (rows, np.ascontiguousarray(xin.reshape(rows, xin.shape[-1])),
+            as_rows(who, "reference", pack_reference(ref), batch))
+
+
 def require_finite_time(who: str, t_s: float) -> float:
     t = float(t_s)
     if not math.isfinite(t):

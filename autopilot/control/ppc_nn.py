@@ -448,10 +448,7 @@ class CompiledFlappingController:
                                self._z, out)
             u, d = out[:cp.N_U], out[cp.N_U:]
         else:
-            xin = cp.check_state_batch(who, x, batch)
-            rows = int(np.prod(batch))
-            xr = np.ascontiguousarray(xin.reshape(rows, xin.shape[-1]))
-            rr = cp.as_rows(who, "reference", cp.pack_reference(ref), batch)
+            rows, xr, rr = cp.batch_rows(who, x, ref, batch)
             u, d = np.empty((rows, cp.N_U)), np.empty((rows, size))
             status = self._batch_fn(t_rel, dt_s, first, xr, rr, np.zeros((rows, 0)),
                                     self._record, self._aux, self._z, u, d)

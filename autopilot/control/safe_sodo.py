@@ -600,10 +600,7 @@ class SafeSodoController:
                                self._z, out)
             u, d = out[:cp.N_U], out[cp.N_U:]
         else:
-            xin = cp.check_state_batch(who, x, batch)
-            rows = int(np.prod(batch))
-            xr = np.ascontiguousarray(xin.reshape(rows, xin.shape[-1]))
-            rr = cp.as_rows(who, "reference", cp.pack_reference(ref), batch)
+            rows, xr, rr = cp.batch_rows(who, x, ref, batch)
             bnd = np.concatenate(arrays, -1).astype(float)
             br = cp.as_rows(who, "bounds", bnd, batch)
             u, d = np.empty((rows, cp.N_U)), np.empty((rows, DIAG.size))
