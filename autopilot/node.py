@@ -45,7 +45,7 @@ from .protocol.param_server import ParamServer
 from .protocol.streams import StreamScheduler
 from .protocol.telemetry import TelemetryContext
 from .guidance import mission as msn
-from .guidance.mode_table import (MODE_TABLE, Mode, mode_from_custom, mode_from_px4_main_sub,
+from .mavlink.modes import (MODE_TABLE, Mode, mode_from_custom, mode_from_px4_main_sub,
                                    mode_from_standard)
 from .guidance.modes import make_mode
 from .udp import UdpLink

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .control.base import Reference, VehicleState
-from .guidance.mode_table import Mode
+from .mavlink.modes import Mode
 
 
 @dataclass(frozen=True)

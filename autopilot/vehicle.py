@@ -59,7 +59,7 @@ from autopilot.control.base import ActuatorCmd, Reference, VehicleState
 from autopilot.control.nominal import FlappingNominalModel, SixDofNominalModel
 from autopilot.control.registry import make_controller
 from autopilot.guidance import mission as msn
-from autopilot.guidance.mode_table import ROW, Mode
+from autopilot.mavlink.modes import ROW, Mode
 from autopilot.guidance.modes import (
     PT_VX_IGNORE,
     PT_VY_IGNORE,

@@ -42,7 +42,7 @@ import numpy as np
 
 from autopilot.control.base import Reference, VehicleState
 from autopilot.guidance.mission import MissionSequencer
-from autopilot.guidance.mode_table import Mode
+from autopilot.mavlink.modes import Mode
 from autopilot.guidance.reference import Trajectory
 from autopilot.guidance.setpoint_filter import Target
 

@@ -11,7 +11,7 @@ controller's diagnostics lack the keys it needs (``snapshot.diag`` of another co
 Choices documented here:
 
 * HEARTBEAT (checklist 3, 4): type HELICOPTER, ``autopilot`` GENERIC / PX4 / ARDUPILOTMEGA by
-  the identity option, custom_mode from ``guidance.mode_table`` (PX4 layout for generic and
+  the identity option, custom_mode from ``mavlink.modes`` (PX4 layout for generic and
   px4, ArduCopter numbers for ardupilot), base_mode CUSTOM_MODE_ENABLED | SAFETY_ARMED when
   armed, system_status STANDBY on the ground disarmed and ACTIVE armed.
 * SYS_STATUS (checklist 6): gyro, accel, mag, baro and GPS present and enabled; healthy while
@@ -49,7 +49,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from ..guidance.mode_table import MODE_TABLE, Mode, ROW, custom_mode
+from ..mavlink.modes import MODE_TABLE, Mode, ROW, custom_mode
 from ..mavlink.codec import dialect as d
 from ..mavlink.frames import geodetic_from_ned, quat_wxyz_from_euler
 from ..snapshot import Snapshot

@@ -2,7 +2,7 @@
 fake time: selectable without setpoints (MAVProxy's ``mode GUIDED``, MAVSDK before takeoff and
 goto), kept through arming, holding while no setpoint is fresh, tracking them when they come."""
 
-from autopilot.guidance.mode_table import Mode, mode_from_custom
+from autopilot.mavlink.modes import Mode, mode_from_custom
 from autopilot.guidance.modes import make_mode
 from autopilot.vehicle import ACCEPTED, DENIED
 

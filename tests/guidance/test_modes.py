@@ -5,7 +5,7 @@ import math
 import numpy as np
 
 from autopilot.control.base import ActuatorCmd, Diag, VehicleState
-from autopilot.guidance.mode_table import Mode
+from autopilot.mavlink.modes import Mode
 from autopilot.snapshot import GeoOrigin
 from autopilot.vehicle import ACCEPTED, DENIED, Vehicle
 

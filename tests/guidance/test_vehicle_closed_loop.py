@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from autopilot.guidance import mission as msn
-from autopilot.guidance.mode_table import Mode
+from autopilot.mavlink.modes import Mode
 from autopilot.mavlink.frames import geodetic_from_ned
 from sitl_plant.scenario import load_scenario
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from autopilot.control.base import Bounds, Reference, VehicleState
-from autopilot.guidance.mode_table import Mode, mode_from_custom
+from autopilot.mavlink.modes import Mode, mode_from_custom
 from autopilot.mavlink.codec import dialect as d
 from autopilot.protocol import telemetry as tm
 from autopilot.snapshot import GeoOrigin, Snapshot

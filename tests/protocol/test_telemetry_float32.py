@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from autopilot.control.base import VehicleState
-from autopilot.guidance.mode_table import Mode
+from autopilot.mavlink.modes import Mode
 from autopilot.mavlink.codec import dialect as d
 from autopilot.mavlink.codec import make_codec, parse
 from autopilot.protocol import telemetry as tm

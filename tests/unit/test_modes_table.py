@@ -2,7 +2,7 @@
 
 import pytest
 
-from autopilot.guidance.mode_table import (MODE_TABLE, Mode, custom_mode, mode_from_custom,
+from autopilot.mavlink.modes import (MODE_TABLE, Mode, custom_mode, mode_from_custom,
                                            mode_from_px4_main_sub, mode_from_standard)
 
 
