@@ -25,7 +25,8 @@ from typing import Callable
 import numpy as np
 
 from autopilot.control.base import Controller, Reference
-from autopilot.guidance.reference import BOUND_CHANNELS, REF_CHANNELS, Trajectory
+from autopilot.guidance.reference import Trajectory
+from autopilot.mavlink.signals import BOUND_CHANNELS, REF_CHANNELS
 
 from .plant import Plant
 

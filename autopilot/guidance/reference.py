@@ -1,160 +1,17 @@
-"""Reference trajectories and time-varying state bounds as sums of smooth signals of time.
-
-Every signal returns its value and first two time derivatives, exactly (the controllers of both
-papers need the reference's derivatives, Assumption 1 of the 2018 paper). A trajectory is a set
-of named channels; each channel is a sum of terms described as data:
-``[{"kind": "constant", "value": -10.0}, {"kind": "sine", "amplitude": 2.5, ...}]``.
-
-The terms cover both papers' scenarios (RECONSTRUCTED there, see each spec):
-
-* ``filtered_square``: the 2018 paper's square wave smoothed by a critically damped
-  second-order prefilter (spec cja2018 section 5), in closed form;
-* ``smooth_ramp``: X_d = v (t - tau (1 - e^(-t/tau))), the 2023 cave scenario's start;
-* ``gaussian``: h exp(-((t - c)/w)^2), the cave's floor and ceiling bumps;
-* ``sine``: offset + A sin(w t + phase); ``constant``.
+"""Reference trajectories and time-varying state bounds for the guidance and controllers:
+scenario channels (sums of smooth signals of time, ``autopilot.mavlink.signals``) evaluated into
+the controllers' ``Reference`` and ``Bounds``, with their derivatives.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from autopilot.control.base import Bounds, Reference
-from autopilot.spec_check import check_keys, number
-
-REF_CHANNELS = ("pos_n_m", "pos_e_m", "pos_d_m", "phi_rad", "theta_rad", "psi_rad")
-BOUND_CHANNELS = REF_CHANNELS + ("flap_a_rad", "flap_b_rad")
-
-
-@dataclass(frozen=True)
-class Constant:
-    value: float
-
-    def eval(self, t_s: float) -> tuple[float, float, float]:
-        return self.value, 0.0, 0.0
-
-
-@dataclass(frozen=True)
-class Sine:
-    amplitude: float
-    freq_radps: float
-    phase_rad: float = 0.0
-    offset: float = 0.0
-
-    def eval(self, t_s):
-        arg = self.freq_radps * t_s + self.phase_rad
-        a, w = self.amplitude, self.freq_radps
-        return self.offset + a * math.sin(arg), a * w * math.cos(arg), -a * w * w * math.sin(arg)
-
-
-@dataclass(frozen=True)
-class Gaussian:
-    height: float
-    center_s: float
-    width_s: float
-
-    def eval(self, t_s):
-        s = (t_s - self.center_s) / self.width_s
-        g = self.height * math.exp(-s * s)
-        w = self.width_s
-        return g, g * (-2.0 * s / w), g * (4.0 * s * s - 2.0) / (w * w)
-
-
-@dataclass(frozen=True)
-class SmoothRamp:
-    """v (t - tau (1 - e^(-t/tau))) for t >= 0: starts at rest, reaches speed v."""
-
-    speed: float
-    tau_s: float
-
-    def eval(self, t_s):
-        e = math.exp(-t_s / self.tau_s)
-        v, tau = self.speed, self.tau_s
-        return v * (t_s - tau * (1.0 - e)), v * (1.0 - e), v * e / tau
-
-
-@dataclass(frozen=True)
-class FilteredSquare:
-    """A square wave of +-amplitude and ``period_s`` (high first, from t = 0), through
-    omega^2 / (s + omega)^2 with zero initial state; closed form, exact derivatives."""
-
-    amplitude: float
-    period_s: float
-    omega_f_radps: float
-
-    def eval(self, t_s):
-        if t_s < 0.0:
-            return 0.0, 0.0, 0.0
-        half = 0.5 * self.period_s
-        w = self.omega_f_radps
-        k_now = int(t_s // half)
-        # switches older than 60/w contribute below e^-60; skip them
-        k_first = max(0, k_now - int(60.0 / (w * half)) - 1)
-        y = self.amplitude if k_now % 2 == 0 else -self.amplitude
-        yd = ydd = 0.0
-        for k in range(k_first, k_now + 1):
-            jump = self.amplitude if k == 0 else (2.0 * self.amplitude * (-1.0 if k % 2 else 1.0))
-            tau = t_s - k * half
-            e = math.exp(-w * tau)
-            y -= jump * (1.0 + w * tau) * e
-            yd += jump * w * w * tau * e
-            ydd += jump * w * w * e * (1.0 - w * tau)
-        return y, yd, ydd
-
-
-@dataclass(frozen=True)
-class SignalSum:
-    terms: tuple
-
-    def eval(self, t_s):
-        y = yd = ydd = 0.0
-        for term in self.terms:
-            a, b, c = term.eval(t_s)
-            y += a
-            yd += b
-            ydd += c
-        return y, yd, ydd
-
-
-_KINDS: dict[str, tuple[type, tuple[str, ...], dict[str, float]]] = {
-    "constant": (Constant, ("value",), {}),
-    "sine": (Sine, ("amplitude", "freq_radps"), {"phase_rad": 0.0, "offset": 0.0}),
-    "gaussian": (Gaussian, ("height", "center_s", "width_s"), {}),
-    "smooth_ramp": (SmoothRamp, ("speed", "tau_s"), {}),
-    "filtered_square": (FilteredSquare, ("amplitude", "period_s", "omega_f_radps"), {}),
-}
-_POSITIVE = {"width_s", "tau_s", "period_s", "omega_f_radps"}
-
-
-def signal_from_spec(terms: Any, where: str = "signal") -> SignalSum:
-    """Build a channel from its data description (a number, or a list of term tables).
-
-    Raises ValueError naming ``where``, the term and the problem: unknown kind or parameter,
-    missing parameter, non-finite or non-positive value.
-    """
-    if isinstance(terms, (int, float)) and not isinstance(terms, bool):
-        terms = [{"kind": "constant", "value": terms}]
-    if not isinstance(terms, list):
-        raise ValueError(f"{where}: expected a number or a list of terms, got {terms!r}")
-    built = []
-    for i, term in enumerate(terms):
-        at = f"{where}[{i}]"
-        if not isinstance(term, dict) or "kind" not in term:
-            raise ValueError(f"{at}: expected a table with a 'kind' key, got {term!r}")
-        kind = term["kind"]
-        if kind not in _KINDS:
-            raise ValueError(f"{at}: unknown kind {kind!r}; known: {sorted(_KINDS)}")
-        cls, required, optional = _KINDS[kind]
-        params = {k: v for k, v in term.items() if k != "kind"}
-        check_keys(params, f"{at} ({kind})", required, optional)
-        values = {**optional, **params}
-        for k, v in values.items():
-            values[k] = number(v, f"{at}.{k}", positive=k in _POSITIVE)
-        built.append(cls(**{k: float(v) for k, v in values.items()}))
-    return SignalSum(tuple(built))
+from autopilot.mavlink.signals import (BOUND_CHANNELS, REF_CHANNELS, SignalSum,
+                                       channels_from_spec, signal_from_spec)
 
 
 @dataclass(frozen=True)
@@ -193,12 +50,7 @@ class Trajectory:
 
 def trajectory_from_spec(reference: dict, constraints: dict, where: str) -> Trajectory:
     """Build a Trajectory from the data of a scenario's ``[reference]`` and ``[constraints]``."""
-    channels = {}
-    for name, terms in reference.items():
-        if name not in REF_CHANNELS:
-            raise ValueError(f"{where}: reference.{name}: unknown channel; expected one of "
-                             f"{list(REF_CHANNELS)}")
-        channels[name] = signal_from_spec(terms, f"{where}: reference.{name}")
+    channels = channels_from_spec(reference, where)
     bounds = {}
     for name, box in constraints.items():
         at = f"{where}: constraints.{name}"

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from autopilot.guidance.reference import (FilteredSquare, Gaussian, Sine, SmoothRamp,
-                                          signal_from_spec, trajectory_from_spec)
+from autopilot.guidance.reference import trajectory_from_spec
+from autopilot.mavlink.signals import FilteredSquare, Gaussian, Sine, SmoothRamp, signal_from_spec
 
 SIGNALS = [FilteredSquare(0.2, 4.0, 10.0), SmoothRamp(2.0, 5.0), Gaussian(-7.0, 55.0, 7.0),
            Sine(2.5, 0.1, 0.3, 1.0)]
