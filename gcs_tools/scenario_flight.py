@@ -1,0 +1,179 @@
+"""Fly a scenario's reference trajectory through the full MAVLink stack (``heli-gcs
+fly-scenario NAME``): the scenario file's ``[reference]`` channels, evaluated with the signals
+the autopilot publishes (``autopilot.mavlink.signals``), streamed as offboard setpoints on the
+vehicle's simulated time.
+
+* A reference with horizontal channels (the 2023 cave) flies as SET_POSITION_TARGET_LOCAL_NED
+  (position, velocity and acceleration from the channels' exact derivatives, yaw) in OFFBOARD,
+  after taking off to and hovering at the reference's start point.
+* A reference of altitude and attitude only (the 2018 square waves) flies as
+  SET_ATTITUDE_TARGET in ALT_ATT, the small model's mode, after it climbed to its altitude.
+
+Reference time 0 is the first setpoint; the flight lasts the scenario's ``duration_s`` (or
+what the caller asks) of simulated time. The result says how closely the vehicle followed and,
+where the vehicle reports them (HELI_SAFETY_STATE, HELI_PPF_STATE), the smallest constraint
+margin seen.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from autopilot.mavlink.modes import Mode
+from autopilot.mavlink.signals import REF_CHANNELS, SignalSum, channels_from_spec
+
+from .client import Vehicle
+
+ProgressFn = Callable[[float, float], None]
+
+
+def scenario_path(name: str) -> Path:
+    """A scenario file: ``name`` itself if it is a file, else ``<name>.toml`` among the
+    scenarios the SITL ships (read as data; nothing of the simulator is imported)."""
+    path = Path(name)
+    if path.is_file():
+        return path
+    spec = importlib.util.find_spec("sitl_plant")  # finds the package without running it
+    if spec is not None and spec.submodule_search_locations:
+        shipped = Path(list(spec.submodule_search_locations)[0]) / "scenarios"
+        candidate = shipped / f"{name.removesuffix('.toml')}.toml"
+        if candidate.is_file():
+            return candidate
+        known = sorted(p.stem for p in shipped.glob("*.toml"))
+        raise FileNotFoundError(f"no scenario {name!r}: not a file, and not one of {known}")
+    raise FileNotFoundError(f"no scenario file {name!r}")
+
+
+@dataclass(frozen=True)
+class ScenarioReference:
+    name: str
+    channels: dict[str, SignalSum]
+    duration_s: float
+
+    @property
+    def horizontal(self) -> bool:
+        return "pos_n_m" in self.channels or "pos_e_m" in self.channels
+
+    def at(self, t_s: float) -> dict[str, tuple[float, float, float]]:
+        """Every channel's value, rate and acceleration at reference time ``t_s``."""
+        zero = (0.0, 0.0, 0.0)
+        return {n: (self.channels[n].eval(t_s) if n in self.channels else zero)
+                for n in REF_CHANNELS}
+
+    def position_target(self, t_s: float) -> dict:
+        r = self.at(t_s)
+        axes = ("pos_n_m", "pos_e_m", "pos_d_m")
+        return dict(pos_ned_m=[r[a][0] for a in axes], vel_ned_mps=[r[a][1] for a in axes],
+                    acc_ned_mps2=[r[a][2] for a in axes], yaw_rad=r["psi_rad"][0])
+
+    def attitude_target(self, t_s: float) -> dict:
+        r = self.at(t_s)
+        return dict(euler_rad=[r["phi_rad"][0], r["theta_rad"][0], r["psi_rad"][0]])
+
+
+def load_reference(name: str) -> ScenarioReference:
+    path = scenario_path(name)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    reference = data.get("reference")
+    if not reference:
+        raise ValueError(f"{path}: the scenario has no [reference] table to fly")
+    channels = channels_from_spec(reference, str(path))
+    duration = data.get("scenario", {}).get("duration_s")
+    if not isinstance(duration, (int, float)) or not duration > 0:
+        raise ValueError(f"{path}: [scenario] duration_s missing or not positive")
+    return ScenarioReference(path.stem, channels, float(duration))
+
+
+@dataclass
+class FlightResult:
+    flown_s: float
+    samples: int
+    max_error: float  # position [m] (horizontal references) or attitude [rad]
+    rms_error: float
+    min_margin: float | None  # smallest constraint margin reported (negative: violated)
+
+
+def fly(vehicle: Vehicle, ref: ScenarioReference, *, duration_s: float | None = None,
+        rate_hz: float = 50.0, takeoff_timeout_s: float = 120.0,
+        progress: ProgressFn | None = None) -> FlightResult:
+    """Take off if needed, stream the reference for ``duration_s`` of simulated time (default
+    the scenario's), then hold; return how well it was followed."""
+    duration_s = ref.duration_s if duration_s is None else float(duration_s)
+    if ref.horizontal:
+        _climb_to(vehicle, ref.position_target(0.0)["pos_ned_m"], takeoff_timeout_s)
+    else:
+        _climb_alt_att(vehicle, takeoff_timeout_s)
+    errors: list[float] = []
+    margins: list[float] = []
+    with vehicle.offboard(rate_hz) as stream, vehicle.subscribe(
+            ["LOCAL_POSITION_NED", "ATTITUDE", "HELI_SAFETY_STATE", "HELI_PPF_STATE"]) as sub:
+        t0 = vehicle.sim_time_s
+        build = ref.position_target if ref.horizontal else ref.attitude_target
+        stream.follow(lambda t_sim: build(max(0.0, t_sim - t0)))
+        if ref.horizontal:
+            stream.start_mode()
+        while vehicle.sim_time_s - t0 < duration_s:
+            msg = vehicle.wait_message(None, sub=sub, what=f"the {ref.name} flight",
+                                       timeout_s=None)
+            if stream.errors:
+                raise RuntimeError(f"setpoint stream stopped: {stream.errors[0]}")
+            t = max(0.0, vehicle.sim_time_s - t0)
+            kind = msg.get_type()
+            if kind == "LOCAL_POSITION_NED" and ref.horizontal:
+                target = np.array(ref.position_target(t)["pos_ned_m"])
+                errors.append(float(np.linalg.norm(np.array([msg.x, msg.y, msg.z]) - target)))
+            elif kind == "ATTITUDE" and not ref.horizontal:
+                target = np.array(ref.attitude_target(t)["euler_rad"])
+                err = np.array([msg.roll, msg.pitch, msg.yaw]) - target
+                errors.append(float(np.max(np.abs((err + math.pi) % (2 * math.pi) - math.pi))))
+            elif kind == "HELI_SAFETY_STATE":
+                finite = [m for m in msg.margin if math.isfinite(m)]
+                if finite:
+                    margins.append(min(finite))
+            elif kind == "HELI_PPF_STATE":
+                finite = [b - abs(e) for e, b in zip(msg.error, msg.bound)
+                          if math.isfinite(e) and math.isfinite(b)]
+                finite += [m for m in msg.blf_margin if math.isfinite(m)]
+                if finite:
+                    margins.append(min(finite))
+            if progress is not None:
+                progress(min(t, duration_s), duration_s)
+        flown = vehicle.sim_time_s - t0
+    if ref.horizontal:
+        vehicle.hold()
+    e = np.array(errors) if errors else np.array([math.nan])
+    return FlightResult(flown, len(errors), float(np.max(e)), float(np.sqrt(np.mean(e * e))),
+                        min(margins) if margins else None)
+
+
+def _climb_to(vehicle: Vehicle, start_ned_m, timeout_s: float) -> None:
+    """Airborne and holding at the reference's start point."""
+    home_d = vehicle.home().pos_ned_m[2]
+    if not vehicle.armed:
+        vehicle.arm()
+    alt = home_d - start_ned_m[2]
+    if vehicle.landed_state != 2:  # MAV_LANDED_STATE_IN_AIR
+        vehicle.takeoff(alt)
+        vehicle.wait_altitude(alt, tol_m=1.0, sim_timeout_s=timeout_s)
+    vehicle.goto_local(*start_ned_m)
+    vehicle.wait_position(start_ned_m, tol_m=0.5, sim_timeout_s=timeout_s)
+
+
+def _climb_alt_att(vehicle: Vehicle, timeout_s: float) -> None:
+    """The small model: ALT_ATT, armed, climbed to its takeoff altitude."""
+    if vehicle.mode is not Mode.ALT_ATT:
+        vehicle.set_mode(Mode.ALT_ATT)
+    if not vehicle.armed:
+        vehicle.arm()
+    alt = vehicle.get_param("MIS_TAKEOFF_ALT")
+    vehicle.wait_altitude(alt, tol_m=1.0, sim_timeout_s=timeout_s)
