@@ -3,12 +3,14 @@
     python -m autopilot [-I N] [--model six_dof|flapping_attitude] [--controller NAME]
                         [--identity generic|px4|ardupilot] [--scenario-file PATH]
                         [--home LAT LON ALT] [--params-file PATH] [--realtime]
+                        [--airborne-start]
 
 It talks to the plant on UDP 4560+N (the plant's clock drives the control loop) and to ground
 stations on the GCS and API links (port table printed at start). ``--scenario-file`` reads the
 scenario's ``[constraints]`` (time-varying bounds every reference then carries, e.g. the 2023
 paper's cave) and, for the altitude/attitude model, its ``[reference]`` attitude channels.
-Parameters persist in ``--params-file`` (default: ``$HELI_SITL_STATE`` or
+``--airborne-start`` (the launcher sets it for a scenario that starts in flight, as both papers'
+do) arms at the first state and holds there. Parameters persist in ``--params-file`` (default: ``$HELI_SITL_STATE`` or
 ``~/.local/state/heli-sitl``, one file per instance). SIGINT/SIGTERM stop it cleanly.
 """
 
@@ -81,6 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"),
                     default=DEFAULT_HOME)
     ap.add_argument("--params-file", help="where parameters persist")
+    ap.add_argument("--airborne-start", action="store_true",
+                    help="the scenario starts in flight: arm at the first state and hold there")
     ap.add_argument("--realtime", action="store_true",
                     help="the plant runs in real time (no lockstep flag on the answers)")
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -102,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
             store.set("CTL_CONTROLLER", controller_index(args.model, args.controller))
         bounds, reference = _scenario_tables(args.scenario_file)
         vehicle = Vehicle(args.model, controller_name(store, args.model), store,
-                          GeoOrigin(*args.home), bounds=bounds, attitude_reference=reference)
+                          GeoOrigin(*args.home), bounds=bounds, attitude_reference=reference,
+                          airborne_start=args.airborne_start)
         node = AutopilotNode(vehicle, store, NodeOptions(ports, args.identity,
                                                          lockstep=not args.realtime))
     except (LinkError, ValueError, OSError, tomllib.TOMLDecodeError) as exc:

@@ -183,11 +183,13 @@ class Vehicle:
     bounds : the scenario's trajectory whose bounds every reference carries, or None
     attitude_reference : a trajectory whose roll/pitch/yaw channels ALT_ATT tracks (the
         paper's attitude references), or None
+    airborne_start : the scenario starts in flight (the papers' set-ups): arm, forced, at the
+        first valid state and hold there, as if the flight had been going on
     """
 
     def __init__(self, model_name: str, controller_name: str, params: Mapping[str, Any] | None,
                  origin: GeoOrigin, bounds: Trajectory | None = None,
-                 attitude_reference: Trajectory | None = None):
+                 attitude_reference: Trajectory | None = None, airborne_start: bool = False):
         if model_name not in INPUT_NAMES:
             raise ValueError(f"unknown model {model_name!r}; known: {sorted(INPUT_NAMES)}")
         self.model_name = model_name
@@ -223,6 +225,7 @@ class Vehicle:
         self._runup_end_s: float | None = None  # set while the rotor runs up
         self.ground_resets = 0
         self._armed_at_s = 0.0
+        self._airborne_start = airborne_start
 
     # ----- helpers -------------------------------------------------------------------------
     @property
@@ -300,6 +303,10 @@ class Vehicle:
                 self._emit(SEV_ERROR, f"non-finite vehicle state ({self.bad_states} so far)")
             return self._last_cmd if self.armed else idle_command(self.model_name)
         self.state = state
+        if self._airborne_start:
+            self._airborne_start = False
+            self._emit(SEV_INFO, "Airborne scenario start: arming in flight")
+            self.arm(force=True)
         if not self.armed:
             self.reference = None
             return idle_command(self.model_name)

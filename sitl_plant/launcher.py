@@ -3,6 +3,10 @@
     heli-sitl [-I N] [--lockstep | --speedup X (default 1)] [--scenario NAME] [--controller NAME]
               [--identity generic|px4|ardupilot] [--seed S] [--home LAT LON ALT]
 
+A scenario whose initial state is in the air (the papers' set-ups, e.g. ``ma2023_cave``) starts
+the autopilot armed, holding that state (``--airborne-start``), since a disarmed helicopter would
+fall before any ground station could arm it.
+
 Prints the port table, forwards Ctrl-C / SIGTERM to both processes so that both stop cleanly,
 and exits non-zero if either process dies (with which one and its exit code).
 """
@@ -23,7 +27,11 @@ from .scenario import ScenarioError, load_scenario
 DEFAULT_SCENARIO = {"six_dof": "sitl_six_dof", "flapping_attitude": "sitl_flapping"}
 
 
-def build_commands(args: argparse.Namespace, scenario_path: str, model: str) -> dict[str, list]:
+AIRBORNE_START_M = 0.5  # initial height above the ground plane that counts as a start in flight
+
+
+def build_commands(args: argparse.Namespace, scenario_path: str, model: str,
+                   airborne: bool = False) -> dict[str, list]:
     pacing = ["--lockstep"] if args.lockstep else ["--speedup", str(args.speedup)]
     plant = [sys.executable, "-m", "sitl_plant", "--scenario", scenario_path, "-I",
              str(args.instance), *pacing]
@@ -35,6 +43,8 @@ def build_commands(args: argparse.Namespace, scenario_path: str, model: str) -> 
                  "--scenario-file", scenario_path, "--identity", args.identity]
     if not args.lockstep:
         autopilot.append("--realtime")
+    if airborne:
+        autopilot.append("--airborne-start")
     if args.controller:
         autopilot += ["--controller", args.controller]
     if args.home:
@@ -89,7 +99,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"heli-sitl: {exc}", file=sys.stderr)
         return 2
     print(ports.table(), flush=True)
-    commands = build_commands(args, str(Path(sc.source).resolve()), sc.model.name)
+    airborne = float(sc.make_plant().vehicle_state().pos_ned_m[2]) < -AIRBORNE_START_M
+    if airborne:
+        print(f"heli-sitl: {sc.name} starts in flight: the autopilot arms at its first state",
+              flush=True)
+    commands = build_commands(args, str(Path(sc.source).resolve()), sc.model.name, airborne)
     procs: dict[str, subprocess.Popen] = {}
     stopping = {"signal": None}
 
