@@ -28,6 +28,7 @@ get there); 4 the link could not be opened; 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import collections
 import fnmatch
 import json
 import math
@@ -308,18 +309,19 @@ def cmd_watch(v: Vehicle, args) -> int:
 
 
 def cmd_record(v: Vehicle, args) -> int:
+    """Every vehicle heard on the link into one recording (one subtree per system id)."""
     from .rerun_bridge import RerunBridge, open_recording
     if not (args.save or args.spawn or args.connect):
         raise ValueError("record: give --save FILE.rrd, --spawn or --connect URL")
     rec = open_recording(save=Path(args.save) if args.save else None, spawn=args.spawn,
                          connect=args.connect, sysids=[v.sysid])
-    bridge = RerunBridge(rec)
+    bridge = RerunBridge(rec, sysids=[v.sysid])
+    counts: collections.Counter = collections.Counter()
     try:
-        _show_mission(v, bridge)
-        end_wall = time.monotonic() + args.duration if args.duration else math.inf
-        start_sim = v.sim_time_s
-        count = 0
-        with v.subscribe() as sub:
+        with v.link.subscribe() as sub:
+            _show_mission(v, bridge)
+            end_wall = time.monotonic() + args.duration if args.duration else math.inf
+            start_sim = v.sim_time_s
             while time.monotonic() < end_wall and (
                     args.sim_duration is None or v.sim_time_s - start_sim < args.sim_duration):
                 msg = sub.get(0.5)
@@ -330,13 +332,14 @@ def cmd_record(v: Vehicle, args) -> int:
                         raise VehicleTimeout(f"record: no telemetry from system {v.sysid} "
                                              f"for 10 s")
                     continue
-                v._note(msg)
                 bridge.handle(msg)
-                count += 1
+                counts[msg.get_type()] += 1
     finally:
         bridge.close()
         rec.disconnect()  # writes the file's footer
-    _say(f"recorded {count} messages" + (f" to {args.save}" if args.save else ""))
+        _say(f"recorded {sum(counts.values())} messages"
+             + (f" to {args.save}" if args.save else "") + ": "
+             + ", ".join(f"{k} {n}" for k, n in sorted(counts.items())))
     return EXIT_OK
 
 
@@ -359,10 +362,10 @@ def _show_mission(v: Vehicle, bridge) -> None:
 def cmd_fly_scenario(v: Vehicle, args) -> int:
     from .scenario_flight import fly, load_reference
     ref = load_reference(args.name)
-    result = fly(v, ref, duration_s=args.duration, rate_hz=args.rate,
+    result = fly(v, ref, duration_s=args.duration, rate_hz=args.rate, clock=args.clock,
                  progress=Progress(f"{ref.name}", " s"))
     unit = "m" if ref.horizontal else "rad"
-    _say(f"flew {ref.name} for {result.flown_s:.1f} s: tracking error max "
+    _say(f"flew {ref.name} for {result.flown_s:.1f} s ({result.clock} clock): tracking error max "
          f"{result.max_error:.3f} {unit}, rms {result.rms_error:.3f} {unit}"
          + ("" if result.min_margin is None else
             f", smallest constraint margin {result.min_margin:.3f}"))
@@ -462,6 +465,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="scenario name (e.g. ma2023_cave) or TOML file")
     p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     p.add_argument("--rate", type=float, default=50.0, help="setpoint rate [Hz] (wall)")
+    p.add_argument("--clock", choices=("auto", "flight", "scenario"), default="auto",
+                   help="reference time from the first setpoint (flight) or the vehicle's "
+                        "time since boot, the scenario's bounds' clock (scenario); auto: "
+                        "scenario when the vehicle reports position bounds")
     p.set_defaults(func=cmd_fly_scenario)
     return ap
 

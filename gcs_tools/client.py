@@ -42,6 +42,7 @@ from .missions import MissionItem, item_from_wire, items_to_wire
 
 ARM_FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: override the checks
 STALL_S = 10.0  # wall seconds without any message from the vehicle before a wait gives up
+CLOCK_HORIZON_S = 0.5  # how far ahead of the vehicle's last time stamp sim_time_now_s predicts
 _MODE_ALIASES = {  # names users of other stacks type, to our modes
     "LOITER": Mode.HOLD, "POSHOLD": Mode.HOLD, "BRAKE": Mode.HOLD, "POSCTL": Mode.HOLD,
     "ALT_HOLD": Mode.ALT_ATT, "ALTCTL": Mode.ALT_ATT, "AUTO": Mode.MISSION,
@@ -135,6 +136,8 @@ class Vehicle:
         self._latest: dict[str, object] = {}
         self._named: dict[str, float] = {}
         self._time_boot_ms = 0
+        self._clock_wall_s = 0.0  # wall time when _time_boot_ms last advanced
+        self._clock_rate = 1.0  # simulated seconds per wall second, estimated
         self._state_lock = threading.Lock()
         self._state_sub = link.subscribe(None, self.sysid)
         self._tracker = threading.Thread(target=self._track, daemon=True,
@@ -185,7 +188,12 @@ class Vehicle:
                 self._named[_text(msg.name)] = float(msg.value)
             t = getattr(msg, "time_boot_ms", None)
             if t is not None and t > self._time_boot_ms:
-                self._time_boot_ms = int(t)
+                now = time.monotonic()
+                dt_wall = now - self._clock_wall_s
+                if self._time_boot_ms and 0.005 < dt_wall < 1.0:
+                    rate = (t - self._time_boot_ms) * 1e-3 / dt_wall
+                    self._clock_rate += 0.2 * (rate - self._clock_rate)
+                self._time_boot_ms, self._clock_wall_s = int(t), now
 
     def latest(self, kind: str):
         """The newest message of type ``kind`` from this vehicle, or None."""
@@ -202,6 +210,18 @@ class Vehicle:
     def sim_time_s(self) -> float:
         """The vehicle's simulated time since boot (its newest ``time_boot_ms``)."""
         return self._time_boot_ms * 1e-3
+
+    def sim_time_now_s(self) -> float:
+        """The vehicle's simulated time now, predicted from its newest ``time_boot_ms`` and its
+        measured pace (simulated seconds per wall second: 1 in real time, the CPU's in
+        lockstep), at most ``CLOCK_HORIZON_S`` ahead of what it reported. Setpoints computed
+        from a trajectory use it, so that a vehicle running 5x faster than the wall does not
+        get targets from a second ago."""
+        with self._state_lock:
+            if not self._time_boot_ms:
+                return 0.0
+            ahead = self._clock_rate * (time.monotonic() - self._clock_wall_s)
+            return self._time_boot_ms * 1e-3 + min(max(ahead, 0.0), CLOCK_HORIZON_S)
 
     @property
     def identity(self) -> str:
@@ -677,14 +697,16 @@ class Vehicle:
                              acc_ned_mps2: Sequence[float] | None = None,
                              yaw_rad: float | None = None) -> None:
         """One SET_POSITION_TARGET_LOCAL_NED; what is None is masked out (type_mask)."""
-        self.send(position_target(self.mav, self.sysid, self.compid, int(self.sim_time_s * 1e3),
+        self.send(position_target(self.mav, self.sysid, self.compid,
+                                  int(self.sim_time_now_s() * 1e3),
                                   pos_ned_m, vel_ned_mps, acc_ned_mps2, yaw_rad))
 
     def send_attitude_target(self, euler_rad: Sequence[float], thrust: float | None = None
                              ) -> None:
         """One SET_ATTITUDE_TARGET (ZYX Euler angles; body rates ignored; thrust 0..1 or
         None: ignored)."""
-        self.send(attitude_target(self.mav, self.sysid, self.compid, int(self.sim_time_s * 1e3),
+        self.send(attitude_target(self.mav, self.sysid, self.compid,
+                                  int(self.sim_time_now_s() * 1e3),
                                   euler_rad, thrust))
 
     def offboard(self, rate_hz: float = 20.0) -> "OffboardStream":
@@ -760,7 +782,8 @@ def attitude_target(mav, sysid: int, compid: int, time_boot_ms: int, euler_rad,
 class OffboardStream:
     """Sends setpoints at a fixed wall rate from a thread until closed: a constant one
     (``set``, position-target keywords) or one computed from the vehicle's simulated time
-    (``follow(fn)``; ``fn(sim_time_s)`` returns position-target keywords, or
+    (``follow(fn)``; ``fn(sim_time_s)``, called with ``Vehicle.sim_time_now_s()``, returns
+    position-target keywords, or
     ``{"euler_rad": ..., "thrust": ...}`` for an attitude target)."""
 
     def __init__(self, vehicle: Vehicle, rate_hz: float):
@@ -798,7 +821,7 @@ class OffboardStream:
                 source = self._source
             if source is not None:
                 try:
-                    target = source(self.vehicle.sim_time_s)
+                    target = source(self.vehicle.sim_time_now_s())
                     if "euler_rad" in target:
                         self.vehicle.send_attitude_target(**target)
                     else:

@@ -9,10 +9,19 @@ vehicle's simulated time.
 * A reference of altitude and attitude only (the 2018 square waves) flies as
   SET_ATTITUDE_TARGET in ALT_ATT, the small model's mode, after it climbed to its altitude.
 
-Reference time 0 is the first setpoint; the flight lasts the scenario's ``duration_s`` (or
-what the caller asks) of simulated time. The result says how closely the vehicle followed and,
-where the vehicle reports them (HELI_SAFETY_STATE, HELI_PPF_STATE), the smallest constraint
-margin seen.
+Two clocks for the reference (``clock``):
+
+* ``"flight"``: reference time 0 is the first setpoint (a vehicle that took off from the
+  ground and flies the shape of the reference);
+* ``"scenario"``: reference time is the vehicle's simulated time since boot, the clock of the
+  scenario's time-varying bounds and disturbances, so the cave's walls move when the paper says
+  they do (the SITL started with ``--scenario ma2023_cave`` is already flying at t = 0).
+
+``"auto"`` picks ``"scenario"`` when the vehicle reports finite position bounds
+(HELI_SAFETY_STATE), else ``"flight"``. The flight lasts the scenario's ``duration_s`` (the rest
+of it on the scenario clock) or what the caller asks, in simulated time. The result says how
+closely the vehicle followed and, where the vehicle reports them (HELI_SAFETY_STATE,
+HELI_PPF_STATE), the smallest constraint margin seen.
 """
 
 from __future__ import annotations
@@ -26,12 +35,14 @@ from typing import Callable
 
 import numpy as np
 
+from autopilot.mavlink.codec import dialect as d
 from autopilot.mavlink.modes import Mode
 from autopilot.mavlink.signals import REF_CHANNELS, SignalSum, channels_from_spec
 
 from .client import Vehicle
 
 ProgressFn = Callable[[float, float], None]
+MAV_LANDED_STATE_IN_AIR = d.MAV_LANDED_STATE_IN_AIR
 
 
 def scenario_path(name: str) -> Path:
@@ -96,6 +107,7 @@ def load_reference(name: str) -> ScenarioReference:
 
 @dataclass
 class FlightResult:
+    clock: str  # "flight" or "scenario" (see the module docstring)
     flown_s: float
     samples: int
     max_error: float  # position [m] (horizontal references) or attitude [rad]
@@ -104,25 +116,37 @@ class FlightResult:
 
 
 def fly(vehicle: Vehicle, ref: ScenarioReference, *, duration_s: float | None = None,
-        rate_hz: float = 50.0, takeoff_timeout_s: float = 120.0,
+        rate_hz: float = 50.0, clock: str = "auto", takeoff_timeout_s: float = 120.0,
         progress: ProgressFn | None = None) -> FlightResult:
-    """Take off if needed, stream the reference for ``duration_s`` of simulated time (default
-    the scenario's), then hold; return how well it was followed."""
-    duration_s = ref.duration_s if duration_s is None else float(duration_s)
-    if ref.horizontal:
-        _climb_to(vehicle, ref.position_target(0.0)["pos_ned_m"], takeoff_timeout_s)
-    else:
-        _climb_alt_att(vehicle, takeoff_timeout_s)
+    """Take off if needed, stream the reference for ``duration_s`` of simulated time, then
+    hold; return how well it was followed."""
+    if clock not in ("auto", "flight", "scenario"):
+        raise ValueError(f"clock must be auto, flight or scenario, got {clock!r}")
+    if clock == "auto":
+        clock = "scenario" if _reports_position_bounds(vehicle) else "flight"
+    airborne = vehicle.armed and vehicle.landed_state == MAV_LANDED_STATE_IN_AIR
+    if not (clock == "scenario" and airborne):
+        if ref.horizontal:
+            _climb_to(vehicle, ref.position_target(0.0)["pos_ned_m"], takeoff_timeout_s)
+        else:
+            _climb_alt_att(vehicle, takeoff_timeout_s)
+    t_start = vehicle.sim_time_s
+    t0 = 0.0 if clock == "scenario" else t_start  # reference time = sim time - t0
+    if duration_s is None:
+        duration_s = ref.duration_s - (t_start - t0)
+        if duration_s <= 0:
+            raise ValueError(f"the scenario's {ref.duration_s:g} s are over on the vehicle's "
+                             f"clock (t = {t_start:.1f} s): restart the SITL, or use "
+                             f"--clock flight")
     errors: list[float] = []
     margins: list[float] = []
     with vehicle.offboard(rate_hz) as stream, vehicle.subscribe(
             ["LOCAL_POSITION_NED", "ATTITUDE", "HELI_SAFETY_STATE", "HELI_PPF_STATE"]) as sub:
-        t0 = vehicle.sim_time_s
         build = ref.position_target if ref.horizontal else ref.attitude_target
         stream.follow(lambda t_sim: build(max(0.0, t_sim - t0)))
         if ref.horizontal:
             stream.start_mode()
-        while vehicle.sim_time_s - t0 < duration_s:
+        while vehicle.sim_time_s - t_start < duration_s:
             msg = vehicle.wait_message(None, sub=sub, what=f"the {ref.name} flight",
                                        timeout_s=None)
             if stream.errors:
@@ -147,13 +171,25 @@ def fly(vehicle: Vehicle, ref: ScenarioReference, *, duration_s: float | None = 
                 if finite:
                     margins.append(min(finite))
             if progress is not None:
-                progress(min(t, duration_s), duration_s)
-        flown = vehicle.sim_time_s - t0
+                progress(min(vehicle.sim_time_s - t_start, duration_s), duration_s)
+        flown = vehicle.sim_time_s - t_start
     if ref.horizontal:
         vehicle.hold()
     e = np.array(errors) if errors else np.array([math.nan])
-    return FlightResult(flown, len(errors), float(np.max(e)), float(np.sqrt(np.mean(e * e))),
-                        min(margins) if margins else None)
+    return FlightResult(clock, flown, len(errors), float(np.max(e)),
+                        float(np.sqrt(np.mean(e * e))), min(margins) if margins else None)
+
+
+def _reports_position_bounds(vehicle: Vehicle, timeout_s: float = 3.0) -> bool:
+    """Whether the vehicle flies with the scenario's position bounds (HELI_SAFETY_STATE with a
+    finite bound on N, E or D, within ``timeout_s``)."""
+    try:
+        vehicle.wait_message("HELI_SAFETY_STATE", lambda m: any(
+            math.isfinite(v) for v in list(m.lower[:3]) + list(m.upper[:3])),
+            timeout_s=timeout_s)
+        return True
+    except TimeoutError:
+        return False
 
 
 def _climb_to(vehicle: Vehicle, start_ned_m, timeout_s: float) -> None:
@@ -162,7 +198,7 @@ def _climb_to(vehicle: Vehicle, start_ned_m, timeout_s: float) -> None:
     if not vehicle.armed:
         vehicle.arm()
     alt = home_d - start_ned_m[2]
-    if vehicle.landed_state != 2:  # MAV_LANDED_STATE_IN_AIR
+    if vehicle.landed_state != MAV_LANDED_STATE_IN_AIR:
         vehicle.takeoff(alt)
         vehicle.wait_altitude(alt, tol_m=1.0, sim_timeout_s=timeout_s)
     vehicle.goto_local(*start_ned_m)
