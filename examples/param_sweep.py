@@ -86,8 +86,10 @@ def main() -> int:
     if conn.wait_heartbeat(timeout=30) is None:
         print("no heartbeat: is heli-sitl running?", file=sys.stderr)
         return 3
-    home = conn.recv_match(type="HOME_POSITION", blocking=True, timeout=10)
     command(conn, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    # home is where the vehicle armed: ask for it now (the stream sends it every 2 s)
+    command(conn, C.MAV_CMD_REQUEST_MESSAGE, C.MAVLINK_MSG_ID_HOME_POSITION)
+    home = conn.recv_match(type="HOME_POSITION", blocking=True, timeout=10)
     command(conn, C.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6, 10.0)
     wait_position(conn, home.x, home.y, home.z - 10.0, 0.5)
     rows, north = [], 0.0

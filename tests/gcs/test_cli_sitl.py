@@ -48,6 +48,18 @@ def ok(result: subprocess.CompletedProcess, sitl) -> str:
     return result.stdout
 
 
+def test_help_lists_every_subcommand():
+    r = run_gcs("--help")
+    assert r.returncode == 0
+    for sub in ("status", "params", "arm", "disarm", "mode", "takeoff", "goto", "mission",
+                "fence", "land", "rtl", "watch", "record", "fly-scenario"):
+        assert sub in r.stdout
+    assert "Exit codes" in r.stdout
+    r = run_gcs("mission", "--help")
+    assert r.returncode == 0 and "upload" in r.stdout and "start" in r.stdout
+    assert run_gcs("frobnicate").returncode == 2
+
+
 def test_vehicle_absent_is_a_clear_timeout():
     n = free_instance(65)  # nothing runs there
     r = run_gcs("-I", str(n), "--timeout", "1", "status")
@@ -160,6 +172,9 @@ def test_a_flight_from_the_command_line(sitl, tmp_path):
     rows = sum(c.num_rows for c in RrdReader(killed_rrd).stream()
                if c.entity_path == f"/vehicle{sitl.sysid}/position/n/value" and not c.is_static)
     assert rows > 0
+
+    assert "mission cleared" in ok(sitl.gcs("mission", "clear"), sitl)
+    assert ok(sitl.gcs("mission", "show"), sitl).strip() == "0 mission items"
 
     fence = tmp_path / "fence.plan"
     fence.write_text(json.dumps(FENCE_PLAN))
