@@ -331,7 +331,7 @@ class Vehicle:
             except Exception:  # noqa: BLE001
                 return self._last_cmd
         bounds = self.bounds.bounds_at(t_s) if self.bounds is not None else None
-        ref = self.shaper.step(dt_s, out.target, bounds)
+        ref = self.shaper.step(dt_s, out.target, bounds, state.pos_ned_m)
         if out.attitude is not None:
             euler, rate, acc = (np.asarray(a, dtype=float) for a in out.attitude)
             ref = Reference(ref.pos_ned_m, ref.vel_ned_mps, ref.acc_ned_mps2, euler, rate, acc,

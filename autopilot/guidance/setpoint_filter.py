@@ -13,7 +13,15 @@ How (OURS): one third-order chain per channel, integrated with the jerk held ove
     jerk  = k_a (a_des - a)                limited: |jerk| <= jerk_max (per axis)
 
 so that position, velocity and acceleration of the reference are continuous whatever the target
-does (acceleration is the integral of a bounded jerk). The gains are chosen well damped
+does (acceleration is the integral of a bounded jerk).
+
+A leash (OURS, the idea of ArduPilot's position controller): given the vehicle's position, the
+part of v_des that would carry the reference further ahead of the vehicle horizontally fades
+out between ``leash_m`` and ``2 leash_m`` of lead, so a vehicle that cannot keep up (the 2023
+cave's tilt bounds leave it ~0.8 m/s^2 while a far target asks for the 2 m/s^2 limit) is never
+handed a position error of tens of metres; the papers' position loops have no velocity limit
+of their own and would overshoot and oscillate on such an error. A vehicle that keeps up never
+meets the leash. The gains are chosen well damped
 (k_a = 4 k_v = 8 k_p by default) so the speed limits are met to within a few percent without
 clipping the state. An axis whose target position is NaN is velocity-controlled (v_des = v_ff):
 that is how OFFBOARD velocity setpoints and the land descent are shaped. Yaw runs the same chain
@@ -53,6 +61,7 @@ class ShaperLimits:
     k_p_yaw_ps: float = 1.5
     k_v_yaw_ps: float = 3.0
     k_a_yaw_ps: float = 12.0
+    leash_m: float = 4.0           # horizontal lead of the reference over the vehicle
 
     def __post_init__(self):
         for name, value in vars(self).items():
@@ -126,8 +135,10 @@ class SetpointShaper:
         acc = np.array([lim.acc_hor_mps2, lim.acc_hor_mps2, lim.acc_ver_mps2])
         return self.pos_ned_m + v * np.abs(v) / (2.0 * acc)
 
-    def step(self, dt_s: float, target: Target, bounds: Bounds | None = None) -> Reference:
-        """Advance ``dt_s`` towards ``target``; the returned reference carries ``bounds``."""
+    def step(self, dt_s: float, target: Target, bounds: Bounds | None = None,
+             vehicle_pos_ned_m=None) -> Reference:
+        """Advance ``dt_s`` towards ``target``; the returned reference carries ``bounds``.
+        With ``vehicle_pos_ned_m`` the leash holds the reference near the vehicle."""
         lim = self.limits
         dt = float(dt_s)
         if dt > 0.0:
@@ -142,6 +153,8 @@ class SetpointShaper:
             descent = lim.descent_mps if target.descent_mps is None else target.descent_mps
             v_des = _limit_norm(v_des, max(speed, 0.0))
             v_des[2] = min(max(v_des[2], -climb), descent)
+            if vehicle_pos_ned_m is not None:
+                v_des = self._leashed(v_des, np.asarray(vehicle_pos_ned_m, dtype=float))
             a_des = lim.k_v_ps * (v_des - self.vel_ned_mps)
             a_des = _limit_norm(a_des, lim.acc_hor_mps2)
             a_des[2] = min(max(a_des[2], -lim.acc_ver_mps2), lim.acc_ver_mps2)
@@ -168,6 +181,22 @@ class SetpointShaper:
             # keep the internal heading near (-pi, pi] without a jump in its derivatives
             self.yaw_rad = wrap_pi(self.yaw_rad)
         return self.reference(bounds)
+
+    def _leashed(self, v_des: np.ndarray, vehicle_pos_ned_m: np.ndarray) -> np.ndarray:
+        """``v_des`` with its horizontal component along the lead faded out beyond the leash."""
+        lead = self.pos_ned_m[:2] - vehicle_pos_ned_m[:2]
+        dist = float(np.hypot(lead[0], lead[1]))
+        leash = self.limits.leash_m
+        if not dist > leash or not np.all(np.isfinite(lead)):
+            return v_des
+        u = lead / dist
+        ahead = float(v_des[:2] @ u)
+        if ahead <= 0.0:
+            return v_des  # already coming back towards the vehicle
+        keep = min(max((2.0 * leash - dist) / leash, 0.0), 1.0)
+        out = v_des.copy()
+        out[:2] -= (1.0 - keep) * ahead * u
+        return out
 
     def reference(self, bounds: Bounds | None = None) -> Reference:
         """The current reference (roll and pitch zero: a position controller makes its own)."""

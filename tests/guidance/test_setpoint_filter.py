@@ -69,3 +69,33 @@ def test_yaw_takes_the_short_way_and_wraps():
     assert np.all(np.abs(yaws) <= math.pi + 1e-12)
     assert abs(wrap_pi(yaws[-1] - math.radians(-170))) < 1e-3
     assert min(abs(y) for y in yaws) > math.radians(160)  # never swung through zero
+
+
+def test_leash_holds_the_reference_near_a_vehicle_that_cannot_keep_up():
+    # GIVEN a target 100 m north and a vehicle that only creeps along at 0.5 m/s
+    sh = SetpointShaper()
+    sh.reset(np.zeros(3), 0.0)
+    target = Target(np.array([100.0, 0.0, 0.0]))
+    vehicle = np.zeros(3)
+    leads = []
+    for _ in range(int(30.0 / DT)):
+        ref = sh.step(DT, target, vehicle_pos_ned_m=vehicle)
+        vehicle = vehicle + np.array([0.5 * DT, 0.0, 0.0])
+        leads.append(ref.pos_ned_m[0] - vehicle[0])
+    # THEN the reference never runs away: past the leash it brakes within its acceleration
+    # limit (a few metres at these speeds) and settles between one and two leashes ahead
+    leash = sh.limits.leash_m
+    assert max(leads) <= 2.5 * leash
+    steady = leads[-int(10.0 / DT):]
+    assert leash < min(steady) and max(steady) < 2.0 * leash
+
+
+def test_leash_does_not_touch_a_vehicle_that_keeps_up():
+    free, leashed = SetpointShaper(), SetpointShaper()
+    for sh in (free, leashed):
+        sh.reset(np.zeros(3), 0.0)
+    target = Target(np.array([30.0, -20.0, -5.0]), yaw_rad=1.0)
+    for _ in range(5000):
+        a = free.step(DT, target)
+        b = leashed.step(DT, target, vehicle_pos_ned_m=a.pos_ned_m - 0.5)  # 0.7 m behind
+        assert np.array_equal(a.pos_ned_m, b.pos_ned_m)
