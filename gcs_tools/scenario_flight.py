@@ -15,7 +15,9 @@ Two clocks for the reference (``clock``):
   ground and flies the shape of the reference);
 * ``"scenario"``: reference time is the vehicle's simulated time since boot, the clock of the
   scenario's time-varying bounds and disturbances, so the cave's walls move when the paper says
-  they do (the SITL started with ``--scenario ma2023_cave`` is already flying at t = 0).
+  they do (the SITL started with ``--scenario ma2023_cave`` is already flying at t = 0, so
+  start the flight with the SITL: joined more than ``MAX_JOIN_M`` from the reference, it is
+  refused).
 
 ``"auto"`` picks ``"scenario"`` when the vehicle reports finite position bounds
 (HELI_SAFETY_STATE), else ``"flight"``. The flight lasts the scenario's ``duration_s`` (the rest
@@ -43,6 +45,11 @@ from .client import Vehicle
 
 ProgressFn = Callable[[float, float], None]
 MAV_LANDED_STATE_IN_AIR = d.MAV_LANDED_STATE_IN_AIR
+# How far the scenario-clock reference may be from the vehicle when the flight joins it. The
+# cave's tilt bounds leave the 600 kg helicopter ~0.2 m/s^2 to spare against its disturbances:
+# joined 8 m behind the 2 m/s ramp it catches up; 15 m behind (12 s late) it overshoots by tens
+# of metres and crosses the walls (measured in-process, swapping only the join time).
+MAX_JOIN_M = 10.0
 
 
 def scenario_path(name: str) -> Path:
@@ -132,6 +139,14 @@ def fly(vehicle: Vehicle, ref: ScenarioReference, *, duration_s: float | None = 
             _climb_alt_att(vehicle, takeoff_timeout_s)
     t_start = vehicle.sim_time_s
     t0 = 0.0 if clock == "scenario" else t_start  # reference time = sim time - t0
+    if clock == "scenario" and ref.horizontal:
+        gap = float(np.linalg.norm(vehicle.position_ned_m()
+                                   - ref.position_target(t_start)["pos_ned_m"]))
+        if gap > MAX_JOIN_M:
+            raise ValueError(f"at t = {t_start:.1f} s the {ref.name} reference is {gap:.1f} m "
+                             f"from the vehicle (more than {MAX_JOIN_M:g} m): the scenario "
+                             f"clock started at boot. Start fly-scenario together with the "
+                             f"SITL (it waits for the vehicle), or use --clock flight")
     if duration_s is None:
         duration_s = ref.duration_s - (t_start - t0)
         if duration_s <= 0:

@@ -17,7 +17,7 @@ import numpy as np
 from rerun.chunk import RrdReader
 
 from gcs_tools import missions
-from tests.e2e.launch import free_instance
+from tests.e2e.launch import free_instance, log_tail
 
 from .conftest import run_gcs
 
@@ -219,33 +219,35 @@ def _check_recording(rrd: Path, sysid: int, summary: str) -> None:
     assert received["LOCAL_POSITION_NED"] > 100  # 25 s at 20 Hz, minus what lockstep loses
 
 
-def test_fly_scenario_keeps_the_cave_constraints(tmp_path_factory):
+def test_fly_scenario_keeps_the_cave_constraints(tmp_path):
     """The 2023 cave through the full stack: the SITL starts the paper's set-up (in flight,
-    the cave's time-varying bounds in the autopilot); ``fly-scenario`` streams the paper's
-    reference as offboard setpoints; this test's own client, on the GCS link, reads the
-    constraint state back: every constrained channel stays inside its bounds."""
+    the cave's time-varying bounds in the autopilot); ``fly-scenario``, started with it as the
+    README says, streams the paper's reference as offboard setpoints on the vehicle's clock;
+    this test's own client, on the GCS link, reads the constraint state back: every
+    constrained channel stays inside its bounds."""
     from gcs_tools.client import Vehicle
     from gcs_tools.link import instance_url
+    from tests.e2e.launch import sitl_process
 
-    from .conftest import start_sitl
-    with start_sitl(61, tmp_path_factory, "--lockstep", "--scenario", "ma2023_cave") as sitl, \
-            Vehicle.connect(instance_url(sitl.instance, "gcs", "udpout")) as watcher, \
-            watcher.subscribe(["HELI_SAFETY_STATE", "LOCAL_POSITION_NED"]) as sub:
-        flight = subprocess.Popen(
-            [sys.executable, "-m", "gcs_tools", "-I", str(sitl.instance), "fly-scenario",
-             "ma2023_cave", "--duration", "45"], stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE, text=True)
-        try:
+    n = free_instance(61)
+    flight = subprocess.Popen(
+        [sys.executable, "-m", "gcs_tools", "-I", str(n), "--timeout", "90", "fly-scenario",
+         "ma2023_cave", "--duration", "50"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True)
+    try:
+        with sitl_process(n, tmp_path, "--lockstep", "--scenario", "ma2023_cave") as proc, \
+                Vehicle.connect(instance_url(n, "gcs", "udpout"), timeout_s=90) as watcher, \
+                watcher.subscribe(["HELI_SAFETY_STATE", "LOCAL_POSITION_NED"]) as sub:
             out, err = flight.communicate(timeout=300)
-        finally:
-            if flight.poll() is None:
-                flight.kill()
-        assert flight.returncode == 0, f"{out}\n{err}\n{sitl.tail()}"
-        assert "(scenario clock)" in out
-        msgs = sub.drain()
+            assert flight.returncode == 0, f"{out}\n{err}\n{log_tail(proc.log_path)}"
+            assert "(scenario clock)" in out
+            msgs = sub.drain()
+    finally:
+        if flight.poll() is None:
+            flight.kill()
     safety = [m for m in msgs if m.get_type() == "HELI_SAFETY_STATE"]
     positions = {m.time_boot_ms: m for m in msgs if m.get_type() == "LOCAL_POSITION_NED"}
-    assert len(safety) > 200, len(safety)  # 45 s at 10 Hz, minus what lockstep loses
+    assert len(safety) > 200, len(safety)  # 50 s at 10 Hz, minus what lockstep loses
     margins = np.array([m.margin for m in safety], dtype=float)
     constrained = np.isfinite(margins)
     assert constrained[:, :3].all(), "the cave bounds N, E and D"
