@@ -103,7 +103,8 @@ def cmd_status(v: Vehicle, args) -> int:
         "vel_ned_mps": [round(pos.vx, 3), round(pos.vy, 3), round(pos.vz, 3)],
         "lat_deg": glob.lat * 1e-7, "lon_deg": glob.lon * 1e-7,
         "alt_rel_m": glob.relative_alt * 1e-3,
-        "sensors_healthy": sys_status.onboard_control_sensors_health
+        "sensors_healthy": (sys_status.onboard_control_sensors_health
+                            & sys_status.onboard_control_sensors_enabled)
         == sys_status.onboard_control_sensors_enabled,
         "battery_pct": None if battery is None else battery.battery_remaining,
     }

@@ -73,6 +73,7 @@ def test_status_reports_the_vehicle(sitl):
     assert status["sysid"] == sitl.sysid
     assert status["mode"] == "HOLD" and status["armed"] is False
     assert status["landed"] == "on ground"
+    assert status["sensors_healthy"] is True  # every enabled sensor and the pre-arm check
     assert status["CTL_HZ"] == 250.0  # the loop statistics travel as NAMED_VALUE_FLOAT
     assert abs(status["lat_deg"] - HOME[0]) < 1e-6 and abs(status["lon_deg"] - HOME[1]) < 1e-6
     text = ok(sitl.gcs("status"), sitl)
