@@ -121,13 +121,19 @@ def load_scenario(name_or_path: str | Path, seed: int | None = None) -> Scenario
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return scenario_from_data(data, str(path), seed)
+
+
+def scenario_from_data(data: dict, source: str, seed: int | None = None) -> Scenario:
+    """A scenario from already-parsed TOML data (e.g. a campaign's per-sample variant of a
+    file); ``source`` names it in error messages."""
     try:
-        return _build(data, str(path), seed)
+        return _build(data, source, seed)
     except ScenarioError:
         raise
     except ValueError as exc:  # from the signal, profile and model builders
         msg = str(exc)
-        raise ScenarioError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+        raise ScenarioError(msg if msg.startswith(source) else f"{source}: {msg}") from None
 
 
 def _build(data: dict, src: str, seed_override: int | None) -> Scenario:

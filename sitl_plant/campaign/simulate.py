@@ -1,0 +1,285 @@
+"""Fly a batch of campaign samples in one numpy/numba call per control period, and their metrics.
+
+The in-process closed loop (``sitl_plant.closed_loop``) steps one plant whose members share
+parameters and disturbance and records every sample. A campaign needs neither: here each member
+has its own true parameters, actuator limits (they follow the mass) and disturbance profile, and
+only the metrics are accumulated, online, so memory does not grow with the horizon. The loop is
+the same as ``run_closed_loop``'s (command from the state, check, record, step under the held
+command); a member that stops (non-finite state, roll or pitch at 90 deg, bad command) is frozen
+at its last state and recorded no more, the others go on.
+
+Every member is evaluated through the same compiled functions as a run alone (the plant's RK4
+step per member, the controller's member function), and the metrics are element-wise, so a
+sample's row does not depend on which batch, process or machine it ran in: ``simulate`` of a
+batch equals ``simulate`` of each member alone, bit for bit. A controller that raises for the
+batch makes ``evaluate`` fly each member alone, so that only the member at fault records it.
+"""
+
+from __future__ import annotations
+
+import time
+from functools import lru_cache
+from typing import Callable
+
+import numba
+import numpy as np
+
+from autopilot.control.base import VehicleState
+from autopilot.control.registry import make_controller
+
+from ..closed_loop import VEHICLE_CHANNELS, ExitStatus, RunResult
+from ..integrate import compile_stepper, substep_times_s
+from ..scenario import Scenario
+
+DIST_BLOCK = 250  # control periods of disturbance samples computed per profile call
+DEFAULT_BAND = {"pos_n_m": 0.5, "pos_e_m": 0.5, "pos_d_m": 0.5, "phi_rad": 0.05,
+                "theta_rad": 0.05, "psi_rad": 0.05}
+
+
+@lru_cache(maxsize=None)
+def member_stepper(rates: Callable, ptype: type) -> Callable:
+    """``step(t0_s, x, u_cmd, u_act, lo, hi, rate, d, p, h_s, n_sub)`` over a batch whose
+    member ``i`` has its own limits ``lo[i]``... and kernel parameters ``p[i]`` (a row of
+    floats in ``ptype``'s field order), through the plant's compiled single-member step."""
+    one = compile_stepper(rates).one
+    n = len(ptype._fields)
+    # the kernel reads parameters by attribute: rebuild the named tuple from a row
+    namespace = {"P": ptype}
+    exec("def build(a):\n    return P(" + ", ".join(f"a[{i}]" for i in range(n)) + ")\n",
+         namespace)
+    build = numba.njit(namespace["build"])
+
+    @numba.njit
+    def step(t0_s, x, u_cmd, u_act, lo, hi, rate, d, p, h_s, n_sub):
+        x_out = np.empty_like(x)
+        u_out = np.empty_like(u_act)
+        for i in range(x.shape[0]):
+            xi, ui = one(t0_s, x[i], u_cmd[i], u_act[i], lo[i], hi[i], rate[i], d[:, i, :],
+                         build(p[i]), h_s, n_sub)
+            x_out[i] = xi
+            u_out[i] = ui
+        return x_out, u_out
+
+    return step
+
+
+class Metrics:
+    """Online metrics of a batch over the control instants (every array is per member).
+
+    Per bounded channel: the smallest margin to the nearer bound (negative: violated) and the
+    time outside; the largest |x - centre| / half-width over the bounded channels (1 = on a
+    bound); per referenced channel: RMS and max |error| after ``transient_s``, and the settling
+    time (first instant after which |error| stays inside its band; NaN if it never does); per
+    input: RMS of the command's deviation from the trim; where the controller reports prescribed
+    performance errors and bounds (``err_*``, ``rho_*``), the largest |err| / rho.
+    """
+
+    def __init__(self, batch: int, bound_names, ref_names, input_names, u_trim: np.ndarray,
+                 period_s: float, transient_s: float, bands: dict[str, float]):
+        self.bound_names, self.ref_names, self.input_names = bound_names, ref_names, input_names
+        self.ref_idx = [REF_INDEX[n] for n in ref_names]
+        self.bound_ch = [VEHICLE_CHANNELS[n] for n in bound_names]
+        self.ref_ch = [VEHICLE_CHANNELS[n] for n in ref_names]
+        self.band = np.array([bands.get(n, DEFAULT_BAND[n]) for n in ref_names])
+        self.u_trim, self.dt, self.transient_s = u_trim, period_s, transient_s
+        nb, nr, m = len(bound_names), len(ref_names), len(input_names)
+        self.min_margin = np.full((batch, nb), np.inf)
+        self.violated_s_ch = np.zeros((batch, nb))
+        self.violated_s = np.zeros(batch)
+        self.bound_ratio = np.zeros(batch)
+        self.sum_sq = np.zeros((batch, nr))
+        self.max_abs = np.zeros((batch, nr))
+        self.n_late = np.zeros(batch)
+        self.settle = np.zeros((batch, nr))
+        self.effort = np.zeros((batch, m))
+        self.steps = np.zeros(batch)
+        self.err_rho = np.full(batch, np.nan)
+
+    def update(self, t_s: float, ned: dict, ref, u: np.ndarray, diag: dict,
+               active: np.ndarray) -> None:
+        a = active
+        if self.bound_names:
+            b = ref.bounds
+            v = np.stack([ned[f][:, i] for f, i in self.bound_ch], axis=1)
+            margin = np.minimum(v - b.lo, b.hi - v)
+            self.min_margin[a] = np.minimum(self.min_margin[a], margin[a])
+            out = margin < 0.0
+            self.violated_s_ch[a] += self.dt * out[a]
+            self.violated_s[a] += self.dt * out[a].any(axis=1)
+            ratio = np.abs(v - 0.5 * (b.lo + b.hi)) / (0.5 * (b.hi - b.lo))
+            self.bound_ratio[a] = np.maximum(self.bound_ratio[a], ratio[a].max(axis=1))
+        if self.ref_names:
+            refv = np.concatenate([ref.pos_ned_m, ref.euler_rad])[self.ref_idx]
+            err = np.abs(np.stack([ned[f][:, i] for f, i in self.ref_ch], axis=1) - refv)
+            if t_s >= self.transient_s:
+                self.sum_sq[a] += err[a] ** 2
+                self.max_abs[a] = np.maximum(self.max_abs[a], err[a])
+                self.n_late[a] += 1
+            outside = err > self.band
+            s = self.settle[a]
+            s[outside[a]] = np.nan
+            s[~outside[a] & np.isnan(s)] = t_s
+            self.settle[a] = s
+        self.effort[a] += (u[a] - self.u_trim[a]) ** 2
+        self.steps[a] += 1
+        ratios = [np.abs(v) / diag[f"rho_{k[4:]}"] for k, v in diag.items()
+                  if k.startswith("err_") and f"rho_{k[4:]}" in diag]
+        if ratios:  # diag values here are (B, k)
+            r = np.concatenate(ratios, axis=1).max(axis=1)
+            self.err_rho[a] = np.fmax(self.err_rho[a], r[a])
+
+    def rows(self) -> list[dict]:
+        out = []
+        for i in range(len(self.steps)):
+            row = {"sim_s": self.steps[i] * self.dt}
+            mm = self.min_margin[i]
+            row["violated"] = bool(np.any(mm < 0.0))
+            row["max_violation"] = float(max(0.0, -mm.min())) if len(mm) else 0.0
+            row["violated_s"] = float(self.violated_s[i])
+            row["max_bound_ratio"] = float(self.bound_ratio[i]) if len(mm) else np.nan
+            for j, n in enumerate(self.bound_names):
+                row[f"min_margin_{n}"] = float(mm[j])
+                row[f"violated_s_{n}"] = float(self.violated_s_ch[i, j])
+            late = self.n_late[i]
+            for j, n in enumerate(self.ref_names):
+                row[f"rms_err_{n}"] = float(np.sqrt(self.sum_sq[i, j] / late)) if late else np.nan
+                row[f"max_err_{n}"] = float(self.max_abs[i, j]) if late else np.nan
+                row[f"settling_s_{n}"] = float(self.settle[i, j])
+            for j, n in enumerate(self.input_names):
+                row[f"effort_rms_{n}"] = float(np.sqrt(self.effort[i, j] / max(self.steps[i], 1)))
+            row["max_err_rho_ratio"] = float(self.err_rho[i])
+            out.append(row)
+        return out
+
+
+REF_INDEX = {n: i for i, n in enumerate(("pos_n_m", "pos_e_m", "pos_d_m", "phi_rad",
+                                         "theta_rad", "psi_rad"))}
+
+
+def _disturbance_block(scs: list[Scenario], t_us: int, period_us: int, h_s: float, n_sub: int,
+                       n_steps: int) -> np.ndarray:
+    """Each member's disturbance at the RK4 sample instants of the next ``n_steps`` control
+    periods, ``(n_steps, 2 n_sub + 1, B, nd)``; the instants are the plant's own."""
+    t0 = (t_us + period_us * np.arange(n_steps)) * 1e-6
+    times = (t0[:, None] + substep_times_s(0.0, h_s, n_sub)[None, :]).ravel()
+    d = np.stack([sc.disturbance.sample(times) for sc in scs], axis=1)
+    return np.ascontiguousarray(d.reshape(n_steps, 2 * n_sub + 1, len(scs), -1))
+
+
+def simulate(scs: list[Scenario], controller: str, duration_s: float, transient_s: float,
+             bands: dict[str, float]) -> list[dict]:
+    """Fly ``scs`` (one scenario per member, same model, reference and rates) as one batch
+    under a fresh ``controller``; a row of metrics per member, with its exit status. Raises
+    what the controller raises (see ``evaluate``)."""
+    sc0 = scs[0]
+    model, traj = sc0.model, sc0.trajectory
+    period_us, dt_us = sc0.control_period_us, sc0.plant_dt_us
+    n_sub, h_s = period_us // dt_us, dt_us * 1e-6
+    kp0 = sc0.kernel_params()
+    p = np.array([tuple(sc.kernel_params()) for sc in scs], dtype=float)
+    lo = np.stack([sc.limits.lo for sc in scs])
+    hi = np.stack([sc.limits.hi for sc in scs])
+    rate = np.stack([sc.limits.rate_per_s for sc in scs])
+    x = np.stack([sc.x0 for sc in scs]).astype(float)
+    u_trim = np.stack([np.broadcast_to(sc.u0, (model.n_input,)) for sc in scs]).astype(float)
+    u_act = np.clip(u_trim, lo, hi)
+    step = member_stepper(model.rates, type(kp0))
+    ctrl = make_controller(controller, model.name)
+    B = len(scs)
+    n_steps = int(round(duration_s * 1e6 / period_us))
+    acc = Metrics(B, tuple(traj.bounds), tuple(traj.channels), model.input_names, u_trim,
+                  period_us * 1e-6, transient_s, bands)
+    status = [ExitStatus.COMPLETED] * B
+    message = [""] * B
+    active = np.ones(B, dtype=bool)
+    ned = model.to_vehicle_ned(x)
+    ctrl.reset(0.0, VehicleState(**ned))
+    t_us = 0
+    dist = None
+    for k in range(n_steps):
+        if k % DIST_BLOCK == 0:
+            dist = _disturbance_block(scs, t_us, period_us, h_s, n_sub,
+                                      min(DIST_BLOCK, n_steps - k))
+        t_s = t_us * 1e-6
+        ref = traj.at(t_s)
+        try:
+            cmd, diag = ctrl.update(t_s, VehicleState(**ned), ref)
+        except Exception as exc:
+            raise ControllerFailure(f"t = {t_s:.4f} s: {exc!r}") from exc
+        u = np.asarray(cmd.u, dtype=float).reshape(B, model.n_input)
+        bad = active & ~np.isfinite(u).all(axis=1)
+        for i in np.nonzero(bad)[0]:
+            status[i] = ExitStatus.BAD_COMMAND
+            message[i] = f"t = {t_s:.4f} s: command {u[i]!r}"
+        active &= ~bad
+        acc.update(t_s, ned, ref, u, {n: np.reshape(v, (B, -1)) for n, v in diag.values.items()
+                                      if n.startswith(("err_", "rho_"))}, active)
+        u_hold = np.where(active[:, None], u, u_act)
+        x_new, u_new = step(t_s, x, u_hold, u_act, lo, hi, rate, dist[k % DIST_BLOCK], p, h_s,
+                            n_sub)
+        t_us += period_us
+        finite = np.isfinite(x_new).all(axis=1)
+        euler = model.to_vehicle_ned(x_new)["euler_rad"][:, :2]
+        tilted = finite & (np.abs(np.where(finite[:, None], euler, 0.0)).max(axis=1)
+                           >= 0.5 * np.pi - 1e-3)
+        for i in np.nonzero(active & ~finite)[0]:
+            status[i], message[i] = ExitStatus.NONFINITE_STATE, f"t = {t_us * 1e-6:.4f} s"
+        for i in np.nonzero(active & tilted)[0]:
+            status[i], message[i] = ExitStatus.ATTITUDE_LIMIT, f"t = {t_us * 1e-6:.4f} s"
+        active &= finite & ~tilted
+        x = np.where(active[:, None], x_new, x)
+        u_act = np.where(active[:, None], u_new, u_act)
+        ned = model.to_vehicle_ned(x)
+        if not active.any():
+            break
+    rows = acc.rows()
+    for i, row in enumerate(rows):
+        row["status"], row["message"] = status[i].name, message[i]
+    return rows
+
+
+def metrics_of_run(res: RunResult, sc: Scenario, transient_s: float,
+                   bands: dict[str, float]) -> dict:
+    """The same metrics for a recorded single run of ``run_closed_loop`` (e.g. a worst sample
+    replayed with every signal), fed sample by sample as ``simulate`` does."""
+    traj = sc.trajectory
+    acc = Metrics(1, tuple(traj.bounds), tuple(traj.channels), sc.model.input_names,
+                  np.broadcast_to(sc.u0, (1, sc.model.n_input)), sc.control_period_us * 1e-6,
+                  transient_s, bands)
+    active = np.ones(1, dtype=bool)
+    keys = [k for k in res.diag if k.startswith(("err_", "rho_"))]
+    for k in range(len(res.t_s)):
+        ned = {f: v[k][None] for f, v in res.ned.items()}
+        acc.update(float(res.t_s[k]), ned, traj.at(float(res.t_s[k])), res.u_cmd[k][None],
+                   {n: np.reshape(res.diag[n][k], (1, -1)) for n in keys}, active)
+    row = acc.rows()[0]
+    row["status"], row["message"] = res.exit.name, res.message
+    return row
+
+
+class ControllerFailure(RuntimeError):
+    """The controller raised during ``simulate``: the message has the time and its error."""
+
+
+def evaluate(scs: list[Scenario], controller: str, duration_s: float, transient_s: float,
+             bands: dict[str, float]) -> list[dict]:
+    """``simulate`` the batch; if the controller raises for it, fly each member alone, where
+    the exception is that member's CONTROLLER_ERROR (as in ``run_closed_loop``)."""
+    def alone(sc):
+        try:
+            return simulate([sc], controller, duration_s, transient_s, bands)
+        except ControllerFailure as exc:
+            return [{"status": ExitStatus.CONTROLLER_ERROR.name, "message": str(exc)}]
+
+    wall0 = time.perf_counter()
+    if len(scs) == 1:
+        rows = alone(scs[0])
+    else:
+        try:
+            rows = simulate(scs, controller, duration_s, transient_s, bands)
+        except ControllerFailure:
+            rows = [row for sc in scs for row in alone(sc)]
+    wall = (time.perf_counter() - wall0) / len(scs)
+    for row in rows:
+        row["wall_s"] = wall
+    return rows
