@@ -31,6 +31,7 @@ from typing import Callable
 
 import numpy as np
 
+from . import failsafe as fs
 from .clock import Clock, MonotonicClock
 from .mavlink.codec import dialect as d
 from .mavlink.codec import make_codec, parse
@@ -138,6 +139,9 @@ class AutopilotNode:
         self._tx_lock = threading.Lock()
         self._last_heartbeat_s = -math.inf
         self._watchdog_stop = threading.Event()
+        self.failsafe = fs.FailsafeState()
+        self._gcs_heartbeat_s: float | None = None  # wall time of the last GCS heartbeat
+        self.tick_errors = 0
 
     # ------------------------------------------------------------------ wiring
     def _make_link(self, name: str, udp: UdpLink) -> GcsLink:
@@ -305,6 +309,7 @@ class AutopilotNode:
                 self._last_cmd = cmd
             except Exception as exc:  # noqa: BLE001 - the loop never dies from a tick
                 self.stats.handler_errors += 1
+                self.tick_errors += 1  # the controller failsafe (failsafe.py) lands
                 log.exception("vehicle tick failed")
                 self._statustext(d.MAV_SEVERITY_CRITICAL, f"control tick failed: {exc}; "
                                                           f"holding the last good command")
@@ -323,8 +328,8 @@ class AutopilotNode:
                                                frame.actuators_applied})
         self._snapshot = snap
         t_s = t_us * 1e-6
-        for severity, text in self.vehicle.drain_events():
-            self._statustext(severity, text)
+        self._failsafe_tick(self.clock.now_s())
+        self._drain_vehicle_events()
         for seq in self.vehicle.drain_reached():
             self._broadcast(telemetry.mission_item_reached(seq))
         for event in self.hil.take_events():
@@ -342,6 +347,30 @@ class AutopilotNode:
                     self.stats.handler_errors += 1
                     if self.stats.handler_errors <= 3:
                         log.exception("%s link: cannot send message %d", link.name, mid)
+
+    def _drain_vehicle_events(self) -> None:
+        for severity, text in self.vehicle.drain_events():
+            self._statustext(severity, text)
+
+    def _failsafe_tick(self, now_s: float) -> None:
+        """Gather the health flags, let ``failsafe.evaluate`` decide, apply and publish."""
+        v = self.vehicle
+        hil_silence = self.hil.silent_for_s(now_s)
+        health = fs.Health(
+            armed=v.armed, airborne=v._airborne(),
+            gcs_silence_s=None if self._gcs_heartbeat_s is None else now_s - self._gcs_heartbeat_s,
+            hil_silence_s=None if math.isinf(hil_silence) else hil_silence,
+            offboard_lost=v.offboard_lost and v.mode is Mode.HOLD,
+            fence_breach=v.fence_breach, constraint_breach=v.constraint_breach,
+            controller_errors=v.controller_errors + self.tick_errors)
+        decision = fs.evaluate(self.failsafe, health, fs.FailsafeParams.from_params(self.store),
+                               now_s)
+        self.failsafe = decision.state
+        v.failsafe_flags = int(decision.active)
+        for severity, text in decision.events:
+            self._statustext(severity, text)
+        if decision.enter is not None:
+            v.failsafe_enter(decision.enter, decision.reason)
 
     def _send_loop_stats(self, t_us: int) -> None:
         """Loop statistics as NAMED_VALUE_FLOAT (names of at most 10 characters; MAVProxy, QGC
@@ -371,6 +400,8 @@ class AutopilotNode:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             link.heard_gcs = True
+            if msg.type == d.MAV_TYPE_GCS or msg.autopilot == d.MAV_AUTOPILOT_INVALID:
+                self._gcs_heartbeat_s = now_s  # the data-link-loss failsafe's timer
             return
         if (link.params.on_message(now_s, msg) or link.commands.on_message(now_s, msg)
                 or link.missions.on_message(now_s, msg)):
@@ -416,6 +447,9 @@ class AutopilotNode:
         snap = self.vehicle.snapshot()
         for link in self.links:
             self._send_gcs(link, telemetry.heartbeat(snap, self.ctx))
+            if snap.failsafe_flags & fs.Flag.HIL_LOSS:
+                # streams run on simulated time, which stops with the plant: status on wall time
+                self._send_gcs(link, telemetry.sys_status(snap, self.ctx))
         self._last_heartbeat_s = now_s
 
     def _heartbeat_watchdog(self) -> None:
@@ -463,6 +497,12 @@ class AutopilotNode:
                     log.exception("error in the %s link's handling",
                                   "HIL" if link is None else link.name)
             self.hil.on_tick(now)
+            try:
+                self._failsafe_tick(now)
+                self._drain_vehicle_events()
+            except Exception:  # noqa: BLE001
+                self.stats.handler_errors += 1
+                log.exception("failsafe evaluation failed")
             for link in self.links:
                 try:
                     link.params.on_tick(now)

@@ -107,6 +107,22 @@ TABLE: tuple[P, ...] = (
     P("H_RSC_RUNUP_TIME", 2.0, 0.0, 60.0, "s", "rotor",
       "Rotor run-up time after arming, open loop to 80 % of hover trim (0 = none)", "float",
       15),
+    # failsafes (autopilot/failsafe.py): PX4's names and values where PX4 has one
+    P("COM_DL_LOSS_T", 10.0, 1.0, 300.0, "s", "commander",
+      "Ground station link loss: no GCS heartbeat for this long (wall time)", "float", 16),
+    P("NAV_DLL_ACT", 0, 0, 3, "", "commander",
+      "Ground station link loss action in the air: 0 none, 1 hold, 2 return, 3 land", "int",
+      17),
+    P("COM_HIL_LOSS_T", 1.0, 0.2, 30.0, "s", "commander",
+      "Plant (HIL) link loss: no state for this long (wall time); reported", "float", 18),
+    P("COM_HIL_HOLD_T", 3.0, 0.0, 60.0, "s", "commander",
+      "After a plant link loss, hold the last command this long, then land", "float", 19),
+    P("GF_ACTION", 2, 0, 5, "", "geofence",
+      "Geofence breach action: 0 none, 1 warning, 2 hold, 3 return, 5 land (4 unsupported)",
+      "int", 20),
+    P("MAV_SIGN_REQ", 0, 0, 1, "", "mavlink",
+      "1: GCS/API links accept only correctly signed messages (needs a signing key)", "int",
+      21),
 )
 """Sorted by stable index. Add new parameters at the end with the next index."""
 
@@ -346,6 +362,9 @@ def check(store: ParamStore, model_name: str | None = None) -> list[str]:
     if g("LND_SPEED") > g("MPC_Z_VEL_MAX_DN"):
         problems.append(f"LND_SPEED {g('LND_SPEED'):g} m/s exceeds MPC_Z_VEL_MAX_DN "
                         f"{g('MPC_Z_VEL_MAX_DN'):g} m/s")
+    if g("GF_ACTION") == 4:
+        problems.append("GF_ACTION 4 (flight termination) is not supported; use 0, 1, 2, 3 "
+                        "or 5")
     if model_name is not None:
         names = CONTROLLERS.get(model_name)
         if names is None:

@@ -27,6 +27,7 @@ class Snapshot:
     ``reference`` is what the controller tracks now (None when disarmed). ``home_ned_m`` is the
     home position in the local frame (set at arming), ``origin`` anchors that frame on the globe.
     ``prearm_problems`` lists, in words, what blocks arming (empty = armable).
+    ``failsafe_flags`` are the active failsafes (``autopilot.failsafe.Flag``).
     """
 
     t_us: int
@@ -43,3 +44,5 @@ class Snapshot:
     controller: str = ""
     diag: dict[str, np.ndarray] = field(default_factory=dict)
     prearm_problems: tuple[str, ...] = ()
+    failsafe_flags: int = 0  # failsafe.Flag bits active now
+    fence_loaded: bool = False  # a FENCE plan with at least one shape is enforced

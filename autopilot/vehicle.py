@@ -58,7 +58,9 @@ import numpy as np
 from autopilot.control.base import ActuatorCmd, Reference, VehicleState
 from autopilot.control.nominal import FlappingNominalModel, SixDofNominalModel
 from autopilot.control.registry import make_controller
+from autopilot.failsafe import constraint_breach
 from autopilot.guidance import mission as msn
+from autopilot.guidance.geofence import Fence, FenceError
 from autopilot.mavlink.modes import ROW, Mode
 from autopilot.guidance.modes import (
     PT_VX_IGNORE,
@@ -212,6 +214,11 @@ class Vehicle:
         self.setpoints = SetpointSource()
         self.mission_items: list[msn.MissionItem] = []
         self.fence_items: list[msn.MissionItem] = []
+        self.fence: Fence | None = None
+        self.fence_breach: str | None = None  # words, while outside the fence
+        self.constraint_breach: str | None = None  # words, while outside the bounds
+        self.offboard_lost = False  # OFFBOARD fell back to HOLD for lack of setpoints
+        self.failsafe_flags = 0  # set by the node (failsafe.Flag), reported in telemetry
         self.sequencer: msn.MissionSequencer | None = None
         self._mission_finished = False
         self._events: deque[tuple[int, str]] = deque(maxlen=64)
@@ -318,6 +325,9 @@ class Vehicle:
                 return self._last_cmd
             self._start_flight(t_s, state)
         self._refresh_limits()
+        self._check_limits(t_s, state)
+        offboard_before = self.mode is Mode.OFFBOARD and not getattr(self._mode_obj, "guided",
+                                                                      False)
         try:
             out = self._mode_obj.on_step(self._context())
         except Exception as exc:  # noqa: BLE001 - a guidance bug must not stop the loop
@@ -348,6 +358,8 @@ class Vehicle:
             self._do_disarm("landed")
             return idle_command(self.model_name)
         if out.switch_to is not None and self.armed:
+            if offboard_before and out.switch_to is Mode.HOLD:
+                self.offboard_lost = True  # the offboard failsafe (failsafe.py) reports it
             if self.mode is Mode.MISSION:
                 self._mission_finished = self.sequencer is not None and self.sequencer.done
             if isinstance(out.switch_to, FlightMode):
@@ -355,6 +367,24 @@ class Vehicle:
             else:
                 self._enter(out.switch_to)
         return cmd
+
+    def _check_limits(self, t_s: float, state: VehicleState) -> None:
+        """Geofence and constraint breaches of the measured state (failsafe.py acts on them)."""
+        self.fence_breach = self.fence.breach(state.pos_ned_m) if self.fence else None
+        bounds = self.bounds.bounds_at(t_s) if self.bounds is not None else None
+        self.constraint_breach = constraint_breach(state, bounds)
+
+    def failsafe_enter(self, mode: Mode, reason: str) -> None:
+        """A failsafe's mode (``failsafe.evaluate``): entered whatever the mode's entry rules
+        say, when armed; a model without horizontal position lands instead of HOLD/RTL."""
+        if not self.armed or self.state is None:
+            return
+        if ROW[mode].needs_position and not self.has_position:
+            mode = Mode.LAND
+        if mode is self.mode and mode is not Mode.HOLD:
+            return  # (HOLD is entered afresh: a reposition is a HOLD with a far target)
+        self._emit(SEV_ERROR, f"Failsafe ({reason}): {mode.value}")
+        self._enter(mode)
 
     def _refresh_limits(self) -> None:
         """Shaper limits from the parameters at each tick (a PARAM_SET takes effect at once);
@@ -431,7 +461,9 @@ class Vehicle:
                                      if self.sequencer is not None and self.mission_items else 0),
                         mission_total=len(self.mission_items),
                         mission_state=self.mission_state(), controller=self.controller_name,
-                        diag=dict(self.diag), prearm_problems=tuple(self.prearm_problems()))
+                        diag=dict(self.diag), prearm_problems=tuple(self.prearm_problems()),
+                        failsafe_flags=int(self.failsafe_flags),
+                        fence_loaded=self.fence is not None)
 
     # ----- commands ------------------------------------------------------------------------
     def prearm_problems(self) -> list[str]:
@@ -548,6 +580,7 @@ class Vehicle:
         if mode is Mode.MISSION and self.armed:
             self.sequencer.start(self.sequencer.current, self.home_ned_m, self.state.pos_ned_m)
         self._enter(mode, obj)
+        self.offboard_lost = False
         return ACCEPTED, ""
 
     def takeoff(self, alt_m: float | None = None) -> tuple[int, str]:
@@ -614,11 +647,16 @@ class Vehicle:
         return ACCEPTED, ""
 
     def set_fence(self, items: list[msn.MissionItem]) -> tuple[int, str]:
-        """Store fence items (validated; not yet enforced in flight)."""
+        """Store fence items (validated) and enforce them from the next tick (GF_ACTION)."""
         problem = msn.validate_items(items, msn.MAV_MISSION_TYPE_FENCE, self.origin)
         if problem is not None:
             return self._refuse(DENIED, f"fence rejected: {problem.reason}")
+        try:
+            fence = Fence.from_items(list(items), self.origin)
+        except FenceError as exc:
+            return self._refuse(DENIED, f"fence rejected: {exc}")
         self.fence_items = list(items)
+        self.fence = fence if fence else None
         return ACCEPTED, ""
 
     def set_mission_current(self, seq: int) -> tuple[int, str]:
@@ -683,6 +721,7 @@ class Vehicle:
         yaw_rate = (None if m & PT_YAW_RATE_IGNORE or not math.isfinite(yaw_rate_radps)
                     else float(yaw_rate_radps))
         self.setpoints.position = PositionSetpoint(float(t_s), pos, vel, yaw, yaw_rate)
+        self.offboard_lost = False
         return ACCEPTED, ""
 
     def offboard_attitude_target(self, t_s: float, type_mask: int, q_wxyz,

@@ -13,9 +13,12 @@ Choices documented here:
 * HEARTBEAT (checklist 3, 4): type HELICOPTER, ``autopilot`` GENERIC / PX4 / ARDUPILOTMEGA by
   the identity option, custom_mode from ``mavlink.modes`` (PX4 layout for generic and
   px4, ArduCopter numbers for ardupilot), base_mode CUSTOM_MODE_ENABLED | SAFETY_ARMED when
-  armed, system_status STANDBY on the ground disarmed and ACTIVE armed.
+  armed, system_status STANDBY on the ground disarmed and ACTIVE armed, CRITICAL while a
+  failsafe (other than a constraint warning) is active, as PX4 does.
 * SYS_STATUS (checklist 6): gyro, accel, mag, baro and GPS present and enabled; healthy while
-  the state arrives and is finite. GEOFENCE present/enabled when a fence is loaded, and its
+  the state arrives and is finite (cleared while the plant link is lost). ``errors_count1``
+  carries the active failsafes' bits (``autopilot.failsafe.Flag``: 1 GCS link, 2 offboard,
+  4 plant link, 8 plant-loss descent, 16 geofence, 32 constraint, 64 controller). GEOFENCE present/enabled when a fence is loaded, and its
   health bit always set unless breached (MAVProxy reports a breach otherwise). PREARM_CHECK
   present/enabled, healthy when ``prearm_problems`` is empty.
 * Battery: the simulator has no battery model, so a plausible constant is reported: a healthy
@@ -49,6 +52,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from ..failsafe import Flag
 from ..mavlink.modes import MODE_TABLE, Mode, ROW, custom_mode
 from ..mavlink.codec import dialect as d
 from ..mavlink.frames import geodetic_from_ned, quat_wxyz_from_euler
@@ -161,6 +165,8 @@ def heartbeat(snap: Snapshot, ctx: TelemetryContext):
     if snap.armed:
         base |= d.MAV_MODE_FLAG_SAFETY_ARMED
     status = d.MAV_STATE_ACTIVE if snap.armed else d.MAV_STATE_STANDBY
+    if snap.armed and snap.failsafe_flags & ~Flag.CONSTRAINT:
+        status = d.MAV_STATE_CRITICAL  # PX4's way of showing an active failsafe
     return d.MAVLink_heartbeat_message(
         type=d.MAV_TYPE_HELICOPTER, autopilot=_AUTOPILOT_FIELD[ctx.identity], base_mode=base,
         custom_mode=custom_mode(snap.mode, ctx.layout), system_status=status,
@@ -168,22 +174,23 @@ def heartbeat(snap: Snapshot, ctx: TelemetryContext):
 
 
 def sys_status(snap: Snapshot, ctx: TelemetryContext):
-    healthy_state = snap.state is not None and snap.state.is_finite()
+    healthy_state = (snap.state is not None and snap.state.is_finite()
+                     and not snap.failsafe_flags & Flag.HIL_LOSS)
     present = enabled = SENSORS | d.MAV_SYS_STATUS_PREARM_CHECK
     health = SENSORS if healthy_state else 0
     if not snap.prearm_problems:
         health |= d.MAV_SYS_STATUS_PREARM_CHECK
-    if ctx.fence_enabled:
+    if ctx.fence_enabled or snap.fence_loaded:
         present |= d.MAV_SYS_STATUS_GEOFENCE
         enabled |= d.MAV_SYS_STATUS_GEOFENCE
-    if not ctx.fence_breached:  # set even without a fence: MAVProxy reads a clear bit as breach
+    if not (ctx.fence_breached or snap.failsafe_flags & Flag.GEOFENCE):  # set even without a fence: MAVProxy reads a clear bit as breach
         health |= d.MAV_SYS_STATUS_GEOFENCE
     return d.MAVLink_sys_status_message(
         onboard_control_sensors_present=present, onboard_control_sensors_enabled=enabled,
         onboard_control_sensors_health=health, load=_clip_int(ctx.load_permille, 0, 1000),
         voltage_battery=int(BATTERY_CELLS * BATTERY_CELL_V * 1000), current_battery=-1,
         battery_remaining=BATTERY_REMAINING_PCT, drop_rate_comm=0, errors_comm=0,
-        errors_count1=0, errors_count2=0, errors_count3=0, errors_count4=0)
+        errors_count1=int(snap.failsafe_flags) & 0xFFFF, errors_count2=0, errors_count3=0, errors_count4=0)
 
 
 def autopilot_version(snap: Snapshot | None, ctx: TelemetryContext):
