@@ -151,9 +151,9 @@ class Vehicle:
         first heard) and return its Vehicle, which closes the link when closed."""
         link = Link(url, **link_options)
         try:
-            found = wait_vehicles(link, 1, timeout_s, sysid)[0]
-            vehicle = cls(link, found, owns_link=True)
-            vehicle.wait_message("HEARTBEAT", timeout_s=timeout_s)
+            heartbeat = wait_vehicles(link, 1, timeout_s, sysid)[0]
+            vehicle = cls(link, heartbeat.get_srcSystem(), owns_link=True)
+            vehicle._note(heartbeat)
             return vehicle
         except BaseException:
             link.close()

@@ -266,10 +266,10 @@ class Link:
 
 
 def wait_vehicles(link: Link, count: int = 1, timeout_s: float = 30.0,
-                  sysid: int | None = None) -> list[int]:
-    """System ids of the first ``count`` autopilots heard (HEARTBEAT from component 1 whose
-    type is not a GCS), or only ``sysid``; raises TimeoutError naming the link."""
-    found: list[int] = []
+                  sysid: int | None = None) -> list:
+    """The first HEARTBEAT of each of the first ``count`` autopilots heard (component 1, a
+    type other than GCS), or of ``sysid`` only; raises TimeoutError naming the link."""
+    found: dict[int, object] = {}
     deadline = time.monotonic() + timeout_s
     with link.subscribe("HEARTBEAT", sysid) as sub:
         while len(found) < count:
@@ -280,7 +280,6 @@ def wait_vehicles(link: Link, count: int = 1, timeout_s: float = 30.0,
                                    f"{timeout_s:g} s (is the SITL running? heli-sitl prints "
                                    f"its port table at start-up)")
             if (msg.get_srcComponent() == d.MAV_COMP_ID_AUTOPILOT1
-                    and msg.type != d.MAV_TYPE_GCS and msg.get_srcSystem() not in found):
-                found.append(msg.get_srcSystem())
-    return found
-
+                    and msg.type != d.MAV_TYPE_GCS):
+                found.setdefault(msg.get_srcSystem(), msg)
+    return list(found.values())
