@@ -248,6 +248,7 @@ def load_campaign(path: str | Path) -> Campaign:
     params_tab = data.get("params", {})
     if not isinstance(params_tab, dict):
         _fail(f"{src}: params: expected tables [params.<name>]")
+    _keys(params_tab, f"{src}: params", set(), set(param_names))  # names a wrong unit
     params = {}
     for k, v in params_tab.items():
         if k not in param_names:
@@ -282,6 +283,7 @@ def load_campaign(path: str | Path) -> Campaign:
     init_tab = data.get("initial_state", {})
     if not isinstance(init_tab, dict):
         _fail(f"{src}: initial_state: expected tables [initial_state.<state>]")
+    _keys(init_tab, f"{src}: initial_state", set(), set(model.state_names))
     init = {}
     for k, v in init_tab.items():
         if k not in model.state_names:
