@@ -16,7 +16,7 @@ from autopilot.mavlink.ports import Ports
 
 # instances other test files use by fixed number (60-65 ground tools, 71-74 pymavlink, 80-86
 # lockstep and edges, 90-91 two instances); 0-39 belong to other engineers' tests
-_TAKEN = set(range(60, 66)) | set(range(71, 75)) | set(range(80, 87)) | {90, 91}
+_TAKEN = set(range(60, 70)) | set(range(71, 75)) | set(range(80, 87)) | {90, 91}
 
 
 def free_instance(preferred: int) -> int:
