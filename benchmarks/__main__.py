@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import bridge_speed, closed_loop_speed, plant_speed, sitl_speed
+from . import bridge_speed, campaign_speed, closed_loop_speed, plant_speed, sitl_speed
 
 SUITE = {  # name -> (module, full arguments, quick arguments)
     "plant": (plant_speed, ["--sim-s", "20", "--repeats", "3"], ["--sim-s", "2", "--repeats", "1"]),
@@ -27,6 +27,8 @@ SUITE = {  # name -> (module, full arguments, quick arguments)
     "sitl": (sitl_speed, ["--seconds", "10", "--realtime-s", "60"],
              ["--seconds", "2", "--realtime-s", "5", "--cases", "1"]),
     "bridge": (bridge_speed, ["--sim-s", "60", "--repeats", "3"], ["--sim-s", "10", "--repeats", "1"]),
+    "campaign": (campaign_speed, ["--samples", "128", "--horizon-s", "20"],
+                 ["--samples", "16", "--horizon-s", "2", "--chunk-size", "8"]),
 }
 
 

@@ -1,0 +1,77 @@
+"""Monte Carlo campaign throughput on the 2023 cave scenario (``campaigns/ma2023_comparison``
+shortened): samples per second (one sample = one controller flying one draw for the horizon)
+vectorized in this process, with local worker processes, and on a Dask LocalCluster with 2
+workers; and the fraction of the workers' time spent outside the simulation (process start-up
+and compilation, scheduling, serialisation, Parquet writing). Compile time is included for the
+worker backends (each worker compiles once), so short runs understate their speed.
+
+    python benchmarks/campaign_speed.py [--samples 64] [--horizon-s 10] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import tempfile
+from pathlib import Path
+
+from sitl_plant.campaign import load_campaign, run_campaign
+
+try:
+    from .report import print_table, write_json
+except ImportError:  # run as a script
+    from report import print_table, write_json
+
+CAMPAIGN = Path(__file__).resolve().parents[1] / "campaigns" / "ma2023_comparison.toml"
+
+
+def main(argv=None) -> list[dict]:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--samples", type=int, default=64)
+    ap.add_argument("--horizon-s", type=float, default=10.0)
+    ap.add_argument("--chunk-size", type=int, default=16)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", help="also write the figures to this JSON file")
+    args = ap.parse_args(argv)
+    base = load_campaign(CAMPAIGN)
+    c = dataclasses.replace(base, samples=args.samples, duration_s=args.horizon_s,
+                            chunk_size=args.chunk_size, controllers=("safe_sodo",))
+    run_campaign(dataclasses.replace(c, samples=1, chunk_size=1),
+                 tempfile.mkdtemp(prefix="warm-"), progress=False)  # compile in this process
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        cases = [("in-process (vectorized)", dict(workers=0)),
+                 (f"{args.workers} worker processes", dict(workers=args.workers))]
+        for label, kw in cases:
+            s = run_campaign(c, Path(tmp) / label.split()[0], progress=False, **kw)
+            rows.append(_row(label, c, s))
+        try:
+            from dask.distributed import LocalCluster
+        except ImportError:
+            print("(dask.distributed not installed: no Dask figure)")
+        else:
+            with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                              dashboard_address=None, silence_logs=50) as cluster:
+                s = run_campaign(c, Path(tmp) / "dask", scheduler=cluster.scheduler_address,
+                                 progress=False)
+            rows.append(_row("Dask LocalCluster, 2 workers", c, s))
+    print_table([("backend", "backend", "s"), ("samples", "samples", "d"),
+                 ("horizon [s]", "horizon_s", ".0f"), ("wall [s]", "wall_s", ".1f"),
+                 ("samples / s", "samples_per_s", ".2f"),
+                 ("heli-s / wall-s", "heli_s_per_wall_s", ".0f"),
+                 ("outside simulation", "outside_pct", ".0f")], rows)
+    if args.json:
+        write_json(args.json, rows)
+    return rows
+
+
+def _row(label, c, s) -> dict:
+    return {"backend": label, "samples": c.samples, "horizon_s": c.duration_s,
+            "wall_s": s.wall_s, "samples_per_s": c.samples / s.wall_s,
+            "heli_s_per_wall_s": c.samples * c.duration_s / s.wall_s,
+            "outside_pct": 100.0 * s.outside_fraction}
+
+
+if __name__ == "__main__":
+    main()
