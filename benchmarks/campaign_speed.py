@@ -1,9 +1,10 @@
 """Monte Carlo campaign throughput on the 2023 cave scenario (``campaigns/ma2023_comparison``
 shortened): samples per second (one sample = one controller flying one draw for the horizon)
 vectorized in this process, with local worker processes, and on a Dask LocalCluster with 2
-workers; and the fraction of the workers' time spent outside the simulation (process start-up
-and compilation, scheduling, serialisation, Parquet writing). Compile time is included for the
-worker backends (each worker compiles once), so short runs understate their speed.
+workers; and the fraction of the workers' time spent outside the simulation (process start-up,
+scheduling, serialisation, Parquet writing). Each worker process compiles the plant and
+controller kernels once, in its first chunk: that time is in the wall time (short runs
+understate the workers' speed) and counts as simulation time in the fraction.
 
     python benchmarks/campaign_speed.py [--samples 64] [--horizon-s 10] [--workers 2]
 """
