@@ -55,6 +55,10 @@ from .vehicle import Vehicle, idle_command
 log = logging.getLogger("autopilot")
 
 ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM p2: force arm / kill
+GCS_DATAGRAMS_PER_PASS = 16  # per link and loop pass: a flood waits in the kernel buffer
+GCS_BUDGET_S = 0.001  # ... and at most this much wall time of ground traffic per pass, so a
+# flood cannot slow the control loop (the kernel drops what overflows its buffer)
+WARN_EVERY_S = 1.0  # the same refusal STATUSTEXT at most this often (a NaN setpoint stream)
 FLOAT32_MAX = 3.4e38  # HIL_ACTUATOR_CONTROLS carries float32
 
 
@@ -69,6 +73,8 @@ class LoopStats:
     overruns: int = 0  # ticks whose compute took longer than the period (at speed 1)
     bad_frames: int = 0
     handler_errors: int = 0
+    foreign_hil: int = 0  # datagrams on the HIL socket from anyone but the plant: dropped
+    warnings_suppressed: int = 0  # repeated refusal STATUSTEXTs not sent (rate limit)
 
     def record(self, compute_s: float, period_s: float) -> None:
         self.ticks += 1
@@ -82,7 +88,8 @@ class LoopStats:
         return (f"loop: {self.ticks} ticks at {1e6 / max(self.period_us, 1):.0f} Hz, compute "
                 f"mean {mean_us:.0f} us max {1e6 * self.compute_s_max:.0f} us, "
                 f"{self.overruns} overruns, {self.bad_frames} bad frames, "
-                f"{self.handler_errors} handler errors")
+                f"{self.handler_errors} handler errors, {self.foreign_hil} foreign HIL "
+                f"datagrams, {self.warnings_suppressed} repeated warnings suppressed")
 
 
 @dataclass
@@ -142,6 +149,7 @@ class AutopilotNode:
         self.failsafe = fs.FailsafeState()
         self._gcs_heartbeat_s: float | None = None  # wall time of the last GCS heartbeat
         self.tick_errors = 0
+        self._warned_s: dict[str, float] = {}
 
     # ------------------------------------------------------------------ wiring
     def _make_link(self, name: str, udp: UdpLink) -> GcsLink:
@@ -279,6 +287,15 @@ class AutopilotNode:
         for link in self.links:
             link.udp.send(data, now)
 
+    def _warn_limited(self, key: str, text: str) -> None:
+        """A refusal's STATUSTEXT, at most once per WARN_EVERY_S per ``key`` (others counted)."""
+        now = self.clock.now_s()
+        if now - self._warned_s.get(key, -math.inf) < WARN_EVERY_S:
+            self.stats.warnings_suppressed += 1
+            return
+        self._warned_s[key] = now
+        self._statustext(d.MAV_SEVERITY_WARNING, text)
+
     def _statustext(self, severity: int, text: str) -> None:
         log.info("%s", text)
         for msg in telemetry.statustext(text, severity):
@@ -412,9 +429,11 @@ class AutopilotNode:
                 self._position_target(msg)
         elif kind == "SET_ATTITUDE_TARGET":
             if msg.target_system in (0, self.sysid):
-                self.vehicle.offboard_attitude_target(
+                result, reason = self.vehicle.offboard_attitude_target(
                     self.vehicle.t_s, msg.type_mask, list(msg.q),
                     [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate], msg.thrust)
+                if result != d.MAV_RESULT_ACCEPTED:
+                    self._warn_limited("attitude", reason)
         elif kind == "PING":
             reply = telemetry.ping_reply(msg)
             if reply is not None:
@@ -432,15 +451,14 @@ class AutopilotNode:
 
     def _position_target(self, msg) -> None:
         if msg.coordinate_frame not in (d.MAV_FRAME_LOCAL_NED, d.MAV_FRAME_LOCAL_OFFSET_NED):
-            self._statustext(d.MAV_SEVERITY_WARNING, f"setpoint refused: frame "
-                                                     f"{msg.coordinate_frame} unsupported "
-                                                     f"(use MAV_FRAME_LOCAL_NED)")
+            self._warn_limited("setpoint", f"setpoint refused: frame {msg.coordinate_frame} "
+                                           f"unsupported (use MAV_FRAME_LOCAL_NED)")
             return
         result, reason = self.vehicle.offboard_position_target(
             self.vehicle.t_s, msg.type_mask, [msg.x, msg.y, msg.z], [msg.vx, msg.vy, msg.vz],
             [msg.afx, msg.afy, msg.afz], msg.yaw, msg.yaw_rate)
         if result != d.MAV_RESULT_ACCEPTED:
-            self._statustext(d.MAV_SEVERITY_WARNING, reason)
+            self._warn_limited("setpoint", reason)
 
     # ------------------------------------------------------------------ the loop
     def _heartbeat(self, now_s: float) -> None:
@@ -475,6 +493,8 @@ class AutopilotNode:
         sockets.update({link.udp.fileno(): link for link in self.links})
         threading.Thread(target=self._heartbeat_watchdog, name="heartbeat-watchdog",
                          daemon=True).start()
+        plant = (self.opt.ports.host, self.opt.ports.hil)
+        hil_fd = self.hil_udp.fileno()
         while not should_stop():
             now = self.clock.now_s()
             if now >= self._next_heartbeat_s:
@@ -483,15 +503,25 @@ class AutopilotNode:
             timeout = max(0.0, min(self._next_heartbeat_s - now, 0.05))
             readable, _, _ = select.select(list(sockets), [], [], timeout)
             now = self.clock.now_s()
-            for fd in readable:
+            # the plant first; the ground links then get a bounded share of the pass
+            budget_end = time.perf_counter() + GCS_BUDGET_S
+            for fd in sorted(readable, key=lambda fd: fd != hil_fd):
                 link = sockets[fd]
                 try:
                     if link is None:
-                        for data, _addr in self.hil_udp.receive(now):
+                        for data, addr in self.hil_udp.receive(now):
+                            if addr != plant:  # only the plant may feed the control loop
+                                self.stats.foreign_hil += 1
+                                continue
                             self._on_hil_datagram(now, data)
                     else:
-                        for data, _addr in link.udp.receive(now):
-                            self._on_gcs_datagram(now, link, data)
+                        for _ in range(GCS_DATAGRAMS_PER_PASS):
+                            got = link.udp.receive(now, 1)
+                            if not got:
+                                break
+                            self._on_gcs_datagram(now, link, got[0][0])
+                            if time.perf_counter() > budget_end:
+                                break
                 except Exception:  # noqa: BLE001 - the last safety net: log, count, go on
                     self.stats.handler_errors += 1
                     log.exception("error in the %s link's handling",

@@ -100,6 +100,7 @@ MISSION_NO_MISSION, MISSION_NOT_STARTED, MISSION_ACTIVE, MISSION_PAUSED, MISSION
 AT_THROTTLE_IGNORE, AT_ATTITUDE_IGNORE = 64, 128
 
 GROUND_TOL_M = 1.0
+SETPOINT_SPEED_MAX_MPS = 50.0  # an offboard velocity beyond this is refused, not clipped
 GROUND_SPEED_TOL_MPS = 0.5
 AIRBORNE_M = 0.5  # above home height: in the air (landed-state report)
 GROUND_CONTACT_M = 0.05
@@ -614,6 +615,9 @@ class Vehicle:
         if np.any(np.isinf(pos)) or (yaw_rad is not None and not math.isfinite(yaw_rad)) or (
                 speed_mps is not None and not math.isfinite(speed_mps)):
             return self._refuse(DENIED, "reposition denied: non-finite position, yaw or speed")
+        if np.nanmax(np.abs(pos), initial=0.0) > msn.MAX_RANGE_M:
+            return self._refuse(DENIED, f"reposition denied: a coordinate beyond "
+                                        f"{msn.MAX_RANGE_M / 1000:g} km of the origin")
         if not self.armed:
             return self._refuse(DENIED, "reposition denied: not armed")
         speed = speed_mps if speed_mps is not None and speed_mps > 0 else None
@@ -714,6 +718,10 @@ class Vehicle:
                 return DENIED, f"setpoint refused: velocity component {i} not finite"
         if np.all(np.isnan(pos)) and np.all(np.isnan(vel)):
             return DENIED, "setpoint refused: neither position nor velocity given"
+        if np.nanmax(np.abs(pos), initial=0.0) > msn.MAX_RANGE_M or \
+                np.nanmax(np.abs(vel), initial=0.0) > SETPOINT_SPEED_MAX_MPS:
+            return DENIED, (f"setpoint refused: position beyond {msn.MAX_RANGE_M:g} m or "
+                            f"velocity beyond {SETPOINT_SPEED_MAX_MPS:g} m/s")
         if not self.has_position and not (np.all(np.isnan(pos[:2])) and np.all(np.isnan(vel[:2]))):
             return DENIED, (f"setpoint refused: the {self.model_name} model has no horizontal "
                             f"position")

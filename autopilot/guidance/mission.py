@@ -70,6 +70,7 @@ MAV_MISSION_TYPE_MISSION = 0
 MAV_MISSION_TYPE_FENCE = 1
 
 MAX_RANGE_M = 20_000.0  # a SITL flight stays within the flat-earth map's accurate range
+MAX_ALTITUDE_M = 10_000.0  # an item altitude beyond this is refused (a typo or junk)
 
 
 @dataclass(frozen=True)
@@ -190,6 +191,10 @@ def validate_items(items: list[MissionItem], mission_type: int = MAV_MISSION_TYP
         if not math.isfinite(it.z_m):
             return Problem(i, MAV_MISSION_INVALID_PARAM1 + 6,
                            f"{kind} item {i}: non-finite altitude {it.z_m}")
+        if abs(it.z_m) > MAX_ALTITUDE_M:
+            return Problem(i, MAV_MISSION_INVALID_PARAM1 + 6,
+                           f"{kind} item {i}: altitude {it.z_m:g} m beyond "
+                           f"+-{MAX_ALTITUDE_M:g} m")
         if origin is not None and it.has_horizontal and it.command not in (NAV_TAKEOFF,):
             ned = it.local_ned_m(origin, np.zeros(3))
             dist = float(np.hypot(ned[0], ned[1]))

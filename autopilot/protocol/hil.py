@@ -30,8 +30,10 @@ What travels (the plant's side is ``sitl_plant/hil_server.py``; both follow this
 
 ``HilClient`` tracks the state timestamps: a repeated ``time_usec`` is a duplicate (the plant
 resent because our answer was lost, so the last answer is sent again), a gap of more than one
-period counts lost frames, and time running backwards means the plant restarted: reported as an
-event, and the client resynchronises on the new timeline.
+period counts lost frames, a state slightly older than the newest (reordered on the way) is
+ignored and counted late, and time running back to zero or by more than REORDER_WINDOW_US
+means the plant restarted: reported as an event, and the client resynchronises on the new
+timeline.
 """
 
 from __future__ import annotations
@@ -52,6 +54,9 @@ VELOCITY_FRAME = dialect.MAV_FRAME_LOCAL_NED
 """ODOMETRY ``child_frame_id`` as the plant sends it: the velocity is NED."""
 LOCKSTEP_FLAG = dialect.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 N_CONTROLS = 16
+REORDER_WINDOW_US = 1_000_000
+"""A state older than the newest by at most this (and not time zero, where a restarted plant
+starts) was reordered on the way and is ignored; further back is a plant restart."""
 PLANT_COMPID = dialect.MAV_COMP_ID_USER1
 """The plant's component id on the HIL link (its system id is the vehicle's, N+1)."""
 
@@ -135,7 +140,8 @@ class HilCounters:
     frames: int = 0  # complete new states
     lost: int = 0  # states skipped (by timestamp)
     duplicated: int = 0  # a state seen again (the plant resent it)
-    restarts: int = 0  # time went backwards
+    restarts: int = 0  # time went back to a new timeline (a plant restart)
+    late: int = 0  # an older state arriving after a newer one (reordered): ignored
     bad: int = 0  # undecodable states (wrong frame, non-finite)
     answers: int = 0  # HIL_ACTUATOR_CONTROLS sent
     resent: int = 0  # answers or kick-off heartbeats sent again after a silence
@@ -220,6 +226,9 @@ class HilClient:
             return None
         lost, restarted = 0, False
         prev = self.last_t_us
+        if prev is not None and 0 < t_us < prev and prev - t_us <= REORDER_WINDOW_US:
+            self.counters.late += 1  # overtaken by a newer state on the way: stale
+            return None
         if prev is not None and t_us < prev:
             restarted = True
             self.counters.restarts += 1

@@ -48,8 +48,9 @@ def process(args: list[str], tmp_path: Path, name: str):
         log.close()
 
 
-def plant_args(instance: int, *extra: str) -> list[str]:
-    return [PY, "-m", "sitl_plant", "-I", str(instance), "--lockstep", *extra]
+def plant_args(instance: int, *extra: str, lockstep: bool = True) -> list[str]:
+    pacing = ["--lockstep"] if lockstep else ["--speedup", "1"]
+    return [PY, "-m", "sitl_plant", "-I", str(instance), *pacing, *extra]
 
 
 def autopilot_args(instance: int, tmp_path: Path, *extra: str) -> list[str]:
@@ -59,16 +60,19 @@ def autopilot_args(instance: int, tmp_path: Path, *extra: str) -> list[str]:
 
 @contextmanager
 def sitl_pair(preferred: int, tmp_path: Path, params: dict[str, float] | None = None,
-              autopilot_extra: tuple[str, ...] = (), plant_extra: tuple[str, ...] = ()):
+              autopilot_extra: tuple[str, ...] = (), plant_extra: tuple[str, ...] = (),
+              lockstep: bool = True):
     """Plant and autopilot of a free instance; yields ``(instance, plant, autopilot)``.
-    ``params`` are written to the autopilot's parameter file before it starts."""
+    ``params`` are written to the autopilot's parameter file before it starts; without
+    ``lockstep`` both run in real time at speed 1."""
     instance = free_instance(preferred)
     if params:
         (tmp_path / "params.txt").write_text("".join(f"{k} {v}\n" for k, v in params.items()))
     with ExitStack() as stack:
-        plant = stack.enter_context(process(plant_args(instance, *plant_extra), tmp_path,
-                                            "plant"))
-        ap = stack.enter_context(process(autopilot_args(instance, tmp_path, *autopilot_extra),
+        plant = stack.enter_context(process(plant_args(instance, *plant_extra,
+                                                       lockstep=lockstep), tmp_path, "plant"))
+        ap_extra = autopilot_extra if lockstep else ("--realtime", *autopilot_extra)
+        ap = stack.enter_context(process(autopilot_args(instance, tmp_path, *ap_extra),
                                          tmp_path, "autopilot"))
         yield instance, plant, ap
 
@@ -77,6 +81,23 @@ def observer(instance: int, timeout_s: float = 90.0) -> Vehicle:
     """A ground connection on the API link that sends no heartbeats."""
     return Vehicle.connect(instance_url(instance, "api"), timeout_s=timeout_s, heartbeat=False,
                            source_system=246)
+
+
+def fly_to(v: Vehicle, alt_m: float) -> None:
+    """Arm when the pre-arm checks pass, take off to ``alt_m`` and settle in HOLD."""
+    import math
+
+    from autopilot.mavlink.codec import dialect as d
+    from autopilot.mavlink.modes import Mode
+    v.wait_until(lambda v: v.latest("SYS_STATUS") is not None
+                 and v.latest("SYS_STATUS").onboard_control_sensors_health
+                 & d.MAV_SYS_STATUS_PREARM_CHECK, "armable", sim_timeout_s=None, timeout_s=90)
+    v.arm()
+    v.takeoff(alt_m)
+    v.wait_altitude(alt_m, tol_m=0.5, sim_timeout_s=60, timeout_s=300)
+    v.wait_mode(Mode.HOLD, sim_timeout_s=10, timeout_s=60)
+    v.wait_message("LOCAL_POSITION_NED", lambda m: math.hypot(m.vx, m.vy, m.vz) < 0.1,
+                   what="settled", sim_timeout_s=10, timeout_s=60)
 
 
 def logs(tmp_path: Path) -> str:
