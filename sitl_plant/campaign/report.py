@@ -205,10 +205,14 @@ def _plots(c: Campaign, table, s: dict, out: Path, worst: bool) -> list[Path]:
         nrow = -(-len(channels) // ncol)
         fig, axes = plt.subplots(nrow, ncol, squeeze=False, figsize=(4.2 * ncol, 2.8 * nrow))
         for ax, ch in zip(axes.ravel(), channels):
-            for name in c.controllers:
-                v = np.array(cols[f"min_margin_{ch}"], dtype=float)[(ctrl == name)
-                                                                   & (status != "ERROR")]
-                ax.hist(v[np.isfinite(v)], bins=20, alpha=0.5, label=name)
+            per = {name: np.array(cols[f"min_margin_{ch}"], dtype=float)[
+                (ctrl == name) & (status != "ERROR")] for name in c.controllers}
+            finite = np.concatenate([v[np.isfinite(v)] for v in per.values()] + [[0.0]])
+            # one set of bins from the violation line to the largest margin, so that a tight
+            # cluster far from zero still draws visible bars
+            edges = np.linspace(min(finite.min(), 0.0), max(finite.max(), 1e-9), 41)
+            for name, v in per.items():
+                ax.hist(v[np.isfinite(v)], bins=edges, alpha=0.5, label=name)
             ax.axvline(0.0, color="tab:red", lw=1.0)
             ax.set_title(f"min margin {ch}", fontsize=9)
         for ax in axes.ravel()[len(channels):]:
