@@ -3,7 +3,7 @@
     python -m autopilot [-I N] [--model six_dof|flapping_attitude] [--controller NAME]
                         [--identity generic|px4|ardupilot] [--scenario-file PATH]
                         [--home LAT LON ALT] [--params-file PATH] [--realtime]
-                        [--airborne-start]
+                        [--airborne-start] [--signing-key-file PATH] [--tlog PATH]
 
 It talks to the plant on UDP 4560+N (the plant's clock drives the control loop) and to ground
 stations on the GCS and API links (port table printed at start). ``--scenario-file`` reads the
@@ -27,6 +27,7 @@ from pathlib import Path
 from .control.registry import controller_names
 from .guidance.reference import Trajectory, trajectory_from_spec
 from .mavlink.ports import Ports
+from .mavlink.signing import load_key
 from .node import AutopilotNode, NodeOptions
 from .params import ParamStore, controller_index, controller_name
 from .snapshot import GeoOrigin
@@ -83,6 +84,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"),
                     default=DEFAULT_HOME)
     ap.add_argument("--params-file", help="where parameters persist")
+    ap.add_argument("--signing-key-file", help="MAVLink 2 signing: 32 raw bytes or a "
+                    "passphrase (SHA-256, as MAVProxy); GCS/API traffic is signed, and with "
+                    "MAV_SIGN_REQ 1 only correctly signed messages are accepted")
     ap.add_argument("--airborne-start", action="store_true",
                     help="the scenario starts in flight: arm at the first state and hold there")
     ap.add_argument("--realtime", action="store_true",
@@ -104,12 +108,14 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError(f"no controller {args.controller!r} for {args.model}; "
                                  f"available: {controller_names(args.model)}")
             store.set("CTL_CONTROLLER", controller_index(args.model, args.controller))
+        key = load_key(args.signing_key_file) if args.signing_key_file else None
         bounds, reference = _scenario_tables(args.scenario_file)
         vehicle = Vehicle(args.model, controller_name(store, args.model), store,
                           GeoOrigin(*args.home), bounds=bounds, attitude_reference=reference,
                           airborne_start=args.airborne_start)
         node = AutopilotNode(vehicle, store, NodeOptions(ports, args.identity,
-                                                         lockstep=not args.realtime))
+                                                         lockstep=not args.realtime,
+                                                         signing_key=key))
     except (LinkError, ValueError, OSError, tomllib.TOMLDecodeError) as exc:
         print(f"autopilot: {exc}", file=sys.stderr)
         return 2
@@ -118,6 +124,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"autopilot: {args.model}, controller {vehicle.controller_name} (ready in "
           f"{compile_s:.1f} s), identity "
           f"{args.identity}, parameters in {params_path}", flush=True)
+    if key is not None:
+        print(f"autopilot: MAVLink signing on (key from {args.signing_key_file}; "
+              f"MAV_SIGN_REQ {store.get_int('MAV_SIGN_REQ')})", flush=True)
     stop = {"flag": False}
 
     def on_signal(signum, _frame):
@@ -129,7 +138,8 @@ def main(argv: list[str] | None = None) -> int:
         node.run(lambda: stop["flag"])
     finally:
         node.close()
-        print(f"autopilot: {node.stats.summary()}; HIL {node.hil.counters}", flush=True)
+        print(f"autopilot: {node.stats.summary()}; HIL {node.hil.counters}; signing rejected "
+              f"{node.signing_rejected}", flush=True)
     return 0
 
 

@@ -37,6 +37,7 @@ from .mavlink.codec import dialect as d
 from .mavlink.codec import make_codec, parse
 from .mavlink.frames import euler_from_quat_wxyz, ned_from_geodetic
 from .mavlink.ports import Ports
+from .mavlink.signing import UNSIGNED_ALLOWED, enable_signing
 from .params import ParamStore, check
 from .protocol import telemetry
 from .protocol.commands import Command, CommandDispatcher
@@ -111,6 +112,7 @@ class NodeOptions:
     identity: str = "generic"
     lockstep: bool = True
     epoch_at_boot_us: int = field(default_factory=lambda: int(time.time() * 1e6))
+    signing_key: bytes | None = field(default=None, repr=False)  # never shown
 
 
 class AutopilotNode:
@@ -126,6 +128,17 @@ class AutopilotNode:
         self.sysid = ports.sysid
         self.codec = make_codec(self.sysid, d.MAV_COMP_ID_AUTOPILOT1)
         self.rx_codec = make_codec(self.sysid, d.MAV_COMP_ID_AUTOPILOT1)
+        # the ground links have their own codecs: signed when a key is given (the HIL link,
+        # a private loopback to the plant, is not)
+        self.gcs_codec = make_codec(self.sysid, d.MAV_COMP_ID_AUTOPILOT1)
+        self.gcs_rx_codec = make_codec(self.sysid, d.MAV_COMP_ID_AUTOPILOT1)
+        if options.signing_key is not None:
+            enable_signing(self.gcs_codec, options.signing_key)
+            enable_signing(self.gcs_rx_codec, options.signing_key, sign_outgoing=False,
+                           allow_unsigned=self._accept_unsigned)
+        elif store.get("MAV_SIGN_REQ") == 1:
+            log.warning("MAV_SIGN_REQ is 1 but no signing key was given (--signing-key-file): "
+                        "unsigned messages are accepted")
         self.ctx = TelemetryContext(identity=options.identity, sysid=self.sysid,
                                     epoch_at_boot_us=options.epoch_at_boot_us,
                                     modes=tuple(r.mode for r in MODE_TABLE
@@ -268,15 +281,25 @@ class AutopilotNode:
         for problem in check(self.store, self.vehicle.model_name):
             self._statustext(d.MAV_SEVERITY_WARNING, f"parameters: {problem}")
 
+    def _accept_unsigned(self, _codec, msg_id: int) -> bool:
+        """Signing: an unsigned or wrongly signed message is accepted unless MAV_SIGN_REQ is
+        1; then only those MAVLink allows unsigned (RADIO_STATUS)."""
+        return self.store.get("MAV_SIGN_REQ") != 1 or msg_id in UNSIGNED_ALLOWED
+
+    @property
+    def signing_rejected(self) -> int:
+        return self.gcs_rx_codec.signing.reject_count
+
     # ------------------------------------------------------------------ sending
-    def _pack(self, msg) -> bytes:
+    def _pack(self, msg, codec=None) -> bytes:
+        codec = codec or self.gcs_codec
         with self._tx_lock:  # one sequence counter for the loop and the heartbeat watchdog
-            data = msg.pack(self.codec)
-            self.codec.seq = (self.codec.seq + 1) % 256  # pack() alone never advances it
+            data = msg.pack(codec)
+            codec.seq = (codec.seq + 1) % 256  # pack() alone never advances it
             return data
 
     def _send_hil(self, msg) -> None:
-        self.hil_udp.send(self._pack(msg), self.clock.now_s())
+        self.hil_udp.send(self._pack(msg, self.codec), self.clock.now_s())
 
     def _send_gcs(self, link: GcsLink, msg) -> None:
         link.udp.send(self._pack(msg), self.clock.now_s())
@@ -404,7 +427,7 @@ class AutopilotNode:
                 t_us // 1000 % (2 ** 32), name.encode("ascii"), float(value)))
 
     def _on_gcs_datagram(self, now_s: float, link: GcsLink, data: bytes) -> None:
-        msgs, bad = parse(self.rx_codec, data)
+        msgs, bad = parse(self.gcs_rx_codec, data)
         self.stats.bad_frames += bad
         for msg in msgs:
             try:
@@ -521,7 +544,7 @@ class AutopilotNode:
                                 break
                             self._on_gcs_datagram(now, link, got[0][0])
                             if time.perf_counter() > budget_end:
-                                break
+                                break  # the rest waits in the kernel buffer
                 except Exception:  # noqa: BLE001 - the last safety net: log, count, go on
                     self.stats.handler_errors += 1
                     log.exception("error in the %s link's handling",

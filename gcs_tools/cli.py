@@ -37,6 +37,7 @@ import time
 from pathlib import Path
 
 from autopilot.mavlink.codec import dialect as d
+from autopilot.mavlink.signing import load_key
 from autopilot.mavlink.modes import MODE_TABLE
 
 from . import missions
@@ -76,7 +77,8 @@ class Progress:
 
 def _vehicle(args) -> Vehicle:
     url = args.url or instance_url(args.instance, "api", "udpout")
-    return Vehicle.connect(url, sysid=args.sysid, timeout_s=args.timeout)
+    key = load_key(args.signing_key_file) if args.signing_key_file else None
+    return Vehicle.connect(url, sysid=args.sysid, timeout_s=args.timeout, signing_key=key)
 
 
 def _say(*parts) -> None:
@@ -381,6 +383,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="SITL instance (its API link; default 0)")
     ap.add_argument("--url", help="link URL instead: udpin:HOST:PORT or udpout:HOST:PORT")
     ap.add_argument("--sysid", type=int, help="vehicle system id (default: the first heard)")
+    ap.add_argument("--signing-key-file", help="sign with this MAVLink 2 key: 32 raw bytes "
+                    "or a passphrase (SHA-256, as MAVProxy)")
     ap.add_argument("--timeout", type=float, default=15.0,
                     help="wall seconds to wait for the vehicle's heartbeat (default 15)")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")

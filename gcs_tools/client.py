@@ -148,7 +148,9 @@ class Vehicle:
     def connect(cls, url: str, *, sysid: int | None = None, timeout_s: float = 30.0,
                 **link_options) -> "Vehicle":
         """Open a link on ``url``, wait for an autopilot's heartbeat (``sysid``'s, or the
-        first heard) and return its Vehicle, which closes the link when closed."""
+        first heard) and return its Vehicle, which closes the link when closed.
+        ``link_options`` go to ``Link``: e.g. ``signing_key=autopilot.mavlink.signing
+        .load_key(path)`` signs everything sent (a vehicle with MAV_SIGN_REQ 1 needs it)."""
         link = Link(url, **link_options)
         try:
             heartbeat = wait_vehicles(link, 1, timeout_s, sysid)[0]

@@ -18,6 +18,7 @@ GCS HEARTBEAT at 1 Hz of wall time (MAVLink's rule for a GCS; link-loss failsafe
 from __future__ import annotations
 
 import collections
+import os
 import socket
 import threading
 import time
@@ -27,6 +28,7 @@ from typing import Iterable
 from autopilot.mavlink.codec import dialect as d
 from autopilot.mavlink.codec import make_codec, parse
 from autopilot.mavlink.ports import Ports
+from autopilot.mavlink.signing import enable_signing
 
 Address = tuple[str, int]
 GCS_SYSID = 255
@@ -132,13 +134,16 @@ class Link:
     serialised, subscriptions are fed by the reader thread."""
 
     def __init__(self, url: str, *, source_system: int = GCS_SYSID,
-                 source_component: int = GCS_COMPID, heartbeat: bool = True):
+                 source_component: int = GCS_COMPID, heartbeat: bool = True,
+                 signing_key: bytes | None = None):
         self.endpoint = Endpoint.parse(url)
         self.url = url
         self.closed = False
         self.bad_frames = 0
         self._codec_tx = make_codec(source_system, source_component)
         self._codec_rx = make_codec(source_system, source_component)
+        if signing_key is not None:  # MAVLink 2 signing of everything sent; never shown
+            enable_signing(self._codec_tx, signing_key, link_id=os.getpid())
         self._tx_lock = threading.Lock()
         self._subs: list[Subscription] = []
         self._subs_lock = threading.Lock()
