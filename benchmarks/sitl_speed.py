@@ -10,7 +10,11 @@ pymavlink script on the API link, then measures:
   one HIL_ACTUATOR_CONTROLS, the controller update; transport and loop overhead = the rest;
 * real time at speed 1 for ``--realtime-s``: the plant's own report of its step-period jitter
   (p50/p99/max of |wall period - target|) and pacer overruns, printed at exit;
-* command round trip: REQUEST_MESSAGE(AUTOPILOT_VERSION) answered by COMMAND_ACK, median/p99.
+* command round trip: REQUEST_MESSAGE(AUTOPILOT_VERSION) answered by COMMAND_ACK, median/p99;
+* the floor of a lockstep step, measured here: one UDP round trip between two processes on
+  loopback of one pymavlink message each way (an ODOMETRY packed, sent, parsed by an echo
+  process that answers with a packed HIL_ACTUATOR_CONTROLS, parsed here), plus the plant and
+  controller arithmetic of the case; each case's step is reported as a multiple of its floor.
 
     python benchmarks/sitl_speed.py [--seconds 10] [--realtime-s 60] [--json f]
 """
@@ -108,6 +112,63 @@ def _command_rtt(conn, n: int = 200) -> tuple[float, float]:
     return 1e3 * statistics.median(rtts), 1e3 * float(np.percentile(rtts, 99))
 
 
+def _echo_server(port: int) -> None:
+    """The floor's far end: answer every ODOMETRY with one HIL_ACTUATOR_CONTROLS."""
+    import socket
+    codec = make_codec(1, 1)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", port))
+    sock.settimeout(10.0)
+    u = np.zeros(4)
+    while True:
+        try:
+            data, addr = sock.recvfrom(2048)
+        except socket.timeout:
+            return
+        if data == b"stop":
+            return
+        for msg in parse(codec, data)[0]:
+            sock.sendto(actuator_controls_message(codec, msg.time_usec, u).pack(codec), addr)
+
+
+def _udp_round_trip_us(n: int = 3000) -> float:
+    """Median round trip of one message each way between two processes (see the docstring)."""
+    import socket
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    echo = subprocess.Popen([sys.executable, "-c", f"import sys; sys.path.insert(0, {root!r}); "
+                             f"from benchmarks.sitl_speed import _echo_server; "
+                             f"_echo_server({port})"])
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.settimeout(5.0)
+    tx, rx = make_codec(1, 25), make_codec(1, 25)
+    sc = load_scenario(SCENARIO["six_dof"])
+    vs = sc.make_plant().vehicle_state()
+    rtts = []
+    try:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:  # until the echo process answers
+            sock.sendto(odometry_message(tx, 0, vs).pack(tx), ("127.0.0.1", port))
+            try:
+                sock.recvfrom(2048)
+                break
+            except socket.timeout:
+                continue
+        for i in range(n):
+            t0 = time.perf_counter()
+            sock.sendto(odometry_message(tx, i, vs).pack(tx), ("127.0.0.1", port))
+            data, _ = sock.recvfrom(2048)
+            parse(rx, data)
+            rtts.append(time.perf_counter() - t0)
+    finally:
+        sock.sendto(b"stop", ("127.0.0.1", port))
+        echo.wait(timeout=10)
+    return 1e6 * statistics.median(rtts)
+
+
 def _split_us(model, controller) -> dict[str, float]:
     """In-process costs of one lockstep step's parts, median of repeats [us]."""
     sc = load_scenario(SCENARIO[model])
@@ -151,6 +212,7 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     rows = []
+    rtt_us = _udp_round_trip_us()
     for model, controller in CASES[:args.cases]:
         proc, conn = _launch(model, controller, "--lockstep")
         try:
@@ -161,8 +223,11 @@ def main(argv=None) -> list[dict]:
             _stop(proc, conn)
         split = _split_us(model, controller)
         step_us = 4000.0 / rtf  # the default control period is 4 ms
+        floor_us = rtt_us + split["plant_us"] + split["controller_us"]
         rows.append({"case": f"lockstep {model} {controller}", "rtf": rtf, "step_us": step_us,
-                     **split, "transport_loop_us": step_us - sum(split.values())})
+                     **split, "transport_loop_us": step_us - sum(split.values()),
+                     "udp_rtt_us": rtt_us, "floor_us": floor_us,
+                     "step_over_floor": step_us / floor_us, "floor_rtf": 4000.0 / floor_us})
     proc, conn = _launch("six_dof", "safe_sodo", "--speedup", "1")
     try:
         _armed_and_up(conn, "six_dof")
@@ -177,6 +242,8 @@ def main(argv=None) -> list[dict]:
     rows.append({"case": "real time x1, six_dof safe_sodo", "rtf": float("nan"),
                  "step_us": float("nan"), "plant_us": float("nan"), "codec_us": float("nan"),
                  "controller_us": float("nan"), "transport_loop_us": float("nan"),
+                 "udp_rtt_us": float("nan"), "floor_us": float("nan"),
+                 "step_over_floor": float("nan"), "floor_rtf": float("nan"),
                  "jitter_p50_ms": float(jitter.group(1)) if jitter else float("nan"),
                  "jitter_p99_ms": float(jitter.group(2)) if jitter else float("nan"),
                  "jitter_max_ms": float(jitter.group(3)) if jitter else float("nan"),
@@ -185,7 +252,11 @@ def main(argv=None) -> list[dict]:
     print_table([("case", "case", "s"), ("real-time factor", "rtf", ".1f"),
                  ("step [us]", "step_us", ".0f"), ("plant [us]", "plant_us", ".0f"),
                  ("codec [us]", "codec_us", ".0f"), ("controller [us]", "controller_us", ".0f"),
-                 ("transport + loop [us]", "transport_loop_us", ".0f")], rows[:-1])
+                 ("transport + loop [us]", "transport_loop_us", ".0f"),
+                 ("floor [us]", "floor_us", ".0f"), ("step / floor", "step_over_floor", ".1f"),
+                 ("RTF at the floor", "floor_rtf", ".0f")], rows[:-1])
+    print(f"\nfloor: one pymavlink message each way between two processes on loopback "
+          f"{rtt_us:.0f} us (median), plus each case's plant and controller arithmetic")
     rt = rows[-1]
     print(f"\nreal time x1 ({args.realtime_s:.0f} s, six_dof safe_sodo): period jitter p50 "
           f"{rt['jitter_p50_ms']:.3f} ms, p99 {rt['jitter_p99_ms']:.3f} ms, max "
