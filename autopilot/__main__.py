@@ -87,6 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--signing-key-file", help="MAVLink 2 signing: 32 raw bytes or a "
                     "passphrase (SHA-256, as MAVProxy); GCS/API traffic is signed, and with "
                     "MAV_SIGN_REQ 1 only correctly signed messages are accepted")
+    ap.add_argument("--tlog", help="write every MAVLink message of the GCS and API links to "
+                    "this .tlog (MAVProxy's format; survives a kill up to the last message)")
     ap.add_argument("--airborne-start", action="store_true",
                     help="the scenario starts in flight: arm at the first state and hold there")
     ap.add_argument("--realtime", action="store_true",
@@ -115,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
                           airborne_start=args.airborne_start)
         node = AutopilotNode(vehicle, store, NodeOptions(ports, args.identity,
                                                          lockstep=not args.realtime,
-                                                         signing_key=key))
+                                                         signing_key=key, tlog=args.tlog))
     except (LinkError, ValueError, OSError, tomllib.TOMLDecodeError) as exc:
         print(f"autopilot: {exc}", file=sys.stderr)
         return 2
@@ -123,7 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     print(ports.table(), flush=True)
     print(f"autopilot: {args.model}, controller {vehicle.controller_name} (ready in "
           f"{compile_s:.1f} s), identity "
-          f"{args.identity}, parameters in {params_path}", flush=True)
+          f"{args.identity}, parameters in {params_path}"
+          + (f", telemetry log {args.tlog}" if args.tlog else ""), flush=True)
     if key is not None:
         print(f"autopilot: MAVLink signing on (key from {args.signing_key_file}; "
               f"MAV_SIGN_REQ {store.get_int('MAV_SIGN_REQ')})", flush=True)

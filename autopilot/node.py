@@ -50,6 +50,7 @@ from .guidance import mission as msn
 from .mavlink.modes import (MODE_TABLE, Mode, mode_from_custom, mode_from_px4_main_sub,
                                    mode_from_standard)
 from .guidance.modes import make_mode
+from .tlog import Tlog
 from .udp import UdpLink
 from .vehicle import Vehicle, idle_command
 
@@ -113,6 +114,7 @@ class NodeOptions:
     lockstep: bool = True
     epoch_at_boot_us: int = field(default_factory=lambda: int(time.time() * 1e6))
     signing_key: bytes | None = field(default=None, repr=False)  # never shown
+    tlog: str | None = None  # path of the ground links' .tlog (autopilot/tlog.py), or None
 
 
 class AutopilotNode:
@@ -151,6 +153,7 @@ class AutopilotNode:
                                                      (ports.host, ports.gcs_remote))),
                       self._make_link("API", UdpLink("API", (ports.host, ports.api_local),
                                                      (ports.host, ports.api_remote)))]
+        self.tlog = Tlog(options.tlog) if options.tlog else None
         self._snapshot = vehicle.snapshot()
         self._next_heartbeat_s = 0.0
         self._last_tick_t_us: int | None = None
@@ -292,10 +295,13 @@ class AutopilotNode:
 
     # ------------------------------------------------------------------ sending
     def _pack(self, msg, codec=None) -> bytes:
+        ground = codec is None
         codec = codec or self.gcs_codec
         with self._tx_lock:  # one sequence counter for the loop and the heartbeat watchdog
             data = msg.pack(codec)
             codec.seq = (codec.seq + 1) % 256  # pack() alone never advances it
+            if ground and self.tlog is not None:
+                self.tlog.record(data)  # under the lock: the watchdog logs too
             return data
 
     def _send_hil(self, msg) -> None:
@@ -430,6 +436,9 @@ class AutopilotNode:
         msgs, bad = parse(self.gcs_rx_codec, data)
         self.stats.bad_frames += bad
         for msg in msgs:
+            if self.tlog is not None:
+                with self._tx_lock:
+                    self.tlog.record(msg.get_msgbuf())
             try:
                 self._on_gcs_message(now_s, link, msg)
             except Exception:  # noqa: BLE001 - a packet never ends the loop
@@ -566,6 +575,9 @@ class AutopilotNode:
 
     def close(self) -> None:
         self._watchdog_stop.set()
+        if self.tlog is not None:
+            with self._tx_lock:
+                self.tlog.close()
         self.hil_udp.close()
         for link in self.links:
             link.udp.close()
