@@ -292,6 +292,9 @@ def status_line(v: Vehicle) -> str:
 
 
 def cmd_watch(v: Vehicle, args) -> int:
+    for kind in ("LOCAL_POSITION_NED", "EXTENDED_SYS_STATE"):  # a first line with everything
+        if v.latest(kind) is None:
+            v.wait_message(kind, timeout_s=5.0)
     end = time.monotonic() + args.duration if args.duration else math.inf
     tty = sys.stdout.isatty()
     with v.subscribe("STATUSTEXT") as texts:

@@ -2,6 +2,7 @@
 
     heli-sitl [-I N] [--lockstep | --speedup X (default 1)] [--scenario NAME] [--controller NAME]
               [--identity generic|px4|ardupilot] [--seed S] [--home LAT LON ALT]
+              [--tlog PATH] [--signing-key-file PATH]
 
 A scenario whose initial state is in the air (the papers' set-ups, e.g. ``ma2023_cave``) starts
 the autopilot armed, holding that state (``--airborne-start``), since a disarmed helicopter would
@@ -49,6 +50,9 @@ def build_commands(args: argparse.Namespace, scenario_path: str, model: str,
         autopilot += ["--controller", args.controller]
     if args.home:
         autopilot += ["--home", *map(str, args.home)]
+    for option in ("tlog", "signing_key_file"):
+        if getattr(args, option, None):
+            autopilot += [f"--{option.replace('_', '-')}", getattr(args, option)]
     return {"plant": plant, "autopilot": autopilot}
 
 
@@ -91,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--identity", choices=("generic", "px4", "ardupilot"), default="generic")
     ap.add_argument("--seed", type=int)
     ap.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"))
+    ap.add_argument("--tlog", help="the autopilot logs every GCS/API message to this .tlog")
+    ap.add_argument("--signing-key-file", help="MAVLink 2 signing key for the GCS/API links")
     args = ap.parse_args(argv)
     try:
         ports = Ports(args.instance)
