@@ -156,6 +156,9 @@ class Vehicle:
             heartbeat = wait_vehicles(link, 1, timeout_s, sysid)[0]
             vehicle = cls(link, heartbeat.get_srcSystem(), owns_link=True)
             vehicle._note(heartbeat)
+            # and its clock: sim_time_s is meaningful once a time-stamped message came
+            vehicle.wait_message(None, lambda m: getattr(m, "time_boot_ms", None) is not None,
+                                 what="the first time-stamped message", timeout_s=timeout_s)
             return vehicle
         except BaseException:
             link.close()
@@ -295,7 +298,7 @@ class Vehicle:
         if own:
             sub = self.subscribe(types)
         what = what or f"{types} from system {self.sysid}"
-        start_sim = self.sim_time_s
+        start_sim = self.sim_time_s if self._time_boot_ms else None  # None: clock not seen yet
         wall0 = time.monotonic()
         try:
             while True:
@@ -309,7 +312,10 @@ class Vehicle:
                 if heard is None or now - max(heard, wall0) > STALL_S:
                     raise VehicleTimeout(f"waiting for {what}: no telemetry from system "
                                          f"{self.sysid} for {STALL_S:g} s")
-                if sim_timeout_s is not None and self.sim_time_s - start_sim > sim_timeout_s:
+                if start_sim is None and self._time_boot_ms:
+                    start_sim = self.sim_time_s
+                if (sim_timeout_s is not None and start_sim is not None
+                        and self.sim_time_s - start_sim > sim_timeout_s):
                     raise VehicleTimeout(f"waiting for {what}: not within {sim_timeout_s:g} s "
                                          f"of simulated time")
                 if timeout_s is not None and now - wall0 > timeout_s:
