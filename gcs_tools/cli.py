@@ -36,14 +36,18 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from autopilot.mavlink.codec import dialect as d
-from autopilot.mavlink.signing import load_key
+from autopilot.mavlink.frames import ned_from_geodetic
 from autopilot.mavlink.modes import MODE_TABLE
+from autopilot.mavlink.signing import load_key
 
 from . import missions
 from .client import (CommandRefused, GcsError, MissionError, ParamError, Vehicle,
                      VehicleTimeout, join_statustext, parse_mode)
 from .link import LinkError, instance_url
+from .scenario_flight import fly, load_reference
 
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_TIMEOUT, EXIT_LINK, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 _LANDED = {0: "unknown", 1: "on ground", 2: "in air", 3: "taking off", 4: "landing"}
@@ -196,7 +200,6 @@ def cmd_goto(v: Vehicle, args) -> int:
         v.goto_global(lat, lon, alt, args.yaw, args.speed)
         home = v.home()
         lat0, lon0, alt0 = home.origin()
-        from autopilot.mavlink.frames import ned_from_geodetic
         target = ned_from_geodetic(lat, lon, home.alt_amsl_m + alt, lat0, lon0, alt0)
     else:
         target = args.coords
@@ -316,7 +319,7 @@ def cmd_watch(v: Vehicle, args) -> int:
 
 def cmd_record(v: Vehicle, args) -> int:
     """Every vehicle heard on the link into one recording (one subtree per system id)."""
-    from .rerun_bridge import RerunBridge, open_recording
+    from .rerun_bridge import RerunBridge, open_recording  # rerun loads in ~0.5 s: only here
     if not (args.save or args.spawn or args.connect):
         raise ValueError("record: give --save FILE.rrd, --spawn or --connect URL")
     rec = open_recording(save=Path(args.save) if args.save else None, spawn=args.spawn,
@@ -351,8 +354,6 @@ def cmd_record(v: Vehicle, args) -> int:
 
 def _show_mission(v: Vehicle, bridge) -> None:
     """The mission's waypoints in the 3D view (local NED around the frame's origin)."""
-    from autopilot.mavlink.frames import ned_from_geodetic
-    import numpy as np
     try:
         items = v.download_mission(timeout_s=5.0)
         home = v.home()
@@ -366,7 +367,6 @@ def _show_mission(v: Vehicle, bridge) -> None:
 
 
 def cmd_fly_scenario(v: Vehicle, args) -> int:
-    from .scenario_flight import fly, load_reference
     ref = load_reference(args.name)
     result = fly(v, ref, duration_s=args.duration, rate_hz=args.rate, clock=args.clock,
                  progress=Progress(f"{ref.name}", " s"))
