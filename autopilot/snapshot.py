@@ -26,7 +26,8 @@ class Snapshot:
     ``state`` is None until the first HIL frame. ``landed_state`` uses MAV_LANDED_STATE values.
     ``reference`` is what the controller tracks now (None when disarmed). ``home_ned_m`` is the
     home position in the local frame (set at arming), ``origin`` anchors that frame on the globe.
-    ``prearm_problems`` lists, in words, what blocks arming (empty = armable).
+    ``prearm_problems`` lists, in words, what blocks arming (empty = armable, and always
+    empty while armed).
     ``failsafe_flags`` are the active failsafes (``autopilot.failsafe.Flag``).
     """
 

@@ -462,7 +462,9 @@ class Vehicle:
                                      if self.sequencer is not None and self.mission_items else 0),
                         mission_total=len(self.mission_items),
                         mission_state=self.mission_state(), controller=self.controller_name,
-                        diag=dict(self.diag), prearm_problems=tuple(self.prearm_problems()),
+                        diag=dict(self.diag),
+                        # armed, nothing blocks arming; the checks cost ~0.1 ms, every tick
+                        prearm_problems=() if self.armed else tuple(self.prearm_problems()),
                         failsafe_flags=int(self.failsafe_flags),
                         fence_loaded=self.fence is not None)
 

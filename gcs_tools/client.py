@@ -42,6 +42,7 @@ from .missions import MissionItem, item_from_wire, items_to_wire
 
 ARM_FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: override the checks
 STALL_S = 10.0  # wall seconds without any message from the vehicle before a wait gives up
+CLOCK_WAIT_S = 2.0  # how long connect waits for the vehicle's first time stamp
 CLOCK_HORIZON_S = 0.5  # how far ahead of the vehicle's last time stamp sim_time_now_s predicts
 _MODE_ALIASES = {  # names users of other stacks type, to our modes
     "LOITER": Mode.HOLD, "POSHOLD": Mode.HOLD, "BRAKE": Mode.HOLD, "POSCTL": Mode.HOLD,
@@ -156,9 +157,14 @@ class Vehicle:
             heartbeat = wait_vehicles(link, 1, timeout_s, sysid)[0]
             vehicle = cls(link, heartbeat.get_srcSystem(), owns_link=True)
             vehicle._note(heartbeat)
-            # and its clock: sim_time_s is meaningful once a time-stamped message came
-            vehicle.wait_message(None, lambda m: getattr(m, "time_boot_ms", None) is not None,
-                                 what="the first time-stamped message", timeout_s=timeout_s)
+            # and, briefly, its clock (sim_time_s is meaningful once a time-stamped message
+            # came; an autopilot whose plant is not running yet sends none, and is still there)
+            try:
+                vehicle.wait_message(None, lambda m: getattr(m, "time_boot_ms", None)
+                                     is not None, what="the first time-stamped message",
+                                     timeout_s=CLOCK_WAIT_S)
+            except VehicleTimeout:
+                pass
             return vehicle
         except BaseException:
             link.close()
