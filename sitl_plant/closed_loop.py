@@ -13,11 +13,9 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
-import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 from typing import Callable
@@ -26,8 +24,9 @@ import numpy as np
 
 from autopilot.control.base import Controller, Reference
 from autopilot.guidance.reference import Trajectory
-from autopilot.mavlink.signals import BOUND_CHANNELS, REF_CHANNELS
+from autopilot.mavlink.signals import REF_CHANNELS
 
+from .files import write_atomic
 from .plant import Plant
 
 
@@ -123,17 +122,7 @@ class RunResult:
                   "scenario": np.array(self.scenario), "controller": np.array(self.controller),
                   "seed": np.array(self.seed)}
         arrays.update({f"diag/{k}": v for k, v in self.diag.items()})
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez_compressed(f, **arrays)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return write_atomic(path, lambda f: np.savez_compressed(f, **arrays))
 
 
 def run_closed_loop(plant: Plant, controller: Controller, trajectory: Trajectory,

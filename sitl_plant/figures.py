@@ -14,10 +14,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -28,6 +26,7 @@ from autopilot.control.ppc_nn import PpcNnGains
 from autopilot.control.registry import make_controller
 
 from .closed_loop import ExitStatus, RunResult, run_closed_loop
+from .files import save_figure
 from .models.flapping_attitude import flip_vertical
 from .progress import make_progress
 from .recording import save_rrd
@@ -72,14 +71,7 @@ def _panel_figure(path: Path, title: str, panels: list[tuple]) -> None:
     axes[-1, 0].set_xlabel("t [s]")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-        Path(tmp).unlink(missing_ok=True)
+    save_figure(fig, path, dpi=110)
 
 
 def _ref(r: RunResult, channel: str) -> np.ndarray:

@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..closed_loop import run_closed_loop
+from ..files import save_figure
 from ..recording import save_rrd
 from ..scenario import scenario_from_data
 from .results import open_results
@@ -161,18 +160,6 @@ def replay(c: Campaign, sample: int, controller: str):
                            scenario=sc.name, controller_name=controller, seed=sc.seed), sc
 
 
-def _save(fig, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=100)
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-        Path(tmp).unlink(missing_ok=True)
-
 
 def write_report(out_dir: str | Path, plots: bool = True, worst: bool = True) -> dict:
     """Write ``report.txt``/``report.json`` and (``plots``) the PNGs and (``worst``) the worst
@@ -221,7 +208,7 @@ def _plots(c: Campaign, table, s: dict, out: Path, worst: bool) -> list[Path]:
         fig.suptitle(f"{c.name}: minimum margin to the bounds (negative: violated)", fontsize=10)
         fig.tight_layout()
         files.append(out / "margins.png")
-        _save(fig, files[-1])
+        save_figure(fig, files[-1])
     if any("by_scale" in e and len(e["by_scale"]) > 1 for e in s["controllers"].values()):
         fig, ax = plt.subplots(figsize=(6.5, 4.0))
         for name, e in s["controllers"].items():
@@ -238,7 +225,7 @@ def _plots(c: Campaign, table, s: dict, out: Path, worst: bool) -> list[Path]:
         ax.set_title(f"{c.name}: violation probability (95 % Wilson intervals)", fontsize=10)
         fig.tight_layout()
         files.append(out / "violation_vs_scale.png")
-        _save(fig, files[-1])
+        save_figure(fig, files[-1])
     if worst:
         picks = worst_samples(c, table)
         runs = {}
@@ -262,7 +249,7 @@ def _plots(c: Campaign, table, s: dict, out: Path, worst: bool) -> list[Path]:
             axes[-1, 0].set_xlabel("t [s]")
             fig.tight_layout()
             files.append(out / "worst.png")
-            _save(fig, files[-1])
+            save_figure(fig, files[-1])
         if runs:
             files.append(save_rrd(out / "worst.rrd", runs, f"heli_campaign_{c.name}"))
     return files

@@ -15,13 +15,12 @@ error in ``message``.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ..files import write_atomic
 from .spec import Campaign, campaign_from_json, campaign_to_json
 
 MANIFEST = "campaign.json"
@@ -29,19 +28,6 @@ MANIFEST = "campaign.json"
 
 class ResultsError(RuntimeError):
     """The output directory cannot hold (or does not hold) this campaign's results."""
-
-
-def _atomic_write(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 class ResultStore:
@@ -63,7 +49,7 @@ class ResultStore:
         else:
             text = json.dumps({"name": campaign.name, "fingerprint": campaign.fingerprint,
                                "campaign": json.loads(campaign_to_json(campaign))}, indent=1)
-            _atomic_write(manifest, lambda f: f.write(text.encode()))
+            write_atomic(manifest, lambda f: f.write(text.encode()))
         for stale in self.chunk_dir.glob("*.tmp"):  # a write interrupted by a kill
             stale.unlink(missing_ok=True)
 
@@ -85,7 +71,7 @@ class ResultStore:
     def write_chunk(self, chunk: int, rows: list[dict]) -> Path:
         table = pa.Table.from_pylist(rows)
         path = self.chunk_path(chunk)
-        _atomic_write(path, lambda f: pq.write_table(table, f))
+        write_atomic(path, lambda f: pq.write_table(table, f))
         return path
 
 
