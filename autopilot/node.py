@@ -20,10 +20,8 @@ in ``LoopStats`` and reported in STATUSTEXT on request (``heli-sitl`` prints the
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
-import select
 import threading
 import time
 from dataclasses import dataclass, field
@@ -35,7 +33,7 @@ from . import failsafe as fs
 from .clock import Clock, MonotonicClock
 from .mavlink.codec import dialect as d
 from .mavlink.codec import make_codec, parse
-from .mavlink.frames import euler_from_quat_wxyz, ned_from_geodetic
+from .mavlink.frames import ned_from_geodetic
 from .mavlink.ports import Ports
 from .mavlink.signing import UNSIGNED_ALLOWED, enable_signing
 from .params import ParamStore, check
@@ -51,7 +49,7 @@ from .mavlink.modes import (MODE_TABLE, Mode, mode_from_custom, mode_from_px4_ma
                                    mode_from_standard)
 from .guidance.modes import make_mode
 from .tlog import Tlog
-from .udp import UdpLink
+from .udp import UdpLink, wait_readable
 from .vehicle import Vehicle, idle_command
 
 log = logging.getLogger("autopilot")
@@ -60,6 +58,8 @@ ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM p2: force arm / kill
 GCS_DATAGRAMS_PER_PASS = 16  # per link and loop pass: a flood waits in the kernel buffer
 GCS_BUDGET_S = 0.001  # ... and at most this much wall time of ground traffic per pass, so a
 # flood cannot slow the control loop (the kernel drops what overflows its buffer)
+LOCKSTEP_SPIN_S = 0.002  # after an answer, poll this long for the next state before sleeping
+FAILSAFE_EVERY_S = 0.01  # wall time between failsafe evaluations (and at once on a change)
 WARN_EVERY_S = 1.0  # the same refusal STATUSTEXT at most this often (a NaN setpoint stream)
 FLOAT32_MAX = 3.4e38  # HIL_ACTUATOR_CONTROLS carries float32
 
@@ -154,8 +154,14 @@ class AutopilotNode:
                       self._make_link("API", UdpLink("API", (ports.host, ports.api_local),
                                                      (ports.host, ports.api_remote)))]
         self.tlog = Tlog(options.tlog) if options.tlog else None
+        self._fds = [self.hil_udp.fileno()] + [link.udp.fileno() for link in self.links]
+        self._plant_addr = (ports.host, ports.hil)
         self._snapshot = vehicle.snapshot()
+        self._snapshot_stale = False
+        self._applied: np.ndarray | None = None  # the plant's applied actuators, latest state
         self._next_heartbeat_s = 0.0
+        self._heartbeat_said: tuple = ()
+        self._answered_at_s: float | None = None  # wall time of the last HIL answer
         self._last_tick_t_us: int | None = None
         self._last_cmd = None
         # the heartbeat watchdog thread (see _heartbeat_watchdog) packs and sends too
@@ -163,6 +169,9 @@ class AutopilotNode:
         self._last_heartbeat_s = -math.inf
         self._watchdog_stop = threading.Event()
         self.failsafe = fs.FailsafeState()
+        self._failsafe_params = (-1, fs.FailsafeParams())  # (store version, params)
+        self._failsafe_seen: tuple = ()
+        self._next_failsafe_s = -math.inf
         self._gcs_heartbeat_s: float | None = None  # wall time of the last GCS heartbeat
         self.tick_errors = 0
         self._warned_s: dict[str, float] = {}
@@ -175,7 +184,8 @@ class AutopilotNode:
                                   on_change=self._param_changed)
         link.commands = CommandDispatcher(
             send, sysid=self.sysid, compid=d.MAV_COMP_ID_AUTOPILOT1, streams=link.streams,
-            message_builder=lambda mid, p: telemetry.build(mid, self._snapshot, self.ctx, p))
+            message_builder=lambda mid, p: telemetry.build(mid, self.current_snapshot(), self.ctx,
+                                                          p))
         link.missions = MissionServer(
             send, self.mission_stores, sysid=self.sysid, compid=d.MAV_COMP_ID_AUTOPILOT1,
             on_change=self._plan_changed, vehicle_check=self._plan_check,
@@ -350,7 +360,7 @@ class AutopilotNode:
             try:
                 cmd = self.vehicle.tick(frame.t_us, frame.state)
                 u = np.asarray(cmd.u, dtype=float)
-                if not (np.all(np.isfinite(u)) and np.all(np.abs(u) < FLOAT32_MAX)):
+                if not np.abs(u).max() < FLOAT32_MAX:  # (False for NaN too)
                     raise ValueError(f"command {u!r} is not a finite float32")
                 self._last_cmd = cmd
             except Exception as exc:  # noqa: BLE001 - the loop never dies from a tick
@@ -362,19 +372,18 @@ class AutopilotNode:
         cmd = self._last_cmd if self._last_cmd is not None else idle_command(
             self.vehicle.model_name)
         self.hil.answer(now_s, frame.t_us, cmd, self.vehicle.armed)
+        self._answered_at_s = now_s
         if due:
             self.stats.record(time.perf_counter() - t0, period_us * 1e-6)
             self._after_tick(frame)
 
     def _after_tick(self, frame: HilFrame) -> None:
+        """What follows a tick once its answer is on the way: events, loop statistics, the
+        telemetry due (the failsafes run once per loop pass, in ``serve_once``)."""
         t_us = frame.t_us
-        snap = self.vehicle.snapshot()
-        # the plant's applied actuator positions travel in HELI_ROTOR_STATE
-        snap = dataclasses.replace(snap, diag={**snap.diag, telemetry.ACTUATOR_DIAG_KEY:
-                                               frame.actuators_applied})
-        self._snapshot = snap
+        self._applied = frame.actuators_applied
+        self._snapshot_stale = True
         t_s = t_us * 1e-6
-        self._failsafe_tick(self.clock.now_s())
         self._drain_vehicle_events()
         for seq in self.vehicle.drain_reached():
             self._broadcast(telemetry.mission_item_reached(seq))
@@ -382,21 +391,46 @@ class AutopilotNode:
             self._statustext(d.MAV_SEVERITY_NOTICE, event)
         if t_us // 1_000_000 != (t_us - self.stats.period_us) // 1_000_000:
             self._send_loop_stats(t_us)  # once per simulated second
+        packed: dict[int, list[bytes]] = {}  # a message due on both links is built once
+        now = self.clock.now_s()
         for link in self.links:
             for mid in link.streams.due(t_s):
                 if mid == d.MAVLINK_MSG_ID_HEARTBEAT:
                     continue  # heartbeats run on wall time
                 try:
-                    for msg in telemetry.build(mid, snap, self.ctx):
-                        self._send_gcs(link, msg)
+                    if mid not in packed:
+                        packed[mid] = [self._pack(msg) for msg in
+                                       telemetry.build(mid, self.current_snapshot(), self.ctx)]
+                    for data in packed[mid]:
+                        link.udp.send(data, now)
                 except Exception:  # noqa: BLE001 - one bad message never ends the loop
+                    packed[mid] = []
                     self.stats.handler_errors += 1
                     if self.stats.handler_errors <= 3:
                         log.exception("%s link: cannot send message %d", link.name, mid)
 
+    def current_snapshot(self):
+        """The vehicle's snapshot after the latest tick, built only when something reads it
+        (most ticks send no telemetry); the plant's applied actuator positions (from the HIL
+        state) go into its diagnostics."""
+        if self._snapshot_stale:
+            snap = self.vehicle.snapshot()
+            if self._applied is not None:
+                snap.diag[telemetry.ACTUATOR_DIAG_KEY] = self._applied
+            self._snapshot = snap  # the heartbeat watchdog reads this attribute
+            self._snapshot_stale = False
+        return self._snapshot
+
     def _drain_vehicle_events(self) -> None:
         for severity, text in self.vehicle.drain_events():
             self._statustext(severity, text)
+
+    def _failsafe_inputs(self) -> tuple:
+        """The vehicle's own failsafe conditions: a change is evaluated at once; the link
+        silences (thresholds of a second or so) are evaluated every FAILSAFE_EVERY_S."""
+        v = self.vehicle
+        return (v.armed, v.mode, v.offboard_lost, v.fence_breach, v.constraint_breach,
+                v.controller_errors + self.tick_errors)
 
     def _failsafe_tick(self, now_s: float) -> None:
         """Gather the health flags, let ``failsafe.evaluate`` decide, apply and publish."""
@@ -409,8 +443,9 @@ class AutopilotNode:
             offboard_lost=v.offboard_lost and v.mode is Mode.HOLD,
             fence_breach=v.fence_breach, constraint_breach=v.constraint_breach,
             controller_errors=v.controller_errors + self.tick_errors)
-        decision = fs.evaluate(self.failsafe, health, fs.FailsafeParams.from_params(self.store),
-                               now_s)
+        if self._failsafe_params[0] != self.store.version:
+            self._failsafe_params = (self.store.version, fs.FailsafeParams.from_params(self.store))
+        decision = fs.evaluate(self.failsafe, health, self._failsafe_params[1], now_s)
         self.failsafe = decision.state
         v.failsafe_flags = int(decision.active)
         for severity, text in decision.events:
@@ -502,6 +537,13 @@ class AutopilotNode:
                 self._send_gcs(link, telemetry.sys_status(snap, self.ctx))
         self._last_heartbeat_s = now_s
 
+    def _heartbeat_says(self) -> tuple:
+        """What a HEARTBEAT reports (armed, mode, failsafes): a change is sent at once rather
+        than at the next 1 Hz beat, which in lockstep can be many simulated seconds later
+        (a ground station would show a takeoff finished before the arming)."""
+        v = self.vehicle
+        return v.armed, v.mode, v.failsafe_flags
+
     def _heartbeat_watchdog(self) -> None:
         """Heartbeats while the loop is held up (a controller's first update compiling its
         kernels held one tick for 4-9 s; any slow tick): MAVSDK drops a system after 3 s
@@ -521,57 +563,71 @@ class AutopilotNode:
 
     def run(self, should_stop: Callable[[], bool]) -> None:
         """Serve until ``should_stop()``; never raises for anything a peer sends."""
-        sockets = {self.hil_udp.fileno(): None}
-        sockets.update({link.udp.fileno(): link for link in self.links})
         threading.Thread(target=self._heartbeat_watchdog, name="heartbeat-watchdog",
                          daemon=True).start()
-        plant = (self.opt.ports.host, self.opt.ports.hil)
-        hil_fd = self.hil_udp.fileno()
         while not should_stop():
-            now = self.clock.now_s()
-            if now >= self._next_heartbeat_s:
-                self._heartbeat(now)
-                self._next_heartbeat_s = now + 1.0
-            timeout = max(0.0, min(self._next_heartbeat_s - now, 0.05))
-            readable, _, _ = select.select(list(sockets), [], [], timeout)
-            now = self.clock.now_s()
-            # the plant first; the ground links then get a bounded share of the pass
-            budget_end = time.perf_counter() + GCS_BUDGET_S
-            for fd in sorted(readable, key=lambda fd: fd != hil_fd):
-                link = sockets[fd]
-                try:
-                    if link is None:
-                        for data, addr in self.hil_udp.receive(now):
-                            if addr != plant:  # only the plant may feed the control loop
-                                self.stats.foreign_hil += 1
-                                continue
-                            self._on_hil_datagram(now, data)
-                    else:
-                        for _ in range(GCS_DATAGRAMS_PER_PASS):
-                            got = link.udp.receive(now, 1)
-                            if not got:
-                                break
-                            self._on_gcs_datagram(now, link, got[0][0])
-                            if time.perf_counter() > budget_end:
-                                break  # the rest waits in the kernel buffer
-                except Exception:  # noqa: BLE001 - the last safety net: log, count, go on
-                    self.stats.handler_errors += 1
-                    log.exception("error in the %s link's handling",
-                                  "HIL" if link is None else link.name)
-            self.hil.on_tick(now)
+            self.serve_once()
+
+    def serve_once(self, max_wait_s: float = 0.05) -> None:
+        """One pass of the loop: wait (at most ``max_wait_s``, never past the next heartbeat)
+        for datagrams, handle them (the plant first: its state is answered before anything
+        else happens), then the timers: HIL silence, failsafes, protocol retries."""
+        now = self.clock.now_s()
+        said = self._heartbeat_says()
+        if now >= self._next_heartbeat_s or said != self._heartbeat_said:
+            self._heartbeat(now)
+            self._heartbeat_said = said
+            self._next_heartbeat_s = now + 1.0
+        timeout = max(0.0, min(self._next_heartbeat_s - now, max_wait_s))
+        # in lockstep the plant's next state follows our answer within a fraction of a ms
+        spin = LOCKSTEP_SPIN_S if self.opt.lockstep and self._answered_at_s is not None \
+            and now - self._answered_at_s < LOCKSTEP_SPIN_S else 0.0
+        readable = wait_readable(self._fds, timeout, spin)
+        now = self.clock.now_s()
+        hil_fd = self._fds[0]
+        if hil_fd in readable:  # the plant first; the ground links then get a bounded share
             try:
-                self._failsafe_tick(now)
-                self._drain_vehicle_events()
+                for data, addr in self.hil_udp.receive(now):
+                    if addr != self._plant_addr:  # only the plant may feed the control loop
+                        self.stats.foreign_hil += 1
+                        continue
+                    self._on_hil_datagram(now, data)
+            except Exception:  # noqa: BLE001 - the last safety net: log, count, go on
+                self.stats.handler_errors += 1
+                log.exception("error in the HIL link's handling")
+        budget_end = time.perf_counter() + GCS_BUDGET_S
+        for link in self.links:
+            if link.udp.fileno() not in readable:
+                continue
+            try:
+                for _ in range(GCS_DATAGRAMS_PER_PASS):
+                    got = link.udp.receive(now, 1)
+                    if not got:
+                        break
+                    self._on_gcs_datagram(now, link, got[0][0])
+                    if time.perf_counter() > budget_end:
+                        break  # the rest waits in the kernel buffer
             except Exception:  # noqa: BLE001
                 self.stats.handler_errors += 1
-                log.exception("failsafe evaluation failed")
-            for link in self.links:
-                try:
-                    link.params.on_tick(now)
-                    link.missions.on_tick(now)
-                except Exception:  # noqa: BLE001
-                    self.stats.handler_errors += 1
-                    log.exception("%s link: error in a protocol tick", link.name)
+                log.exception("error in the %s link's handling", link.name)
+        self.hil.on_tick(now)
+        try:
+            inputs = self._failsafe_inputs()
+            if now >= self._next_failsafe_s or inputs != self._failsafe_seen:
+                self._failsafe_seen = inputs
+                self._next_failsafe_s = now + FAILSAFE_EVERY_S
+                self._failsafe_tick(now)
+            self._drain_vehicle_events()
+        except Exception:  # noqa: BLE001
+            self.stats.handler_errors += 1
+            log.exception("failsafe evaluation failed")
+        for link in self.links:
+            try:
+                link.params.on_tick(now)
+                link.missions.on_tick(now)
+            except Exception:  # noqa: BLE001
+                self.stats.handler_errors += 1
+                log.exception("%s link: error in a protocol tick", link.name)
 
     def close(self) -> None:
         self._watchdog_stop.set()

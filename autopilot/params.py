@@ -187,6 +187,7 @@ class ParamStore:
         self._values = {p.name: float(p.default) for p in table}
         self.path = None if path is None else Path(path)
         self.load_problems: list[str] = []
+        self.version = 0  # counts changes: a reader caches what it derives from the values
         if self.path is not None and self.path.exists():
             self._load()
 
@@ -246,6 +247,8 @@ class ParamStore:
         v = self.validate(name, value)
         old = self._values[name]
         self._values[name] = v
+        if v != old:
+            self.version += 1
         if self.path is not None and v != old:
             try:
                 self.save()

@@ -8,10 +8,34 @@ remote when nobody spoke yet (PX4's rule: the GCS link sends to 14550 until a GC
 from __future__ import annotations
 
 import errno
+import os
+import select
 import socket
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass
 
 Address = tuple[str, int]
+
+
+def wait_readable(fds: list[int], timeout_s: float, spin_s: float = 0.0) -> list[int]:
+    """The sockets of ``fds`` with a datagram waiting, after at most ``timeout_s``.
+
+    With ``spin_s`` > 0 it first polls for that long, yielding the CPU between polls, before
+    it sleeps in ``select``: in lockstep the peer's answer comes within a fraction of a
+    millisecond, and waking a process from ``select`` costs tens of microseconds per step
+    (about a third of a Python lockstep step). The yield lets a peer sharing the core run;
+    past ``spin_s`` (a stalled peer) it sleeps as usual."""
+    if spin_s > 0.0 and timeout_s > 0.0:
+        end = time.perf_counter() + min(spin_s, timeout_s)
+        while True:
+            ready = select.select(fds, [], [], 0.0)[0]
+            if ready or time.perf_counter() >= end:
+                if ready:
+                    return ready
+                break
+            os.sched_yield()
+        timeout_s = max(0.0, timeout_s - spin_s)
+    return select.select(fds, [], [], timeout_s)[0]
 
 
 class LinkError(OSError):

@@ -55,7 +55,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from autopilot.control.base import ActuatorCmd, Reference, VehicleState
+from autopilot.control.base import ActuatorCmd, Bounds, Reference, VehicleState
 from autopilot.control.nominal import FlappingNominalModel, SixDofNominalModel
 from autopilot.control.registry import make_controller
 from autopilot.failsafe import constraint_breach
@@ -224,6 +224,7 @@ class Vehicle:
         self._mission_finished = False
         self._events: deque[tuple[int, str]] = deque(maxlen=64)
         self._limits_warned = False
+        self._limits_version: int | None = None
         self._refresh_limits()
         self._reached: deque[int] = deque(maxlen=256)
         self._last_cmd = idle_command(model_name)
@@ -326,7 +327,8 @@ class Vehicle:
                 return self._last_cmd
             self._start_flight(t_s, state)
         self._refresh_limits()
-        self._check_limits(t_s, state)
+        bounds = self.bounds.bounds_at(t_s) if self.bounds is not None else None
+        self._check_limits(state, bounds)
         offboard_before = self.mode is Mode.OFFBOARD and not getattr(self._mode_obj, "guided",
                                                                       False)
         try:
@@ -341,7 +343,6 @@ class Vehicle:
                 out = self._mode_obj.on_step(self._context())
             except Exception:  # noqa: BLE001
                 return self._last_cmd
-        bounds = self.bounds.bounds_at(t_s) if self.bounds is not None else None
         ref = self.shaper.step(dt_s, out.target, bounds, state.pos_ned_m)
         if out.attitude is not None:
             euler, rate, acc = (np.asarray(a, dtype=float) for a in out.attitude)
@@ -369,10 +370,9 @@ class Vehicle:
                 self._enter(out.switch_to)
         return cmd
 
-    def _check_limits(self, t_s: float, state: VehicleState) -> None:
+    def _check_limits(self, state: VehicleState, bounds: Bounds | None) -> None:
         """Geofence and constraint breaches of the measured state (failsafe.py acts on them)."""
         self.fence_breach = self.fence.breach(state.pos_ned_m) if self.fence else None
-        bounds = self.bounds.bounds_at(t_s) if self.bounds is not None else None
         self.constraint_breach = constraint_breach(state, bounds)
 
     def failsafe_enter(self, mode: Mode, reason: str) -> None:
@@ -389,7 +389,12 @@ class Vehicle:
 
     def _refresh_limits(self) -> None:
         """Shaper limits from the parameters at each tick (a PARAM_SET takes effect at once);
-        an invalid combination keeps the previous limits and says so once."""
+        an invalid combination keeps the previous limits and says so once. A store that
+        counts its changes (``ParamStore.version``) is read again only after one."""
+        version = getattr(self.params._values, "version", None)
+        if version is not None and version == self._limits_version:
+            return
+        self._limits_version = version
         try:
             self.shaper.limits = self.params.shaper_limits()
             self._limits_warned = False

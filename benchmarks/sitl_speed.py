@@ -6,13 +6,13 @@ pymavlink script on the API link, then measures:
 
 * lockstep: simulated seconds (SYSTEM_TIME.time_boot_ms) per wall second while hovering;
 * the step split, in-process on the same messages: plant integration per control period,
-  MAVLink encode + decode of one state (ODOMETRY, HELI_ROTOR_STATE, HIL_STATE_QUATERNION) and
-  one HIL_ACTUATOR_CONTROLS, the controller update; transport and loop overhead = the rest;
+  MAVLink encode + decode of one state (HELI_HIL_STATE) and one
+  HIL_ACTUATOR_CONTROLS, the controller update; transport and loop overhead = the rest;
 * real time at speed 1 for ``--realtime-s``: the plant's own report of its step-period jitter
   (p50/p99/max of |wall period - target|) and pacer overruns, printed at exit;
 * command round trip: REQUEST_MESSAGE(AUTOPILOT_VERSION) answered by COMMAND_ACK, median/p99;
 * the floor of a lockstep step, measured here: one UDP round trip between two processes on
-  loopback of one pymavlink message each way (an ODOMETRY packed, sent, parsed by an echo
+  loopback of one pymavlink message each way (a HELI_HIL_STATE packed, sent, parsed by an echo
   process that answers with a packed HIL_ACTUATOR_CONTROLS, parsed here), plus the plant and
   controller arithmetic of the case; each case's step is reported as a multiple of its floor.
 
@@ -39,9 +39,7 @@ from autopilot.control.registry import make_controller  # noqa: E402
 from autopilot.mavlink.codec import make_codec, parse  # noqa: E402
 from autopilot.mavlink.ports import Ports  # noqa: E402
 from autopilot.protocol.hil import actuator_controls_message  # noqa: E402
-from sitl_plant.hil_server import (hil_state_quaternion_message, odometry_message,  # noqa: E402
-                                   rotor_state_message)
-from autopilot.snapshot import GeoOrigin  # noqa: E402
+from sitl_plant.hil_server import hil_state_message  # noqa: E402
 from sitl_plant.scenario import load_scenario  # noqa: E402
 
 try:
@@ -113,7 +111,7 @@ def _command_rtt(conn, n: int = 200) -> tuple[float, float]:
 
 
 def _echo_server(port: int) -> None:
-    """The floor's far end: answer every ODOMETRY with one HIL_ACTUATOR_CONTROLS."""
+    """The floor's far end: answer every state with one HIL_ACTUATOR_CONTROLS."""
     import socket
     codec = make_codec(1, 1)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -146,12 +144,13 @@ def _udp_round_trip_us(n: int = 3000) -> float:
     sock.settimeout(5.0)
     tx, rx = make_codec(1, 25), make_codec(1, 25)
     sc = load_scenario(SCENARIO["six_dof"])
-    vs = sc.make_plant().vehicle_state()
+    plant = sc.make_plant()
+    vs, u0, acc = plant.vehicle_state(), plant.u_applied, np.zeros(3)
     rtts = []
     try:
         deadline = time.monotonic() + 30.0
         while time.monotonic() < deadline:  # until the echo process answers
-            sock.sendto(odometry_message(tx, 0, vs).pack(tx), ("127.0.0.1", port))
+            sock.sendto(hil_state_message(tx, 0, vs, u0, acc).pack(tx), ("127.0.0.1", port))
             try:
                 sock.recvfrom(2048)
                 break
@@ -159,7 +158,7 @@ def _udp_round_trip_us(n: int = 3000) -> float:
                 continue
         for i in range(n):
             t0 = time.perf_counter()
-            sock.sendto(odometry_message(tx, i, vs).pack(tx), ("127.0.0.1", port))
+            sock.sendto(hil_state_message(tx, i, vs, u0, acc).pack(tx), ("127.0.0.1", port))
             data, _ = sock.recvfrom(2048)
             parse(rx, data)
             rtts.append(time.perf_counter() - t0)
@@ -176,7 +175,6 @@ def _split_us(model, controller) -> dict[str, float]:
     x0, u0 = sc.model.hover_trim(sc.params)
     plant.reset(x0, u0)
     tx, rx = make_codec(1, 25), make_codec(1, 1)
-    home = GeoOrigin(47.397742, 8.545594, 488.0)
     ctrl = make_controller(controller, model)
     ctrl.reset(0.0, plant.vehicle_state())
     ref = sc.trajectory.at(0.0)
@@ -190,11 +188,7 @@ def _split_us(model, controller) -> dict[str, float]:
 
     def codec_round():
         t_us, vs = plant.t_us, plant.vehicle_state()
-        data = b"".join(m.pack(tx) for m in (
-            odometry_message(tx, t_us, vs),
-            rotor_state_message(tx, t_us, vs, plant.u_applied),
-            hil_state_quaternion_message(tx, t_us, vs, home, np.zeros(3))))
-        parse(rx, data)
+        parse(rx, hil_state_message(tx, t_us, vs, plant.u_applied, np.zeros(3)).pack(tx))
         back = actuator_controls_message(rx, t_us, u0).pack(rx)
         parse(tx, back)
 

@@ -3,12 +3,10 @@
 The message contract (frames, units, field use) is documented once, in
 ``autopilot/protocol/hil.py``; this module follows it:
 
-* each state is one datagram: ``ODOMETRY`` (float32; ``frame_id`` and ``child_frame_id``
-  MAV_FRAME_LOCAL_NED: NED position from home and NED velocity; quaternion w, x, y, z from the
-  ZYX Euler angles; FRD body rates in ``rollspeed/pitchspeed/yawspeed``), ``HELI_ROTOR_STATE``
-  (flapping and the applied actuators) and ``HIL_STATE_QUATERNION`` (for tools only), all
-  stamped ``time_usec`` = plant time [us]; optionally ``GPS_GLOBAL_ORIGIN`` (home) and
-  ``STATUSTEXT`` (plant events).
+* each state is one datagram of one ``HELI_HIL_STATE`` (float32: attitude quaternion w, x, y,
+  z from the ZYX Euler angles, FRD body rates, NED position from home, NED velocity and
+  acceleration, flapping, the applied actuators), stamped ``time_usec`` = plant time [us];
+  optionally ``GPS_GLOBAL_ORIGIN`` (home) and ``STATUSTEXT`` (plant events) with it.
 * ``HIL_ACTUATOR_CONTROLS`` answers the state its ``time_usec`` names; ``controls[0..m-1]``
   are the model's inputs in its units and input order.
 
@@ -29,66 +27,24 @@ import numpy as np
 
 from autopilot.control.base import VehicleState
 from autopilot.mavlink.codec import dialect
-from autopilot.mavlink.frames import geodetic_from_ned, quat_wxyz_from_euler
-from autopilot.protocol.hil import LOCKSTEP_FLAG, N_CONTROLS, STATE_FRAME, VELOCITY_FRAME
+from autopilot.mavlink.frames import unit_quat_from_euler
+from autopilot.protocol.hil import LOCKSTEP_FLAG, N_CONTROLS
 from autopilot.snapshot import GeoOrigin
 
 Msg = Any
-G_MPS2 = 9.80665  # standard gravity, for the tools' accelerometer fields (mG)
-_NAN_COV = [math.nan] * 21
-_I16 = 32767
 
 
-def _clip_i16(x: float) -> int:
-    return max(-_I16, min(_I16, int(round(x))))
-
-
-def _body_from_ned(euler_rad, v) -> tuple[float, float, float]:
-    """``R(euler)^T v``: an NED vector in the FRD body frame (ZYX Euler angles)."""
-    phi, th, psi = (float(a) for a in euler_rad)
-    cf, sf, ct, st, cp, sp = (math.cos(phi), math.sin(phi), math.cos(th), math.sin(th),
-                              math.cos(psi), math.sin(psi))
-    n, e, d = v
-    return (ct * cp * n + ct * sp * e - st * d,
-            (sf * st * cp - cf * sp) * n + (sf * st * sp + cf * cp) * e + sf * ct * d,
-            (cf * st * cp + sf * sp) * n + (cf * st * sp - sf * cp) * e + cf * ct * d)
-
-
-def odometry_message(codec, t_us: int, vs: VehicleState, q_wxyz=None) -> Msg:
-    """ODOMETRY of the true state (see the module docstring for frames); ``q_wxyz`` the
-    attitude quaternion if already computed."""
-    q = quat_wxyz_from_euler(vs.euler_rad) if q_wxyz is None else q_wxyz
-    p, v, w = vs.pos_ned_m.tolist(), vs.vel_ned_mps.tolist(), vs.omega_frd_radps.tolist()
-    return codec.odometry_encode(
-        int(t_us), STATE_FRAME, VELOCITY_FRAME, p[0], p[1], p[2], q.tolist(), v[0], v[1], v[2],
-        w[0], w[1], w[2], _NAN_COV, _NAN_COV, 0, dialect.MAV_ESTIMATOR_TYPE_NAIVE, 100)
-
-
-def rotor_state_message(codec, t_us: int, vs: VehicleState, u_applied: np.ndarray) -> Msg:
-    """HELI_ROTOR_STATE: flapping [rad] and the applied actuators (model order and units)."""
-    act = [float(a) for a in u_applied][:4]
-    act += [0.0] * (4 - len(act))
+def hil_state_message(codec, t_us: int, vs: VehicleState, u_applied: np.ndarray,
+                      acc_ned_mps2: np.ndarray) -> Msg:
+    """HELI_HIL_STATE of the true state, the applied actuators (model order and units; at
+    most 4) and the NED acceleration over the last period. Plain floats: once per period."""
+    e = vs.euler_rad.tolist()
+    act = u_applied.tolist()[:4]
     flap = vs.flap_rad.tolist()
-    return codec.heli_rotor_state_encode(int(t_us), flap[0], flap[1], act)
-
-
-def hil_state_quaternion_message(codec, t_us: int, vs: VehicleState, home: GeoOrigin,
-                                 acc_ned_mps2, q_wxyz=None) -> Msg:
-    """HIL_STATE_QUATERNION for tools: geodetic position from ``home``, int16 cm/s velocity,
-    body specific force in mG from the NED acceleration (``-1000`` mG on z at rest)."""
-    lat, lon, alt = geodetic_from_ned(vs.pos_ned_m, home.lat_deg, home.lon_deg, home.alt_amsl_m)
-    q = quat_wxyz_from_euler(vs.euler_rad) if q_wxyz is None else q_wxyz
-    a = [float(c) for c in acc_ned_mps2]
-    f_body = _body_from_ned(vs.euler_rad, (a[0], a[1], a[2] - G_MPS2))
-    vel = vs.vel_ned_mps.tolist()
-    v_cms = [_clip_i16(c * 100.0) for c in vel]
-    acc_mg = [_clip_i16(c / G_MPS2 * 1000.0) for c in f_body]
-    speed_cms = min(int(round(math.sqrt(sum(c * c for c in vel)) * 100.0)), 65535)
-    w = vs.omega_frd_radps.tolist()
-    return codec.hil_state_quaternion_encode(
-        int(t_us), q.tolist(), w[0], w[1], w[2],
-        int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)), int(round(float(alt) * 1e3)),
-        *v_cms, speed_cms, speed_cms, *acc_mg)
+    return codec.heli_hil_state_encode(
+        int(t_us), unit_quat_from_euler(e[0], e[1], e[2]), vs.omega_frd_radps.tolist(),
+        vs.pos_ned_m.tolist(), vs.vel_ned_mps.tolist(), acc_ned_mps2.tolist(), flap[0], flap[1],
+        act + [0.0] * (4 - len(act)))
 
 
 def origin_message(codec, home: GeoOrigin, t_us: int = 0) -> Msg:
@@ -126,9 +82,10 @@ def decode_actuator_controls(msg: Msg, n_input: int) -> ActuatorAnswer:
     finite."""
     if not 0 < n_input <= N_CONTROLS:
         raise ValueError(f"a model with {n_input} inputs does not fit HIL_ACTUATOR_CONTROLS")
-    u = np.array(msg.controls[:n_input], dtype=float)
+    controls = msg.controls[:n_input]
+    finite = all(map(math.isfinite, controls))
     return ActuatorAnswer(answers_t_us=int(msg.time_usec),
-                          u=u if np.all(np.isfinite(u)) else None,
+                          u=np.array(controls, dtype=float) if finite else None,
                           lockstep=bool(msg.flags & LOCKSTEP_FLAG),
                           armed=bool(msg.mode & dialect.MAV_MODE_FLAG_SAFETY_ARMED))
 
@@ -172,9 +129,7 @@ class HilServer:
         """One datagram with the whole state at ``t_us`` (plus home and event texts, each
         ``(text, MAV_SEVERITY)``); marks ``t_us`` as the latest state sent."""
         c = self.codec
-        q = quat_wxyz_from_euler(vs.euler_rad)
-        msgs = [odometry_message(c, t_us, vs, q), rotor_state_message(c, t_us, vs, u_applied),
-                hil_state_quaternion_message(c, t_us, vs, self.home, acc_ned_mps2, q)]
+        msgs = [hil_state_message(c, t_us, vs, u_applied, acc_ned_mps2)]
         if with_origin:
             msgs.append(origin_message(c, self.home, t_us))
         msgs += [statustext_message(c, text, sev) for text, sev in texts]

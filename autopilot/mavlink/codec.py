@@ -95,9 +95,28 @@ def make_codec(sysid: int, compid: int):
     return codec
 
 
+_V2_MARKER, _V2_OVERHEAD, _SIGNATURE_LEN = 0xFD, 12, 13
+
+
 def parse(codec, data: bytes) -> tuple[list, int]:
     """Decode a datagram: the good messages, and how many bad frames (wrong CRC, truncated,
-    unknown id, junk) were skipped and should be counted."""
+    unknown id, junk) were skipped and should be counted.
+
+    A datagram that is exactly one MAVLink 2 frame (every datagram of the HIL link, most of
+    the ground links') goes straight to the codec's ``decode``, which checks the CRC and the
+    signature as the byte-stream parser does, without that parser's buffering (a third of the
+    cost of a state message); anything else goes through ``parse_buffer``."""
+    n = len(data)
+    if (n > _V2_OVERHEAD and data[0] == _V2_MARKER and data[2] in (0, 1)
+            and n == _V2_OVERHEAD + data[1] + _SIGNATURE_LEN * data[2]):
+        try:
+            msg = codec.decode(bytearray(data))
+        except dialect.MAVError:
+            codec.total_receive_errors += 1
+            return [], 1
+        codec.total_bytes_received += n
+        codec.total_packets_received += 1
+        return [msg], 0
     good, bad = [], 0
     for msg in codec.parse_buffer(data) or ():
         if msg.get_type() == "BAD_DATA":

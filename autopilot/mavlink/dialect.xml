@@ -58,5 +58,17 @@
       <field type="float[3]" name="estimate">Estimate (unused components NaN).</field>
       <field type="float[3]" name="estimate_rate">Estimate of its time derivative (NaN if the observer has none).</field>
     </message>
+    <message id="52704" name="HELI_HIL_STATE">
+      <description>The simulator's whole state at one instant, float precision, on the HIL link (plant to autopilot): one message per control period, the autopilot's clock and its feedback.</description>
+      <field type="uint64_t" name="time_usec" units="us">Simulated time since the plant started (the autopilot's clock).</field>
+      <field type="float[4]" name="q">Attitude quaternion body (FRD) to local NED, w, x, y, z.</field>
+      <field type="float[3]" name="rates" units="rad/s">Body angular rates p, q, r (FRD).</field>
+      <field type="float[3]" name="pos_ned" units="m">Position north, east, down from home.</field>
+      <field type="float[3]" name="vel_ned" units="m/s">Velocity north, east, down.</field>
+      <field type="float[3]" name="acc_ned" units="m/s/s">Acceleration north, east, down over the last control period (kinematic: gravity not included).</field>
+      <field type="float" name="flap_a" units="rad">Longitudinal flapping a (disc tilted aft positive).</field>
+      <field type="float" name="flap_b" units="rad">Lateral flapping b (disc tilted right positive).</field>
+      <field type="float[4]" name="actuator">Applied actuator positions (after the plant's magnitude and slew limits) in the model's input order and units.</field>
+    </message>
   </messages>
 </mavlink>

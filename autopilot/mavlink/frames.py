@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -27,6 +29,26 @@ def euler_from_quat_wxyz(q: np.ndarray) -> np.ndarray:
     pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def euler_from_unit_quat(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """``euler_from_quat_wxyz`` of one unit quaternion in plain floats (the HIL link converts
+    one per control period, where numpy's per-call cost would dominate); the same formulas,
+    and tests/unit/test_frames.py checks both agree."""
+    s = 2.0 * (w * y - z * x)
+    return (math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
+            math.asin(-1.0 if s < -1.0 else 1.0 if s > 1.0 else s),
+            math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+def unit_quat_from_euler(roll: float, pitch: float, yaw: float
+                         ) -> tuple[float, float, float, float]:
+    """``quat_wxyz_from_euler`` of one attitude in plain floats (w, x, y, z); see above."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 EARTH_RADIUS_M = 6_378_137.0  # WGS-84 equatorial radius (local flat-earth map around the origin)

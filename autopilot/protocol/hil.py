@@ -1,22 +1,20 @@
 """The autopilot's side of the HIL link (plant <-> autopilot), sans-I/O.
 
-What travels (the plant's side is ``sitl_plant/hil_server.py``; both follow this page):
+What travels (the plant's side is ``sitl_plant/hil_server.py``; both follow this page). One
+message each way per control period: the plant's floor is one UDP round trip, and every extra
+message costs its encode and decode on both sides of every step.
 
-* plant -> autopilot, one datagram per state, all with the same ``time_usec`` (the plant's
-  simulated time since start [us], which *is* the autopilot's clock):
+* plant -> autopilot, one datagram per state:
 
-  - ``ODOMETRY``: the feedback, float32. ``frame_id`` = MAV_FRAME_LOCAL_NED (position
-    ``x, y, z`` = north, east, down [m] from home); ``child_frame_id`` = MAV_FRAME_LOCAL_NED too,
-    which in MAVLink names the frame of the velocity: ``vx, vy, vz`` are NED [m/s] (a
-    MAV_FRAME_BODY_FRD child, i.e. body-frame velocity, is also decoded). ``q`` = body-to-NED
-    attitude, w, x, y, z (ZYX Euler angles converted by ``autopilot.mavlink.frames``);
-    ``rollspeed, pitchspeed, yawspeed`` = FRD body rates p, q, r [rad/s]. Covariances unknown
-    (NaN), ``estimator_type`` MAV_ESTIMATOR_TYPE_NAIVE (it is the truth).
-  - ``HELI_ROTOR_STATE`` (project dialect): flapping ``flap_a``, ``flap_b`` [rad] and the
-    *applied* actuator positions (after the plant's magnitude and slew limits) in the model's
-    input order and units.
-  - ``HIL_STATE_QUATERNION``: for tools (lat/lon 1e7 deg, alt mm, int16 cm/s); never used as
-    feedback here, its integers are too coarse.
+  - ``HELI_HIL_STATE`` (project dialect; no standard message carries the rotor state, and
+    ODOMETRY + HIL_STATE_QUATERNION + a rotor message cost three decodes per step): float32
+    ``time_usec`` = the plant's simulated time since start [us], which *is* the autopilot's
+    clock; ``q`` body(FRD)-to-NED attitude w, x, y, z (ZYX Euler angles converted by
+    ``autopilot.mavlink.frames``); ``rates`` FRD body rates p, q, r [rad/s]; ``pos_ned`` north,
+    east, down from home [m]; ``vel_ned`` [m/s]; ``acc_ned`` the kinematic acceleration over the
+    last period [m/s^2] (for tools; not feedback); ``flap_a``, ``flap_b`` flapping [rad];
+    ``actuator`` the *applied* inputs (after the plant's magnitude and slew limits) in the
+    model's input order and units.
   - ``GPS_GLOBAL_ORIGIN`` (home: lat/lon 1e7 deg, alt mm AMSL) with the first state a peer
     gets and with every resend; ``STATUSTEXT`` for plant events (touchdown).
 
@@ -46,12 +44,8 @@ import numpy as np
 
 from autopilot.control.base import ActuatorCmd, VehicleState
 from autopilot.mavlink.codec import dialect
-from autopilot.mavlink.frames import euler_from_quat_wxyz
+from autopilot.mavlink.frames import euler_from_unit_quat
 
-STATE_FRAME = dialect.MAV_FRAME_LOCAL_NED
-"""ODOMETRY ``frame_id``: position in local NED from home."""
-VELOCITY_FRAME = dialect.MAV_FRAME_LOCAL_NED
-"""ODOMETRY ``child_frame_id`` as the plant sends it: the velocity is NED."""
 LOCKSTEP_FLAG = dialect.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 N_CONTROLS = 16
 REORDER_WINDOW_US = 1_000_000
@@ -67,53 +61,35 @@ class HilDecodeError(ValueError):
     """A HIL message that cannot become a state (wrong frame, non-finite value)."""
 
 
-def _quat_rotate(q_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate ``v`` by the unit quaternion ``q`` (body -> NED for MAVLink's attitude)."""
-    w, x, y, z = q_wxyz
-    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-    return r @ v
+def vehicle_state_from(msg: Msg) -> VehicleState:
+    """The ``VehicleState`` of a HELI_HIL_STATE.
 
-
-def vehicle_state_from(odometry: Msg, rotor: Msg) -> VehicleState:
-    """The ``VehicleState`` of an ODOMETRY and a HELI_ROTOR_STATE of the same instant.
-
-    Raises ``HilDecodeError`` for a frame this link does not use or a non-finite value.
+    Raises ``HilDecodeError`` for a non-finite value or a quaternion far from unit length.
+    Plain floats until the arrays are built: this runs once per control period.
     """
-    if odometry.frame_id != STATE_FRAME:
-        raise HilDecodeError(f"ODOMETRY frame_id {odometry.frame_id}: expected "
-                             f"MAV_FRAME_LOCAL_NED ({STATE_FRAME})")
-    q = np.array(odometry.q, dtype=float)
-    pos = np.array([odometry.x, odometry.y, odometry.z], dtype=float)
-    vel = np.array([odometry.vx, odometry.vy, odometry.vz], dtype=float)
-    omega = np.array([odometry.rollspeed, odometry.pitchspeed, odometry.yawspeed], dtype=float)
-    flap = np.array([rotor.flap_a, rotor.flap_b], dtype=float)
-    if not all(np.all(np.isfinite(a)) for a in (q, pos, vel, omega, flap)):
-        raise HilDecodeError(f"non-finite HIL state at time_usec {odometry.time_usec}")
-    norm = float(np.linalg.norm(q))
+    q, w, p, v, flap = msg.q, msg.rates, msg.pos_ned, msg.vel_ned, (msg.flap_a, msg.flap_b)
+    values = (*q, *w, *p, *v, *flap)
+    if not all(map(math.isfinite, values)):
+        raise HilDecodeError(f"non-finite HIL state at time_usec {msg.time_usec}")
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     if not 0.9 < norm < 1.1:
-        raise HilDecodeError(f"ODOMETRY quaternion {q.tolist()} is not a unit quaternion")
-    q = q / norm
-    if odometry.child_frame_id == dialect.MAV_FRAME_BODY_FRD:
-        vel = _quat_rotate(q, vel)
-    elif odometry.child_frame_id != VELOCITY_FRAME:
-        raise HilDecodeError(f"ODOMETRY child_frame_id {odometry.child_frame_id}: expected "
-                             f"MAV_FRAME_LOCAL_NED ({VELOCITY_FRAME}) or MAV_FRAME_BODY_FRD")
-    return VehicleState(pos_ned_m=pos, vel_ned_mps=vel, euler_rad=euler_from_quat_wxyz(q),
-                        omega_frd_radps=omega, flap_rad=flap)
+        raise HilDecodeError(f"HELI_HIL_STATE quaternion {list(q)} is not a unit quaternion")
+    return VehicleState(pos_ned_m=np.array(p), vel_ned_mps=np.array(v),
+                        euler_rad=np.array(euler_from_unit_quat(*(c / norm for c in q))),
+                        omega_frd_radps=np.array(w), flap_rad=np.array(flap))
 
 
 def actuator_controls_message(codec, answers_t_us: int, u: np.ndarray | ActuatorCmd,
                               lockstep: bool = True, armed: bool = False) -> Msg:
     """HIL_ACTUATOR_CONTROLS answering the state of ``answers_t_us`` with the inputs ``u``
     (model units and order, at most 16). Raises ValueError for a non-finite input."""
-    u = np.asarray(u.u if isinstance(u, ActuatorCmd) else u, dtype=float).reshape(-1)
-    if u.size > N_CONTROLS:
-        raise ValueError(f"HIL_ACTUATOR_CONTROLS carries at most {N_CONTROLS} inputs, got {u.size}")
-    if not np.all(np.isfinite(u)):
-        raise ValueError(f"non-finite actuator command {u.tolist()}")
-    controls = [float(v) for v in u] + [0.0] * (N_CONTROLS - u.size)
+    controls = np.asarray(u.u if isinstance(u, ActuatorCmd) else u, dtype=float).ravel().tolist()
+    if len(controls) > N_CONTROLS:
+        raise ValueError(f"HIL_ACTUATOR_CONTROLS carries at most {N_CONTROLS} inputs, "
+                         f"got {len(controls)}")
+    if not all(map(math.isfinite, controls)):
+        raise ValueError(f"non-finite actuator command {controls}")
+    controls += [0.0] * (N_CONTROLS - len(controls))
     mode = dialect.MAV_MODE_FLAG_HIL_ENABLED | (dialect.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
     return codec.hil_actuator_controls_encode(int(answers_t_us), controls, mode,
                                               LOCKSTEP_FLAG if lockstep else 0)
@@ -170,8 +146,6 @@ class HilClient:
     last_t_us: int | None = field(default=None, init=False)  # the newest state's time [us]
     origin: tuple[float, float, float] | None = field(default=None, init=False)
     """Home from GPS_GLOBAL_ORIGIN: lat [deg], lon [deg], alt AMSL [m]; None until heard."""
-    _odometry: Msg = field(default=None, init=False, repr=False)
-    _rotor: Msg = field(default=None, init=False, repr=False)
     _last_answer: Msg = field(default=None, init=False, repr=False)
     _last_rx_s: float | None = field(default=None, init=False, repr=False)
     _last_tx_s: float | None = field(default=None, init=False, repr=False)
@@ -182,10 +156,8 @@ class HilClient:
     def on_message(self, now_s: float, msg: Msg) -> HilFrame | None:
         """Feed one message from the plant; returns a complete *new* state, else None."""
         kind = msg.get_type()
-        if kind == "ODOMETRY":
-            return self.handle_odometry(now_s, msg)
-        if kind == "HELI_ROTOR_STATE":
-            return self.handle_heli_rotor_state(now_s, msg)
+        if kind == "HELI_HIL_STATE":
+            return self.handle_state(now_s, msg)
         if kind == "GPS_GLOBAL_ORIGIN":
             self.origin = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         elif kind == "STATUSTEXT":
@@ -193,42 +165,27 @@ class HilClient:
             self._events.append(f"plant: {text.rstrip(chr(0))}")
         return None
 
-    def handle_odometry(self, now_s: float, msg: Msg) -> HilFrame | None:
+    def handle_state(self, now_s: float, msg: Msg) -> HilFrame | None:
         self._last_rx_s = now_s
-        if self.last_t_us is not None and msg.time_usec == self.last_t_us:
+        t_us = int(msg.time_usec)
+        prev = self.last_t_us
+        if prev is not None and t_us == prev:
             # the plant sent this state again: our answer was lost, so send it once more
             self.counters.duplicated += 1
-            if self._last_answer is not None and self._last_answer.time_usec == msg.time_usec:
+            if self._last_answer is not None and self._last_answer.time_usec == t_us:
                 self._send(now_s, self._last_answer)
                 self.counters.resent += 1
             return None
-        self._odometry = msg
-        return self._assemble()
-
-    def handle_heli_rotor_state(self, now_s: float, msg: Msg) -> HilFrame | None:
-        self._last_rx_s = now_s
-        if self.last_t_us is not None and msg.time_usec == self.last_t_us:
-            return None  # counted with its ODOMETRY
-        self._rotor = msg
-        return self._assemble()
-
-    def _assemble(self) -> HilFrame | None:
-        odo, rot = self._odometry, self._rotor
-        if odo is None or rot is None or odo.time_usec != rot.time_usec:
+        if prev is not None and 0 < t_us < prev and prev - t_us <= REORDER_WINDOW_US:
+            self.counters.late += 1  # overtaken by a newer state on the way: stale
             return None
-        self._odometry = self._rotor = None
-        t_us = int(odo.time_usec)
         try:
-            state = vehicle_state_from(odo, rot)
+            state = vehicle_state_from(msg)
         except HilDecodeError as exc:
             self.counters.bad += 1
             self._events.append(f"HIL state refused: {exc}")
             return None
         lost, restarted = 0, False
-        prev = self.last_t_us
-        if prev is not None and 0 < t_us < prev and prev - t_us <= REORDER_WINDOW_US:
-            self.counters.late += 1  # overtaken by a newer state on the way: stale
-            return None
         if prev is not None and t_us < prev:
             restarted = True
             self.counters.restarts += 1
@@ -245,8 +202,7 @@ class HilClient:
             self.counters.lost += lost
         self.last_t_us = t_us
         self.counters.frames += 1
-        return HilFrame(t_us=t_us, state=state,
-                        actuators_applied=np.array(rot.actuator, dtype=float),
+        return HilFrame(t_us=t_us, state=state, actuators_applied=np.array(msg.actuator),
                         lost_before=lost, restarted=restarted)
 
     # ---- outgoing
@@ -295,13 +251,9 @@ class HilClient:
     @property
     def waiting_for(self) -> str:
         """What the link waits for, in words (for stall reports)."""
-        if self._odometry is not None and self._rotor is None:
-            return f"HELI_ROTOR_STATE for time_usec {self._odometry.time_usec} from the plant"
-        if self._rotor is not None and self._odometry is None:
-            return f"ODOMETRY for time_usec {self._rotor.time_usec} from the plant"
         if self.last_t_us is None:
-            return "the first state (ODOMETRY + HELI_ROTOR_STATE) from the plant"
+            return "the first state (HELI_HIL_STATE) from the plant"
         if self._last_answer is None or self._last_answer.time_usec != self.last_t_us:
             return (f"the autopilot's own HIL_ACTUATOR_CONTROLS answering time_usec "
                     f"{self.last_t_us}")
-        return f"the next state after time_usec {self.last_t_us} (ODOMETRY) from the plant"
+        return f"the next state after time_usec {self.last_t_us} (HELI_HIL_STATE) from the plant"

@@ -68,6 +68,7 @@ class StreamScheduler:
         self._period_s: dict[int, float] = {m: 1.0 / hz for m, hz in self.defaults.items()
                                             if hz > 0}
         self._next_s: dict[int, float] = {}
+        self._earliest_s = -math.inf  # no stream is due before this (due() is per tick)
         self.legacy_requests = 0
 
     # -- rates --------------------------------------------------------------------------------
@@ -116,6 +117,8 @@ class StreamScheduler:
     def due(self, now_s: float) -> list[int]:
         """The message ids due at ``now_s``, in id order; each is then scheduled one period on.
         A stream just turned on (or seen for the first time) is due at once."""
+        if now_s < self._earliest_s:
+            return []
         out = []
         for mid, period in self._period_s.items():
             nxt = self._next_s.get(mid)
@@ -125,16 +128,18 @@ class StreamScheduler:
                 if nxt <= now_s:  # a pause of more than a period: restart, do not burst
                     nxt = now_s + period
                 self._next_s[mid] = nxt
+        self._earliest_s = min((self._next_s[m] for m in self._period_s), default=math.inf)
         return sorted(out)
 
     def trigger(self, message_id: int) -> None:
         """Make ``message_id`` due at the next ``due`` call (on change: home, mission item)."""
         if int(message_id) in self._period_s:
-            self._next_s[int(message_id)] = -math.inf
+            self._next_s[int(message_id)] = self._earliest_s = -math.inf
 
     def _set_period(self, mid: int, period_s: float) -> None:
         self._period_s[mid] = period_s
         self._next_s.pop(mid, None)  # due at once at the new rate
+        self._earliest_s = -math.inf
 
     def _stop(self, mid: int) -> None:
         self._period_s.pop(mid, None)

@@ -71,21 +71,22 @@ def test_the_plants_state_reaches_the_autopilot_at_float_precision_in_ned():
     assert link.client.origin == pytest.approx((HOME.lat_deg, HOME.lon_deg, HOME.alt_amsl_m))
 
 
-def test_the_state_messages_carry_the_documented_frames_and_tool_fields():
+def test_a_state_is_one_message_with_the_documented_frames():
     codec = make_codec(1, PLANT_COMPID)
     server = HilServer(codec, 4, HOME, PERIOD_US)
     vs = VehicleState(pos_ned_m=np.array([0.0, 0.0, -10.0]), vel_ned_mps=np.array([1.0, 0, 0]),
-                      euler_rad=np.zeros(3), omega_frd_radps=np.zeros(3), flap_rad=np.zeros(2))
-    msgs, _ = parse(make_codec(2, 1), server.state_datagram(8000, vs, np.zeros(4), np.zeros(3)))
-    by = {m.get_type(): m for m in msgs}
-    odo, hsq = by["ODOMETRY"], by["HIL_STATE_QUATERNION"]
-    assert (odo.frame_id, odo.child_frame_id) == (dialect.MAV_FRAME_LOCAL_NED,
-                                                  dialect.MAV_FRAME_LOCAL_NED)
-    assert list(odo.q) == [1.0, 0.0, 0.0, 0.0]  # w, x, y, z of a level, north-facing body
-    assert odo.time_usec == by["HELI_ROTOR_STATE"].time_usec == hsq.time_usec == 8000
-    # the tools' message: 10 m above home, 100 cm/s north, -1 g on the body z axis at rest
-    assert hsq.alt == 498_000 and hsq.lat == 473977420 and hsq.vx == 100
-    assert hsq.zacc == -1000
+                      euler_rad=np.array([0.0, 0.0, math.pi / 2]),
+                      omega_frd_radps=np.array([0.0, 0.0, 0.25]), flap_rad=np.array([0.02, 0.0]))
+    msgs, bad = parse(make_codec(2, 1), server.state_datagram(
+        8000, vs, np.array([600.0, 20.0, 0.1, -0.1]), np.array([0.0, 0.0, -1.0])))
+    (st,) = msgs  # one message per state: the HIL link's floor is one round trip
+    assert bad == 0 and st.get_type() == "HELI_HIL_STATE" and st.time_usec == 8000
+    # w, x, y, z of a level body facing east; FRD rates; NED position, velocity, acceleration
+    np.testing.assert_allclose(st.q, [math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)], atol=1e-7)
+    assert list(st.rates) == [0.0, 0.0, 0.25] and list(st.pos_ned) == [0.0, 0.0, -10.0]
+    assert list(st.vel_ned) == [1.0, 0.0, 0.0] and list(st.acc_ned) == [0.0, 0.0, -1.0]
+    assert st.flap_a == pytest.approx(0.02) and list(st.actuator) == pytest.approx(
+        [600.0, 20.0, 0.1, -0.1])
 
 
 def test_the_autopilots_answer_names_the_state_it_answers_and_carries_the_model_inputs():
@@ -203,17 +204,18 @@ def test_the_client_kicks_off_with_a_heartbeat_and_resends_its_answer_after_sile
     assert "next state after time_usec 0" in link.client.waiting_for
 
 
-def test_the_client_refuses_a_state_in_a_frame_it_does_not_use():
+def test_the_client_refuses_a_non_finite_or_non_unit_state_and_says_why():
     link = Link()
     codec = link.plant_codec
-    odo = codec.odometry_encode(0, dialect.MAV_FRAME_GLOBAL, dialect.MAV_FRAME_LOCAL_NED,
-                                0, 0, 0, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, [math.nan] * 21,
-                                [math.nan] * 21)
-    rot = codec.heli_rotor_state_encode(0, 0.0, 0.0, [0.0] * 4)
-    for m in parse(link.ap_codec, odo.pack(codec) + rot.pack(codec))[0]:
+    nan_pos = codec.heli_hil_state_encode(0, [1, 0, 0, 0], [0] * 3, [0, math.nan, 0], [0] * 3,
+                                          [0] * 3, 0.0, 0.0, [0.0] * 4)
+    long_q = codec.heli_hil_state_encode(4000, [2, 0, 0, 0], [0] * 3, [0] * 3, [0] * 3,
+                                         [0] * 3, 0.0, 0.0, [0.0] * 4)
+    for m in parse(link.ap_codec, nan_pos.pack(codec) + long_q.pack(codec))[0]:
         assert link.client.on_message(0.0, m) is None
-    assert link.client.counters.bad == 1
-    assert any("frame_id" in e for e in link.client.take_events())
+    assert link.client.counters.bad == 2
+    events = link.client.take_events()
+    assert any("non-finite" in e for e in events) and any("unit quaternion" in e for e in events)
 
 
 # ---- pacing

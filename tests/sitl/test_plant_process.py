@@ -138,9 +138,8 @@ class Peer:
         return out
 
     def state(self, timeout_s: float = 10.0):
-        """The next ODOMETRY (with its HELI_ROTOR_STATE); fails loudly on timeout."""
+        """The next HELI_HIL_STATE; fails loudly on timeout."""
         deadline = time.monotonic() + timeout_s
-        odo = None
         while time.monotonic() < deadline:
             self.sock.settimeout(max(0.01, deadline - time.monotonic()))
             try:
@@ -148,36 +147,33 @@ class Peer:
             except socket.timeout:
                 break
             for m in parse(self.codec, data)[0]:
-                if m.get_type() == "ODOMETRY":
-                    odo = m
-                elif m.get_type() == "HELI_ROTOR_STATE" and odo is not None:
-                    assert m.time_usec == odo.time_usec
-                    return odo, m
+                if m.get_type() == "HELI_HIL_STATE":
+                    return m
         raise AssertionError(f"no state from the plant at {self.plant} within {timeout_s} s")
 
 
-def _odometry_fields(m):
-    return (m.time_usec, m.x, m.y, m.z, tuple(m.q), m.vx, m.vy, m.vz, m.rollspeed,
-            m.pitchspeed, m.yawspeed)
+def _state_fields(m):
+    return (m.time_usec, tuple(m.pos_ned), tuple(m.q), tuple(m.vel_ned), tuple(m.rates),
+            m.flap_a, m.flap_b)
 
 
 def _fly(start_plant, commands):
-    """Run a plant, answer each state with the next command; the ODOMETRY seen."""
+    """Run a plant, answer each state with the next command; the states seen."""
     instance = free_instance()
     plant = start_plant("-I", str(instance), "--lockstep", "--seed", "3").ready()
     peer = Peer(instance)
     try:
         peer.hello()
-        odos = []
+        states = []
         for u in commands:
-            odo, _ = peer.state()
-            odos.append(odo)
-            peer.answer(odo.time_usec, u)
-        odos.append(peer.state()[0])
+            st = peer.state()
+            states.append(st)
+            peer.answer(st.time_usec, u)
+        states.append(peer.state())
     finally:
         peer.close()
     assert plant.stop() == 0
-    return odos
+    return states
 
 
 CLIMB = [[0.0, 0.0, 0.0, 0.0]] * 50 + [[1.3 * WEIGHT_N, TAIL_N, 0.0, 0.0]] * 250
@@ -191,14 +187,14 @@ def test_lockstep_steps_once_per_answer_and_is_bit_identical_across_runs(start_p
     try:
         # WHEN the peer says hello, it gets the t = 0 state, and no other until it answers
         peer.hello()
-        odo, rotor = peer.state()
-        assert odo.time_usec == 0 and rotor.time_usec == 0
-        assert [m for m in peer.messages(0.3) if m.get_type() == "ODOMETRY"] == []
+        st = peer.state()
+        assert st.time_usec == 0
+        assert [m for m in peer.messages(0.3) if m.get_type() == "HELI_HIL_STATE"] == []
         # THEN each answer advances the plant by exactly one control period
-        times = [odo.time_usec]
+        times = [st.time_usec]
         for _ in range(20):
             peer.answer(times[-1], [0.0, 0.0, 0.0, 0.0])
-            times.append(peer.state()[0].time_usec)
+            times.append(peer.state().time_usec)
         assert np.all(np.diff(times) == PERIOD_US)
     finally:
         peer.close()
@@ -206,8 +202,8 @@ def test_lockstep_steps_once_per_answer_and_is_bit_identical_across_runs(start_p
     # AND two runs with the same scenario, seed and commands give bit-identical states
     a = _fly(start_plant, CLIMB)
     b = _fly(start_plant, CLIMB)
-    assert [_odometry_fields(m) for m in a] == [_odometry_fields(m) for m in b]
-    assert a[-1].z < -0.5  # and the commands did something
+    assert [_state_fields(m) for m in a] == [_state_fields(m) for m in b]
+    assert a[-1].pos_ned[2] < -0.5  # and the commands did something
 
 
 def test_more_than_hover_thrust_climbs_zero_thrust_rests_on_the_ground(start_plant):
@@ -218,18 +214,18 @@ def test_more_than_hover_thrust_climbs_zero_thrust_rests_on_the_ground(start_pla
         peer.hello()
         # GIVEN zero thrust for 1 s: at rest on the ground, exactly
         for _ in range(250):
-            odo, rotor = peer.state()
-            assert (odo.x, odo.y, odo.z, odo.vx, odo.vy, odo.vz) == (0.0,) * 6
-            assert tuple(odo.q) == (1.0, 0.0, 0.0, 0.0) and odo.yawspeed == 0.0
-            peer.answer(odo.time_usec, [0.0, 0.0, 0.0, 0.0])
+            st = peer.state()
+            assert (*st.pos_ned, *st.vel_ned) == (0.0,) * 6
+            assert tuple(st.q) == (1.0, 0.0, 0.0, 0.0) and st.rates[2] == 0.0
+            peer.answer(st.time_usec, [0.0, 0.0, 0.0, 0.0])
         # WHEN the thrust exceeds the weight for 2 s
         for _ in range(500):
-            odo, rotor = peer.state()
-            peer.answer(odo.time_usec, [1.3 * WEIGHT_N, TAIL_N, 0.0, 0.0])
-        odo, rotor = peer.state()
+            st = peer.state()
+            peer.answer(st.time_usec, [1.3 * WEIGHT_N, TAIL_N, 0.0, 0.0])
+        st = peer.state()
         # THEN the helicopter left the ground, climbing, with the applied thrust reported
-        assert odo.z < -2.0 and odo.vz < -1.0
-        assert rotor.actuator[0] == pytest.approx(1.3 * WEIGHT_N, rel=1e-6)
+        assert st.pos_ned[2] < -2.0 and st.vel_ned[2] < -1.0
+        assert st.actuator[0] == pytest.approx(1.3 * WEIGHT_N, rel=1e-6)
     finally:
         peer.close()
     plant.wait_line("err", r"liftoff")
@@ -242,13 +238,13 @@ def test_silence_resends_the_state_reports_the_stall_and_a_new_autopilot_resumes
     a = Peer(n)
     a.hello()
     for _ in range(10):
-        odo, _ = a.state()
-        a.answer(odo.time_usec, [0.0] * 4)
-    odo, _ = a.state()
-    waiting_t = odo.time_usec
+        st = a.state()
+        a.answer(st.time_usec, [0.0] * 4)
+    st = a.state()
+    waiting_t = st.time_usec
     # WHEN the autopilot stops answering, THEN the same state comes again, unchanged
-    again, _ = a.state(timeout_s=5.0)
-    assert _odometry_fields(again) == _odometry_fields(odo)
+    again = a.state(timeout_s=5.0)
+    assert _state_fields(again) == _state_fields(st)
     # and the stall is reported, naming the message, the side and the state
     line = plant.wait_line("err", r"stall", timeout_s=15.0)
     assert "no HIL_ACTUATOR_CONTROLS from the autopilot" in line and str(waiting_t) in line
@@ -257,11 +253,11 @@ def test_silence_resends_the_state_reports_the_stall_and_a_new_autopilot_resumes
     b = Peer(n)
     try:
         b.hello()
-        odo, _ = b.state()
-        assert odo.time_usec == waiting_t
-        b.answer(odo.time_usec, [0.0] * 4)
+        st = b.state()
+        assert st.time_usec == waiting_t
+        b.answer(st.time_usec, [0.0] * 4)
         # THEN the plant resumes
-        assert b.state()[0].time_usec == waiting_t + PERIOD_US
+        assert b.state().time_usec == waiting_t + PERIOD_US
     finally:
         b.close()
     plant.stop()
@@ -275,20 +271,20 @@ def test_duplicate_and_late_answers_are_counted_and_ignored_and_sigterm_summaris
     peer = Peer(n)
     try:
         peer.hello()
-        t0 = peer.state()[0].time_usec
+        t0 = peer.state().time_usec
         peer.answer(t0, [0.0] * 4)
-        t1 = peer.state()[0].time_usec
+        t1 = peer.state().time_usec
         # WHEN the answer to t0 comes again: a duplicate, nothing steps
         peer.answer(t0, [0.0] * 4)
-        assert [m for m in peer.messages(0.3) if m.get_type() == "ODOMETRY"] == []
+        assert [m for m in peer.messages(0.3) if m.get_type() == "HELI_HIL_STATE"] == []
         peer.answer(t1, [0.0] * 4)
-        t2 = peer.state()[0].time_usec
+        t2 = peer.state().time_usec
         # WHEN answers for older states than the last accepted arrive: late, ignored
         peer.answer(t0, [0.0] * 4)
         peer.answer(t1, [0.0] * 4)  # (the last accepted one again: a duplicate)
-        assert [m for m in peer.messages(0.3) if m.get_type() == "ODOMETRY"] == []
+        assert [m for m in peer.messages(0.3) if m.get_type() == "HELI_HIL_STATE"] == []
         peer.answer(t2, [0.0] * 4)
-        assert peer.state()[0].time_usec == t2 + PERIOD_US
+        assert peer.state().time_usec == t2 + PERIOD_US
     finally:
         peer.close()
     # THEN SIGTERM stops the plant cleanly with the counts in its summary
@@ -306,13 +302,13 @@ def test_real_time_at_speedup_5_runs_sim_time_about_5x_wall_and_sigint_summarise
         # GIVEN a plant that holds its initial state until an autopilot speaks
         assert peer.messages(0.3) == []
         peer.hello()
-        first, _ = peer.state()
+        first = peer.state()
         wall0 = time.monotonic()
         last = first
         while time.monotonic() - wall0 < 2.0:
-            odo, _ = peer.state()
-            peer.answer(odo.time_usec, [0.0] * 4, lockstep=False)
-            last = odo
+            st = peer.state()
+            peer.answer(st.time_usec, [0.0] * 4, lockstep=False)
+            last = st
         wall = time.monotonic() - wall0
     finally:
         peer.close()

@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from autopilot.mavlink.frames import euler_from_quat_wxyz, quat_wxyz_from_euler
+from autopilot.mavlink.frames import (euler_from_quat_wxyz, euler_from_unit_quat,
+                                      quat_wxyz_from_euler, unit_quat_from_euler)
 
 
 def _rotation_zyx(phi, theta, psi):
@@ -29,6 +30,18 @@ def test_quaternion_is_the_body_to_ned_rotation_and_round_trips(rng):
     for e, qi in zip(euler[:20], q[:20]):
         np.testing.assert_allclose(_rotation_of(qi), _rotation_zyx(*e), atol=1e-12)
     np.testing.assert_allclose(euler_from_quat_wxyz(q), euler, atol=1e-9)
+
+
+def test_plain_float_conversions_of_one_attitude_agree_with_the_batch_ones(rng):
+    """The HIL link's per-step conversions are the batch formulas on floats: same results,
+    including pitch at the +-90 deg singularity where rounding pushes the sine past 1."""
+    euler = np.vstack([rng.uniform([-3.1, -1.55, -3.1], [3.1, 1.55, 3.1], size=(500, 3)),
+                       [[0.3, np.pi / 2, 0.2], [-0.1, -np.pi / 2, 1.0]]])
+    q = quat_wxyz_from_euler(euler)
+    q_plain = np.array([unit_quat_from_euler(*e) for e in euler])
+    np.testing.assert_allclose(q_plain, q, rtol=0, atol=1e-15)
+    back = np.array([euler_from_unit_quat(*qi) for qi in q])
+    np.testing.assert_allclose(back, euler_from_quat_wxyz(q), rtol=0, atol=1e-12)
 
 
 def test_geodetic_and_ned_round_trip_and_scale():
