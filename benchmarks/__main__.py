@@ -25,7 +25,7 @@ SUITE = {  # name -> (module, full arguments, quick arguments)
     "closed_loop": (closed_loop_speed, ["--sim-s", "2", "--repeats", "3"],
                     ["--sim-s", "0.5", "--repeats", "1", "--batch", "100"]),
     "sitl": (sitl_speed, ["--seconds", "10", "--realtime-s", "60"],
-             ["--seconds", "2", "--realtime-s", "5", "--cases", "1"]),
+             ["--seconds", "2", "--realtime-s", "5", "--cases", "1", "--repeats", "1"]),
     "bridge": (bridge_speed, ["--sim-s", "60", "--repeats", "3"], ["--sim-s", "10", "--repeats", "1"]),
     "campaign": (campaign_speed, ["--samples", "128", "--horizon-s", "20"],
                  ["--samples", "16", "--horizon-s", "2", "--chunk-size", "8"]),

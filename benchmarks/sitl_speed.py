@@ -11,6 +11,8 @@ pymavlink script on the API link, then measures:
 * real time at speed 1 for ``--realtime-s``: the plant's own report of its step-period jitter
   (p50/p99/max of |wall period - target|) and pacer overruns, printed at exit;
 * command round trip: REQUEST_MESSAGE(AUTOPILOT_VERSION) answered by COMMAND_ACK, median/p99;
+* peak memory: the resident-set high-water mark (VmHWM) of the plant and autopilot processes,
+  read just before each launch is stopped;
 * the floor of a lockstep step, measured here: one UDP round trip between two processes on
   loopback of one pymavlink message each way (a HELI_HIL_STATE packed, sent, parsed by an echo
   process that answers with a packed HIL_ACTUATOR_CONTROLS, parsed here), plus the plant and
@@ -65,6 +67,29 @@ def _launch(model, controller, *pacing):
     if conn.wait_heartbeat(timeout=60) is None:
         raise RuntimeError("no heartbeat from the SITL")
     return proc, conn
+
+
+def _peak_rss_mb(launcher_pid: int) -> dict[str, float]:
+    """Peak resident memory (VmHWM) of the launcher's plant and autopilot processes [MB]."""
+    out = {}
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            if ppid != launcher_pid:
+                continue
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                cmd = f.read().split(b"\0")
+            with open(f"/proc/{pid}/status") as f:
+                hwm_kb = next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
+        except (OSError, ValueError, IndexError, StopIteration):
+            continue  # gone meanwhile, or not ours
+        name = "plant" if b"sitl_plant" in cmd else "autopilot" if b"autopilot" in cmd else None
+        if name:
+            out[name] = hwm_kb / 1024.0
+    return out
 
 
 def _stop(proc, conn) -> str:
@@ -203,22 +228,33 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--seconds", type=float, default=10.0, help="lockstep measuring window")
     ap.add_argument("--realtime-s", type=float, default=60.0, help="real-time window at speed 1")
     ap.add_argument("--cases", type=int, default=len(CASES), help="only the first N cases")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="lockstep windows per case (and floor measurements); medians reported")
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     rows = []
-    rtt_us = _udp_round_trip_us()
+    rtt_us = statistics.median(_udp_round_trip_us() for _ in range(args.repeats))
+    rss = {"plant": 0.0, "autopilot": 0.0}
+
+    def note_rss(proc):
+        for name, mb in _peak_rss_mb(proc.pid).items():
+            rss[name] = max(rss[name], mb)
+
     for model, controller in CASES[:args.cases]:
         proc, conn = _launch(model, controller, "--lockstep")
         try:
             _armed_and_up(conn, model)
             time.sleep(1.0)
-            rtf = _rtf(conn, args.seconds)
+            rtfs = [_rtf(conn, args.seconds) for _ in range(args.repeats)]
+            note_rss(proc)
         finally:
             _stop(proc, conn)
+        rtf = statistics.median(rtfs)
         split = _split_us(model, controller)
         step_us = 4000.0 / rtf  # the default control period is 4 ms
         floor_us = rtt_us + split["plant_us"] + split["controller_us"]
-        rows.append({"case": f"lockstep {model} {controller}", "rtf": rtf, "step_us": step_us,
+        rows.append({"case": f"lockstep {model} {controller}", "rtf": rtf, "rtf_min": min(rtfs),
+                     "rtf_max": max(rtfs), "step_us": step_us,
                      **split, "transport_loop_us": step_us - sum(split.values()),
                      "udp_rtt_us": rtt_us, "floor_us": floor_us,
                      "step_over_floor": step_us / floor_us, "floor_rtf": 4000.0 / floor_us})
@@ -229,6 +265,7 @@ def main(argv=None) -> list[dict]:
         rtt_med, rtt_p99 = _command_rtt(conn)
         while time.monotonic() < t_end:
             conn.recv_match(blocking=True, timeout=1)
+        note_rss(proc)
     finally:
         out = _stop(proc, conn)
     jitter = re.search(r"period jitter p50 ([\d.]+) ms, p99 ([\d.]+) ms, max ([\d.]+) ms over "
@@ -242,7 +279,8 @@ def main(argv=None) -> list[dict]:
                  "jitter_p99_ms": float(jitter.group(2)) if jitter else float("nan"),
                  "jitter_max_ms": float(jitter.group(3)) if jitter else float("nan"),
                  "overruns": int(jitter.group(5)) if jitter else -1,
-                 "cmd_rtt_median_ms": rtt_med, "cmd_rtt_p99_ms": rtt_p99})
+                 "cmd_rtt_median_ms": rtt_med, "cmd_rtt_p99_ms": rtt_p99,
+                 "plant_peak_rss_mb": rss["plant"], "autopilot_peak_rss_mb": rss["autopilot"]})
     print_table([("case", "case", "s"), ("real-time factor", "rtf", ".1f"),
                  ("step [us]", "step_us", ".0f"), ("plant [us]", "plant_us", ".0f"),
                  ("codec [us]", "codec_us", ".0f"), ("controller [us]", "controller_us", ".0f"),
@@ -256,6 +294,8 @@ def main(argv=None) -> list[dict]:
           f"{rt['jitter_p50_ms']:.3f} ms, p99 {rt['jitter_p99_ms']:.3f} ms, max "
           f"{rt['jitter_max_ms']:.3f} ms, overruns {rt['overruns']}; COMMAND_LONG -> ACK "
           f"median {rt['cmd_rtt_median_ms']:.2f} ms, p99 {rt['cmd_rtt_p99_ms']:.2f} ms")
+    print(f"\npeak memory (VmHWM over every run above): plant {rss['plant']:.0f} MB, autopilot "
+          f"{rss['autopilot']:.0f} MB")
     write_json(args.json, rows)
     return rows
 

@@ -35,9 +35,12 @@ class VehicleState:
     flap_rad: np.ndarray
 
     def is_finite(self) -> bool:
-        return all(np.all(np.isfinite(v)) for v in
-                   (self.pos_ned_m, self.vel_ned_mps, self.euler_rad, self.omega_frd_radps,
-                    self.flap_rad))
+        fields = (self.pos_ned_m, self.vel_ned_mps, self.euler_rad, self.omega_frd_radps,
+                  self.flap_rad)
+        try:  # one ufunc call over all channels (checked every control tick)
+            return bool(np.isfinite(np.concatenate(fields, axis=-1)).all())
+        except ValueError:  # channels of different batch shapes
+            return all(bool(np.isfinite(v).all()) for v in fields)
 
 
 @dataclass(frozen=True)

@@ -91,9 +91,10 @@ class Target:
     descent_mps: float | None = None
 
 
-def _limit_norm(v: np.ndarray, limit: float) -> np.ndarray:
-    n = float(np.hypot(v[0], v[1]))
-    return v * (limit / n) if n > limit else v
+def _limit_norm(v: list[float], limit: float) -> list[float]:
+    """``v`` scaled (all three axes) so that its horizontal norm is at most ``limit``."""
+    n = math.hypot(v[0], v[1])
+    return [c * (limit / n) for c in v] if n > limit else v
 
 
 class SetpointShaper:
@@ -142,29 +143,32 @@ class SetpointShaper:
         lim = self.limits
         dt = float(dt_s)
         if dt > 0.0:
-            tgt = np.asarray(target.pos_ned_m, dtype=float).reshape(3)
-            v_ff = (np.zeros(3) if target.vel_ned_mps is None
-                    else np.asarray(target.vel_ned_mps, dtype=float).reshape(3))
-            free = np.isnan(tgt)
-            err = np.where(free, 0.0, tgt - self.pos_ned_m)
-            v_des = v_ff + lim.k_p_ps * err
+            # plain floats per axis: this runs once per control period, where numpy's per-call
+            # cost on 3-vectors was most of the shaper's time
+            p, v, a = self.pos_ned_m.tolist(), self.vel_ned_mps.tolist(), self.acc_ned_mps2.tolist()
+            tgt = np.asarray(target.pos_ned_m, dtype=float).reshape(3).tolist()
+            v_ff = ([0.0, 0.0, 0.0] if target.vel_ned_mps is None
+                    else np.asarray(target.vel_ned_mps, dtype=float).reshape(3).tolist())
+            v_des = [v_ff[i] + lim.k_p_ps * (0.0 if math.isnan(tgt[i]) else tgt[i] - p[i])
+                     for i in range(3)]
             speed = lim.cruise_mps if target.speed_mps is None else target.speed_mps
             climb = lim.climb_mps if target.climb_mps is None else target.climb_mps
             descent = lim.descent_mps if target.descent_mps is None else target.descent_mps
             v_des = _limit_norm(v_des, max(speed, 0.0))
             v_des[2] = min(max(v_des[2], -climb), descent)
             if vehicle_pos_ned_m is not None:
-                v_des = self._leashed(v_des, np.asarray(vehicle_pos_ned_m, dtype=float))
-            a_des = lim.k_v_ps * (v_des - self.vel_ned_mps)
-            a_des = _limit_norm(a_des, lim.acc_hor_mps2)
+                self._leash(v_des, p, np.asarray(vehicle_pos_ned_m, dtype=float).tolist())
+            a_des = _limit_norm([lim.k_v_ps * (v_des[i] - v[i]) for i in range(3)],
+                                lim.acc_hor_mps2)
             a_des[2] = min(max(a_des[2], -lim.acc_ver_mps2), lim.acc_ver_mps2)
-            jerk = np.clip(lim.k_a_ps * (a_des - self.acc_ned_mps2), -lim.jerk_mps3,
-                           lim.jerk_mps3)
+            jmax = lim.jerk_mps3
+            jerk = [min(max(lim.k_a_ps * (a_des[i] - a[i]), -jmax), jmax) for i in range(3)]
             # exact integration of the chain under a jerk held over the step
-            self.pos_ned_m = (self.pos_ned_m + self.vel_ned_mps * dt
-                              + self.acc_ned_mps2 * (dt * dt / 2.0) + jerk * (dt ** 3 / 6.0))
-            self.vel_ned_mps = self.vel_ned_mps + self.acc_ned_mps2 * dt + jerk * (dt * dt / 2.0)
-            self.acc_ned_mps2 = self.acc_ned_mps2 + jerk * dt
+            h2, h3 = dt * dt / 2.0, dt ** 3 / 6.0
+            self.pos_ned_m = np.array([p[i] + v[i] * dt + a[i] * h2 + jerk[i] * h3
+                                       for i in range(3)])
+            self.vel_ned_mps = np.array([v[i] + a[i] * dt + jerk[i] * h2 for i in range(3)])
+            self.acc_ned_mps2 = np.array([a[i] + jerk[i] * dt for i in range(3)])
 
             if target.yaw_rad is None:
                 r_des = target.yaw_rate_radps
@@ -182,21 +186,21 @@ class SetpointShaper:
             self.yaw_rad = wrap_pi(self.yaw_rad)
         return self.reference(bounds)
 
-    def _leashed(self, v_des: np.ndarray, vehicle_pos_ned_m: np.ndarray) -> np.ndarray:
-        """``v_des`` with its horizontal component along the lead faded out beyond the leash."""
-        lead = self.pos_ned_m[:2] - vehicle_pos_ned_m[:2]
-        dist = float(np.hypot(lead[0], lead[1]))
+    def _leash(self, v_des: list[float], pos: list[float], vehicle: list[float]) -> None:
+        """Fade out the horizontal part of ``v_des`` (in place) along the lead of the
+        reference ``pos`` over the ``vehicle`` beyond the leash."""
+        lead_n, lead_e = pos[0] - vehicle[0], pos[1] - vehicle[1]
+        dist = math.hypot(lead_n, lead_e)
         leash = self.limits.leash_m
-        if not dist > leash or not np.all(np.isfinite(lead)):
-            return v_des
-        u = lead / dist
-        ahead = float(v_des[:2] @ u)
+        if not dist > leash or not (math.isfinite(lead_n) and math.isfinite(lead_e)):
+            return
+        u_n, u_e = lead_n / dist, lead_e / dist
+        ahead = v_des[0] * u_n + v_des[1] * u_e
         if ahead <= 0.0:
-            return v_des  # already coming back towards the vehicle
+            return  # already coming back towards the vehicle
         keep = min(max((2.0 * leash - dist) / leash, 0.0), 1.0)
-        out = v_des.copy()
-        out[:2] -= (1.0 - keep) * ahead * u
-        return out
+        v_des[0] -= (1.0 - keep) * ahead * u_n
+        v_des[1] -= (1.0 - keep) * ahead * u_e
 
     def reference(self, bounds: Bounds | None = None) -> Reference:
         """The current reference (roll and pitch zero: a position controller makes its own)."""

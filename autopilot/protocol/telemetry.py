@@ -55,7 +55,7 @@ import numpy as np
 from ..failsafe import Flag
 from ..mavlink.modes import MODE_TABLE, Mode, ROW, custom_mode
 from ..mavlink.codec import dialect as d
-from ..mavlink.frames import geodetic_from_ned, quat_wxyz_from_euler
+from ..mavlink.frames import geodetic_from_ned, unit_quat_from_euler
 from ..snapshot import Snapshot
 
 IDENTITIES = ("generic", "px4", "ardupilot")
@@ -148,7 +148,7 @@ def _f(x) -> float:
 
 def _vec(x, n: int) -> list[float]:
     """``x`` flattened to exactly ``n`` floats (NaN-padded, float32-safe)."""
-    v = [_f32(float(a)) for a in np.asarray(x, dtype=float).reshape(-1)[:n]]
+    v = [_f32(a) for a in np.asarray(x, dtype=float).reshape(-1)[:n].tolist()]
     return v + [math.nan] * (n - len(v))
 
 
@@ -234,7 +234,7 @@ def attitude(snap: Snapshot, ctx: TelemetryContext):
 def attitude_quaternion(snap: Snapshot, ctx: TelemetryContext):
     if snap.state is None:
         return None
-    q = _vec(quat_wxyz_from_euler(np.asarray(snap.state.euler_rad, dtype=float)), 4)
+    q = _vec(unit_quat_from_euler(*_vec(snap.state.euler_rad, 3)), 4)
     w = _vec(snap.state.omega_frd_radps, 3)
     return d.MAVLink_attitude_quaternion_message(
         time_boot_ms=_ms(snap.t_us), q1=q[0], q2=q[1], q3=q[2], q4=q[3], rollspeed=w[0],
