@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from . import bridge_speed, campaign_speed, closed_loop_speed, plant_speed, sitl_speed
+from .report import print_table
 
 SUITE = {  # name -> (module, full arguments, quick arguments)
     "plant": (plant_speed, ["--sim-s", "20", "--repeats", "3"], ["--sim-s", "2", "--repeats", "1"]),
@@ -30,6 +31,41 @@ SUITE = {  # name -> (module, full arguments, quick arguments)
     "campaign": (campaign_speed, ["--samples", "128", "--horizon-s", "20"],
                  ["--samples", "16", "--horizon-s", "2", "--chunk-size", "8"]),
 }
+
+
+def targets(runs: dict[str, list[dict]]) -> list[dict]:
+    """The performance targets of the project against this run's figures."""
+    out = []
+
+    def check(what, value, goal, ok, unit=""):
+        out.append({"target": what, "measured": f"{value:.3g}{unit}", "goal": goal,
+                    "met": bool(ok), "verdict": "met" if ok else "MISSED"})
+
+    for row in runs.get("sitl", []):
+        if row["case"] == "lockstep six_dof safe_sodo":
+            check("lockstep six_dof safe_sodo: real-time factor", row["rtf"], ">= 20",
+                  row["rtf"] >= 20)
+            check("lockstep six_dof safe_sodo: step / floor", row["step_over_floor"], "<= 2",
+                  row["step_over_floor"] <= 2)
+        if row["case"].startswith("real time"):
+            check("real time x1: period jitter p99", row["jitter_p99_ms"], "<= 1 ms",
+                  row["jitter_p99_ms"] <= 1.0, " ms")
+            check("real time x1: overruns", row["overruns"], "0", row["overruns"] == 0)
+            check("COMMAND_LONG -> ACK median", row["cmd_rtt_median_ms"], "<= 5 ms",
+                  row["cmd_rtt_median_ms"] <= 5.0, " ms")
+            check("COMMAND_LONG -> ACK p99", row["cmd_rtt_p99_ms"], "<= 20 ms",
+                  row["cmd_rtt_p99_ms"] <= 20.0, " ms")
+            check("autopilot peak RSS", row["autopilot_peak_rss_mb"], "<= 200 MB",
+                  0 < row["autopilot_peak_rss_mb"] <= 200, " MB")
+            check("plant peak RSS", row["plant_peak_rss_mb"], "<= 150 MB",
+                  0 < row["plant_peak_rss_mb"] <= 150, " MB")
+    for row in runs.get("closed_loop", []):
+        name = f"in-process {row['scenario']} {row['controller']}"
+        check(f"{name}, 1 helicopter: sim-s / wall-s", row["one_sim_s_per_wall_s"], ">= 50",
+              row["one_sim_s_per_wall_s"] >= 50)
+        check(f"{name}, {row['batch']} helicopters: heli-s / wall-s",
+              row["batch_heli_s_per_wall_s"], ">= 1000", row["batch_heli_s_per_wall_s"] >= 1000)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,6 +87,13 @@ def main(argv: list[str] | None = None) -> int:
         print(text.getvalue(), flush=True)
         results["runs"][name] = rows
         report += [f"## {name}", "", text.getvalue().strip(), ""]
+    results["targets"] = goals = targets(results["runs"])
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text):
+        print_table([("target", "target", "s"), ("measured", "measured", "s"),
+                     ("goal", "goal", "s"), ("", "verdict", "s")], goals)
+    print("## targets\n" + text.getvalue(), flush=True)
+    report += ["## targets", "", text.getvalue().strip(), ""]
     (out / "benchmarks.json").write_text(json.dumps(results, indent=2))
     (out / "benchmarks.md").write_text("\n".join(report) + "\n")
     print(f"wrote {out / 'benchmarks.json'} and {out / 'benchmarks.md'}")

@@ -2,8 +2,8 @@
 import, never written by hand.
 
 The generated module is cached per dialect/pymavlink version under ``$HELI_SITL_CACHE`` (default
-``~/.cache/heli-sitl``); generation writes to a temporary name and renames, so two processes
-starting at once never see a half-written module. ``make_codec(sysid, compid)`` returns the
+``~/.cache/heli-sitl``), with its compiled code beside it; both are written to a temporary name
+and renamed, so two processes starting at once never see a half-written file. ``make_codec(sysid, compid)`` returns the
 generated ``MAVLink`` object (MAVLink 2) over an in-memory buffer: ``pack``/``parse_buffer``
 without any socket (the node owns the sockets).
 """
@@ -14,8 +14,10 @@ import contextlib
 import hashlib
 import io
 import importlib.util
+import marshal
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 from types import ModuleType
@@ -49,10 +51,37 @@ def _generate(target: Path) -> None:
         if not ok:
             raise RuntimeError(f"pymavlink's generator rejected {DIALECT_XML}:\n{log.getvalue()}")
         target.parent.mkdir(parents=True, exist_ok=True)
-        fd, part = tempfile.mkstemp(dir=target.parent, suffix=".part")
-        os.close(fd)
-        shutil.copy(out, part)
-        os.replace(part, target)
+        _write_atomic(target, out.read_bytes())
+
+
+def _write_atomic(target: Path, data: bytes) -> None:
+    fd, part = tempfile.mkstemp(dir=target.parent, suffix=".part")
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.replace(part, target)
+
+
+def _code(source: Path):
+    """The compiled module, from a marshal cache beside it when one matches this Python.
+
+    Why our own cache: compiling the 1.9 MB generated source costs each process ~0.25 s and
+    ~65 MB of resident memory that the allocator never returns (measured), and Python's own
+    ``__pycache__`` is not written where PYTHONDONTWRITEBYTECODE is set (as on CI machines).
+    """
+    cache = source.with_name(f"{source.stem}.{sys.implementation.cache_tag}.code")
+    magic = importlib.util.MAGIC_NUMBER
+    try:
+        data = cache.read_bytes()
+        if data.startswith(magic):
+            return marshal.loads(data[len(magic):])
+    except (OSError, ValueError, EOFError, TypeError):
+        pass  # absent or damaged: compile again
+    code = compile(source.read_bytes(), str(source), "exec")
+    try:
+        _write_atomic(cache, magic + marshal.dumps(code))
+    except OSError:
+        pass  # a read-only cache still works, just slower
+    return code
 
 
 def _load() -> ModuleType:
@@ -61,9 +90,10 @@ def _load() -> ModuleType:
     target = _cache_dir() / f"{_MODULE_NAME}_{key}.py"
     if not target.exists():
         _generate(target)
-    spec = importlib.util.spec_from_file_location(_MODULE_NAME, target)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = ModuleType(_MODULE_NAME)
+    module.__file__ = str(target)
+    sys.modules[_MODULE_NAME] = module  # (dataclasses and pickling look modules up here)
+    exec(_code(target), module.__dict__)
     return module
 
 
