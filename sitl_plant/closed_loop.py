@@ -20,13 +20,18 @@ from enum import Enum
 from pathlib import Path
 from typing import Callable
 
+import numba
 import numpy as np
+from numba.extending import register_jitable
 
-from autopilot.control.base import Controller, Reference
+from autopilot.control import _compiled as cp
+from autopilot.control._jit_cache import jit
+from autopilot.control.base import Controller, Reference, VehicleState
 from autopilot.guidance.reference import Trajectory
 from autopilot.mavlink.signals import REF_CHANNELS
 
 from .files import write_atomic
+from .integrate import substep_times_s
 from .plant import Plant
 
 
@@ -128,27 +133,63 @@ class RunResult:
 def run_closed_loop(plant: Plant, controller: Controller, trajectory: Trajectory,
                     duration_s: float, control_period_us: int, *, scenario: str = "",
                     controller_name: str = "", seed: int = 0,
-                    progress: Callable[[float], None] | None = None) -> RunResult:
+                    progress: Callable[[float], None] | None = None,
+                    compiled: bool = True) -> RunResult:
     """Run ``controller`` on ``plant`` for ``duration_s`` at one command per control period.
 
     The run stops early, with its exit status and a message, when the state becomes
     non-finite, roll or pitch reaches 90 deg, or the controller raises or returns a bad
     command; the samples up to then are kept.
+
+    A controller that offers its compiled update (``compiled_loop``, the papers' controllers)
+    is run by a compiled loop, plant and controller together, a block of control periods per
+    call (``_run_compiled``); ``compiled=False`` (or any other controller) runs the Python loop
+    over ``Controller.update`` and ``Plant.step``. Both give the same run (a test compares
+    them).
     """
     if control_period_us % plant.plant_dt_us:
         raise ValueError(f"control period {control_period_us} us is not a multiple of the "
                          f"plant step {plant.plant_dt_us} us")
     n_steps = int(round(duration_s * 1e6 / control_period_us))
-    model = plant.model
     wall0 = time.perf_counter()
+    state = plant.vehicle_state()
+    controller.reset(plant.t_s, state)
+    spec = None
+    vmap = vehicle_index_map(plant.model) if compiled else None
+    if vmap is not None and hasattr(controller, "compiled_loop"):
+        spec = controller.compiled_loop(tuple(trajectory.bounds))
+    if spec is not None:
+        rec = _run_compiled(plant, spec, vmap, trajectory, n_steps, control_period_us, progress)
+    else:
+        rec = _run_python(plant, controller, trajectory, n_steps, control_period_us, progress,
+                          state)
+    if progress is not None:
+        progress(1.0)
+    model = plant.model
+    n = len(rec["t_s"])
+    shape_u = plant.batch_shape + (model.n_input,)
+    x = rec["x"]
+    return RunResult(
+        scenario=scenario, controller=controller_name, seed=seed, t_s=rec["t_s"], x=x,
+        x_final=plant.x.copy(), u_cmd=rec["u_cmd"].reshape((n,) + shape_u),
+        u_applied=rec["u_applied"].reshape((n,) + shape_u),
+        ref=rec["ref"].reshape(n, len(REF_CHANNELS)), bound_names=tuple(trajectory.bounds),
+        bounds_lo=rec["bounds_lo"], bounds_hi=rec["bounds_hi"],
+        dist=rec["dist"].reshape(n, model.n_dist), diag=rec["diag"],
+        state_names=model.state_names, input_names=model.input_names,
+        dist_names=model.dist_names, ned=model.to_vehicle_ned(x), exit=rec["exit"],
+        message=rec["message"], wall_s=time.perf_counter() - wall0)
+
+
+def _run_python(plant: Plant, controller: Controller, trajectory: Trajectory, n_steps: int,
+                control_period_us: int, progress, state: VehicleState) -> dict:
+    """The loop over ``Controller.update`` and ``Plant.step`` (any controller); the recorded
+    arrays, exit status and message."""
+    model = plant.model
     ts, xs, u_cmds, u_apps, refs, los, his, dists = [], [], [], [], [], [], [], []
     diags: dict[str, list] = {}
     status, message = ExitStatus.COMPLETED, ""
-    bound_names = tuple(trajectory.bounds)
     shape_u = plant.batch_shape + (model.n_input,)
-
-    state = plant.vehicle_state()
-    controller.reset(plant.t_s, state)
     for k in range(n_steps):
         t_s = plant.t_s
         ref: Reference = trajectory.at(t_s)
@@ -178,31 +219,269 @@ def run_closed_loop(plant: Plant, controller: Controller, trajectory: Trajectory
             status, message = ExitStatus.NONFINITE_STATE, f"t = {plant.t_s:.4f} s"
             break
         state = plant.vehicle_state()
-        if np.abs(state.euler_rad[..., :2]).max() >= 0.5 * np.pi - 1e-3:
+        if np.abs(state.euler_rad[..., :2]).max() >= ATTITUDE_LIMIT_RAD:
             status, message = ExitStatus.ATTITUDE_LIMIT, f"t = {plant.t_s:.4f} s"
             break
         if progress is not None and k % max(1, n_steps // 100) == 0:
             progress((k + 1) / n_steps)
-    if progress is not None:
-        progress(1.0)
+    n, nb = len(xs), len(trajectory.bounds)
+    return {"t_s": np.array(ts), "x": np.array(xs) if n else np.empty((0,) + plant.x.shape),
+            "u_cmd": np.array(u_cmds), "u_applied": np.array(u_apps),
+            "ref": np.array([np.concatenate(r) for r in refs]),
+            "bounds_lo": np.array(los).reshape(n, nb), "bounds_hi": np.array(his).reshape(n, nb),
+            "dist": np.array(dists), "diag": {k: np.array(v) for k, v in diags.items()},
+            "exit": status, "message": message}
 
-    n = len(xs)
-    x = np.array(xs) if n else np.empty((0,) + plant.x.shape)
-    nb = len(bound_names)
-    return RunResult(
-        scenario=scenario, controller=controller_name, seed=seed,
-        t_s=np.array(ts),
-        x=x, x_final=plant.x.copy(),
-        u_cmd=np.array(u_cmds).reshape((n,) + shape_u),
-        u_applied=np.array(u_apps).reshape((n,) + shape_u),
-        ref=np.array([np.concatenate(r) for r in refs]).reshape(n, len(REF_CHANNELS)),
-        bound_names=bound_names,
-        bounds_lo=np.array(los).reshape(n, nb), bounds_hi=np.array(his).reshape(n, nb),
-        dist=np.array(dists).reshape(n, model.n_dist),
-        diag={k: np.array(v) for k, v in diags.items()},
-        state_names=model.state_names, input_names=model.input_names,
-        dist_names=model.dist_names, ned=model.to_vehicle_ned(x), exit=status,
-        message=message, wall_s=time.perf_counter() - wall0)
+
+ATTITUDE_LIMIT_RAD = 0.5 * np.pi - 1e-3
+"""|roll| or |pitch| at which a run stops (Euler kinematics singular at 90 deg)."""
+
+# ---- the compiled loop: plant and controller in one compiled call per block of periods
+
+BLOCK_STEPS = 500
+"""Control periods per compiled call: the reference and disturbance tables are built per block
+(bounded memory), and a progress callback is called between blocks."""
+PARALLEL_MIN_MEMBERS = 64
+"""Smallest batch flown in parallel threads. Members are independent over a whole block (one
+parallel region per block, not per period), so two threads pay off early."""
+STOP_NONE, STOP_REFUSED, STOP_BAD_COMMAND, STOP_NONFINITE, STOP_ATTITUDE = 0, 1, 2, 3, 4
+"""Why a member stopped, in the order the Python loop tests them within one period."""
+
+
+def vehicle_index_map(model) -> np.ndarray | None:
+    """Where each entry of the packed measured state (``cp.pack_state`` of
+    ``model.to_vehicle_ned``) is in the model's state vector, -1 for an entry that is always
+    zero; None if ``to_vehicle_ned`` is not such a selection (then no compiled loop). Derived
+    from ``to_vehicle_ned`` itself, and checked on a random state."""
+    n = model.n_state
+    probe = np.arange(1.0, n + 1.0)
+    packed = cp.pack_state(VehicleState(**model.to_vehicle_ned(probe)))
+    if packed.shape != (cp.N_X,) or not np.all(np.isin(packed, np.arange(0.0, n + 1.0))):
+        return None
+    vmap = packed.astype(np.int64) - 1
+    x = np.random.default_rng(0).standard_normal((2, n))
+    got = cp.pack_state(VehicleState(**model.to_vehicle_ned(x)))
+    want = np.where(vmap >= 0, x[:, vmap], 0.0)
+    return vmap if np.array_equal(got, want) else None
+
+
+@register_jitable
+def _pack_state(x, vmap, inp):
+    for j in range(vmap.size):
+        inp[j] = x[vmap[j]] if vmap[j] >= 0 else 0.0
+
+
+_LOOPS: dict = {}
+
+
+def compile_loop(member, check, plant_one):
+    """The compiled loop of a controller's ``member`` / ``check`` (``cp.Kernels``) and a
+    plant's one-helicopter step (``integrate.Stepper.one``), once per process: ``fly(n_steps,
+    ctrl_only_last, t0_us, period_us, first, t_origin_s, t_prev_s, dt_min_s, dt_max_s,
+    x (B, n), u_act (B, m), lo, hi, rate, p, h_s, n_sub, vmap, refs (K, 18), bnds (K, 4 nb),
+    dists (K, 2 n_sub + 1, nd), record, aux, z (B, k), xs (K + 1, B, n), u_cmds (K, B, m),
+    u_apps (K + 1, B, m), diags (K, nd, B)) -> (k_stop (B,), why (B,), status (B,))``.
+
+    Each member flies the block alone, in the Python loop's order within a period (pack the
+    state, check, update, check the command, record, step, check the state); it stops at its
+    first failure (``why``, ``status`` the controller's refusal, at period ``k_stop``) or
+    after ``n_steps``. ``ctrl_only_last``: the last period runs the controller only. ``x``,
+    ``u_act`` and ``z`` are updated in place to where each member stopped."""
+    key = (member, check, plant_one)
+    if key in _LOOPS:
+        return _LOOPS[key]
+
+    @jit
+    def fly_member(n_steps, ctrl_only_last, t0_us, period_us, first, t_origin_s, t_prev_s,
+                   dt_min_s, dt_max_s, x, u_act, lo, hi, rate, p, h_s, n_sub, vmap, refs, bnds,
+                   dists, record, aux, z, xs, u_cmds, u_apps, diags):
+        nb4 = bnds.shape[1]
+        inp = np.empty(cp.N_X + cp.N_REF + nb4)
+        xin, ref, bnd = inp[:cp.N_X], inp[cp.N_X:cp.N_X + cp.N_REF], inp[cp.N_X + cp.N_REF:]
+        rec = record[0]
+        for k in range(n_steps):
+            t_s = (t0_us + k * period_us) * 1e-6
+            _pack_state(x, vmap, xin)
+            ref[:] = refs[k]
+            bnd[:] = bnds[k]
+            status = check(xin, ref, bnd, rec, aux)
+            if status != cp.STATUS_OK:
+                return k, STOP_REFUSED, status
+            dt_s = cp.clipped_dt(t_s, t_prev_s, dt_min_s, dt_max_s)
+            u = u_cmds[k]
+            member(t_s - t_origin_s, dt_s, first, xin, ref, bnd, rec, aux, z, u, diags[k])
+            first = False
+            t_prev_s = t_s
+            if ctrl_only_last and k == n_steps - 1:
+                return k, STOP_NONE, status
+            if not cp.all_finite(u):
+                return k, STOP_BAD_COMMAND, status
+            xs[k] = x
+            u_apps[k] = u_act
+            x_new, u_new = plant_one(t_s, x, u, u_act, lo, hi, rate, dists[k], p, h_s, n_sub)
+            x[:] = x_new
+            u_act[:] = u_new
+            xs[k + 1] = x
+            u_apps[k + 1] = u_act
+            if not cp.all_finite(x):
+                return k, STOP_NONFINITE, status
+            _pack_state(x, vmap, xin)
+            if max(abs(xin[cp.X_EUL]), abs(xin[cp.X_EUL + 1])) >= ATTITUDE_LIMIT_RAD:
+                return k, STOP_ATTITUDE, status
+        return n_steps, STOP_NONE, cp.STATUS_OK
+
+    def fly(n_steps, ctrl_only_last, t0_us, period_us, first, t_origin_s, t_prev_s, dt_min_s,
+            dt_max_s, x, u_act, lo, hi, rate, p, h_s, n_sub, vmap, refs, bnds, dists, record,
+            aux, z, xs, u_cmds, u_apps, diags):
+        b = x.shape[0]
+        k_stop = np.empty(b, dtype=np.int64)
+        why = np.empty(b, dtype=np.int64)
+        status = np.empty(b, dtype=np.int64)
+        for i in numba.prange(b):  # members are independent over the block
+            k_stop[i], why[i], status[i] = fly_member(
+                n_steps, ctrl_only_last, t0_us, period_us, first, t_origin_s, t_prev_s,
+                dt_min_s, dt_max_s, x[i], u_act[i], lo, hi, rate, p, h_s, n_sub, vmap, refs,
+                bnds, dists, record, aux, z[i], xs[:, i], u_cmds[:, i], u_apps[:, i],
+                diags[:, :, i])
+        return k_stop, why, status
+
+    serial, parallel = jit(fly), jit(fly, parallel=True)
+
+    def dispatch(*args):
+        return (parallel if args[9].shape[0] >= PARALLEL_MIN_MEMBERS else serial)(*args)
+
+    _LOOPS[key] = dispatch
+    return dispatch
+
+
+def reference_table(trajectory: Trajectory, t_s: np.ndarray, with_bounds: bool
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The reference at each of the times ``t_s`` (K,), packed as the compiled controllers
+    read it (``cp.pack_reference``, (K, 18)), its bounds [lo, hi, lo_rate, hi_rate] (K, 4 nb),
+    or (K, 0) without ``with_bounds``, and the bounds' (lo, hi) (K, 2, nb) as recorded.
+    Evaluated from ``trajectory.at``'s channels directly (a test checks it equals ``at``)."""
+    times = t_s.tolist()
+    nb = len(trajectory.bounds)
+    vals = np.zeros((len(times), 3, len(REF_CHANNELS)))  # value, rate, acceleration
+    for j, name in enumerate(REF_CHANNELS):  # a missing channel is zero
+        if name in trajectory.channels:
+            vals[:, :, j] = [trajectory.channels[name].eval(t) for t in times]
+    bnd = np.empty((len(times), 4, nb))  # lo, hi, lo rate, hi rate
+    for j, (lo, hi) in enumerate(trajectory.bounds.values()):
+        bnd[:, 0::2, j] = [lo.eval(t)[:2] for t in times]
+        bnd[:, 1::2, j] = [hi.eval(t)[:2] for t in times]
+    refs = np.empty((len(t_s), cp.N_REF))
+    for off, (row, cols) in zip((cp.R_POS, cp.R_VEL, cp.R_ACC, cp.R_EUL, cp.R_EUL_RATE,
+                                 cp.R_EUL_ACC),
+                                ((0, slice(0, 3)), (1, slice(0, 3)), (2, slice(0, 3)),
+                                 (0, slice(3, 6)), (1, slice(3, 6)), (2, slice(3, 6)))):
+        refs[:, off:off + 3] = vals[:, row, cols]
+    table = (bnd.reshape(len(t_s), 4 * nb) if with_bounds else np.empty((len(t_s), 0)))
+    return refs, np.ascontiguousarray(table), bnd[:, :2]
+
+
+def _run_compiled(plant: Plant, spec: cp.LoopSpec, vmap: np.ndarray, trajectory: Trajectory,
+                  n_steps: int, period_us: int, progress) -> dict:
+    """The compiled loop (``compile_loop``), a block of ``BLOCK_STEPS`` periods per call; the
+    same records, exit status and message as ``_run_python``. A batch member that fails stops
+    the batch at that period, as in the Python loop: the block is then flown again from its
+    start up to there (members fly a block independently, so the others ran past it)."""
+    model = plant.model
+    fly = compile_loop(spec.kernels.member, spec.kernels.check, plant._stepper.one)
+    batch = plant.batch_shape
+    x = np.ascontiguousarray(plant.x.reshape(-1, model.n_state), dtype=float)
+    u_act = np.ascontiguousarray(plant.u_applied.reshape(-1, model.n_input), dtype=float)
+    b = x.shape[0]
+    lim = plant.limits
+    n_sub, h_s = period_us // plant.plant_dt_us, plant.plant_dt_us * 1e-6
+    t0_us = plant.t_us
+    xs = np.empty((n_steps + 1, b, model.n_state))
+    u_cmds = np.empty((n_steps, b, model.n_input))
+    u_apps = np.empty((n_steps + 1, b, model.n_input))
+    diags = np.empty((n_steps, spec.diag.size, b))  # entry-major: cheap to unpack
+    refs_all = np.empty((n_steps, cp.N_REF))
+    box_all = np.empty((n_steps, 2, len(trajectory.bounds)))
+    dist0 = np.empty((n_steps, model.n_dist))
+    first, t_prev = spec.first, spec.t_prev_s
+    done, why, status, last_d = 0, STOP_NONE, cp.STATUS_OK, plant.last_disturbance
+    while done < n_steps and why == STOP_NONE:
+        n = min(BLOCK_STEPS, n_steps - done)
+        t_us = t0_us + period_us * np.arange(done, done + n, dtype=np.int64)
+        t_s = t_us * 1e-6
+        refs, bnds, box = reference_table(trajectory, t_s, spec.takes_bounds)
+        times = (t_s[:, None] + substep_times_s(0.0, h_s, n_sub)[None, :]).ravel()
+        dists = np.ascontiguousarray(plant.disturbance.sample(times).reshape(n, 2 * n_sub + 1,
+                                                                               model.n_dist))
+        saved = (x.copy(), u_act.copy(), spec.z.copy())
+        k0 = done
+        args = [t_us[0], period_us, first, spec.t_origin_s, t_prev, spec.dt_min_s,
+                spec.dt_max_s, x, u_act, lim.lo, lim.hi, lim.rate_per_s, plant.kernel_params,
+                h_s, n_sub, vmap, refs, bnds, dists, spec.record, spec.aux, spec.z,
+                xs[k0:k0 + n + 1], u_cmds[k0:k0 + n], u_apps[k0:k0 + n + 1], diags[k0:k0 + n]]
+        k_stop, whys, states = fly(n, False, *args)
+        k = int(k_stop.min())
+        steps = n  # periods recorded (and stepped) in this block
+        if k < n:  # the batch stops at period k, for the first reason tested there
+            at_k = k_stop == k
+            why = int(whys[at_k].min())
+            status = int(states[at_k & (whys == why)][0])
+            stepped = why in (STOP_NONFINITE, STOP_ATTITUDE)
+            steps = k + stepped
+            if b > 1:  # fly the block again, every member up to period k
+                x[:], u_act[:], spec.z[:] = saved
+                ctrl_only = why == STOP_BAD_COMMAND
+                if steps + ctrl_only:
+                    fly(steps + ctrl_only, ctrl_only, *args)
+        updates = k if why == STOP_REFUSED else min(k + 1, n)  # controller updates made
+        if updates:
+            first, t_prev = False, float(t_s[updates - 1])
+        refs_all[k0:k0 + steps] = refs[:steps]
+        box_all[k0:k0 + steps] = box[:steps]
+        dist0[k0:k0 + steps] = dists[:steps, 0]
+        if steps:
+            last_d = dists[steps - 1, 0].copy()
+        done = k0 + steps
+        if progress is not None and why == STOP_NONE:
+            progress(done / n_steps)
+    if not first:
+        spec.finish(t_prev)
+    if done:  # the plant goes on from where the loop stopped
+        plant.x = xs[done].reshape(batch + (model.n_state,)).copy()
+        plant.u_applied = u_apps[done].reshape(batch + (model.n_input,)).copy()
+    plant.t_us = t0_us + done * period_us
+    plant.last_disturbance = last_d
+
+    t_rec = (t0_us + period_us * np.arange(done, dtype=np.int64)) * 1e-6
+    message, exit_status = "", ExitStatus.COMPLETED
+    t_stop_s = plant.t_s  # the period that failed, or the one after the failing step
+    shape_u = batch + (model.n_input,)
+    if why == STOP_REFUSED:
+        refs, _, _ = reference_table(trajectory, np.array([t_stop_s]), False)
+        ref = Reference(*(refs[0, o:o + 3] for o in (cp.R_POS, cp.R_VEL, cp.R_ACC, cp.R_EUL,
+                                                     cp.R_EUL_RATE, cp.R_EUL_ACC)))
+        exc = spec.refusal(status, plant.vehicle_state(), ref)
+        exit_status, message = ExitStatus.CONTROLLER_ERROR, f"t = {t_stop_s:.4f} s: {exc!r}"
+    elif why == STOP_BAD_COMMAND:
+        u = u_cmds[done].reshape(shape_u)
+        exit_status = ExitStatus.BAD_COMMAND
+        message = f"t = {t_stop_s:.4f} s: command {u!r}, expected finite shape {shape_u}"
+    elif why == STOP_NONFINITE:
+        exit_status, message = ExitStatus.NONFINITE_STATE, f"t = {t_stop_s:.4f} s"
+    elif why == STOP_ATTITUDE:
+        exit_status, message = ExitStatus.ATTITUDE_LIMIT, f"t = {t_stop_s:.4f} s"
+    n = done
+    x_rec = xs[:n].reshape((n,) + batch + (model.n_state,))
+    plain, flags = spec.diag_items
+    diag = {} if n == 0 else {
+        name: np.ascontiguousarray(np.moveaxis(diags[:n, where], 1, -1) if isinstance(
+            where, slice) else diags[:n, where]).reshape((n,) + batch + (
+                (where.stop - where.start,) if isinstance(where, slice) else ()))
+        for name, where in plain + flags}
+    return {"t_s": t_rec, "x": x_rec, "u_cmd": u_cmds[:n], "u_applied": u_apps[:n],
+            "ref": np.concatenate([refs_all[:n, cp.R_POS:cp.R_POS + 3],
+                                   refs_all[:n, cp.R_EUL:cp.R_EUL + 3]], axis=1),
+            "bounds_lo": box_all[:n, 0], "bounds_hi": box_all[:n, 1], "dist": dist0[:n],
+            "diag": diag, "exit": exit_status, "message": message}
 
 
 # ---- command line: python -m sitl_plant.closed_loop

@@ -20,6 +20,8 @@ from typing import Callable
 import numba
 import numpy as np
 
+from autopilot.control._jit_cache import jit
+
 
 @lru_cache(maxsize=64)
 def _half_steps(h_s: float, n_sub: int) -> np.ndarray:
@@ -50,31 +52,43 @@ _STEPPERS: dict[Callable, Stepper] = {}
 
 
 def compile_stepper(rates: Callable) -> Stepper:
-    """Compile (once per process and model) the RK4 substepping kernel around ``rates``."""
+    """Compile (once per process and model; cached on disk, ``_jit_cache``) the RK4 substepping
+    kernel around ``rates``."""
     if rates in _STEPPERS:
         return _STEPPERS[rates]
-    f = numba.njit(rates)
+    f = jit(rates)
 
     def one(t0_s, x, u_cmd, u_act, lo, hi, rate, d_samples, p, h_s, n_sub):
+        # element by element into two work vectors: no array is made per substep (the
+        # per-substep temporaries of the array form were most of a control period's cost)
         x = x.copy()
         u_act = u_act.copy()
-        step_max = rate * h_s
+        x_mid = np.empty_like(x)
         t_s = t0_s
         for k in range(n_sub):
-            du = np.minimum(np.maximum(u_cmd - u_act, -step_max), step_max)
-            u_act = np.minimum(np.maximum(u_act + du, lo), hi)
+            for j in range(u_act.shape[0]):
+                step_max = rate[j] * h_s
+                du = np.minimum(np.maximum(u_cmd[j] - u_act[j], -step_max), step_max)
+                u_act[j] = np.minimum(np.maximum(u_act[j] + du, lo[j]), hi[j])
             d0 = d_samples[2 * k]
             dm = d_samples[2 * k + 1]
             d1 = d_samples[2 * k + 2]
-            k1 = np.array(f(t_s, x, u_act, d0, p))
-            k2 = np.array(f(t_s + 0.5 * h_s, x + (0.5 * h_s) * k1, u_act, dm, p))
-            k3 = np.array(f(t_s + 0.5 * h_s, x + (0.5 * h_s) * k2, u_act, dm, p))
-            k4 = np.array(f(t_s + h_s, x + h_s * k3, u_act, d1, p))
-            x = x + (h_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            k1 = f(t_s, x, u_act, d0, p)
+            for i in range(x.shape[0]):
+                x_mid[i] = x[i] + (0.5 * h_s) * k1[i]
+            k2 = f(t_s + 0.5 * h_s, x_mid, u_act, dm, p)
+            for i in range(x.shape[0]):
+                x_mid[i] = x[i] + (0.5 * h_s) * k2[i]
+            k3 = f(t_s + 0.5 * h_s, x_mid, u_act, dm, p)
+            for i in range(x.shape[0]):
+                x_mid[i] = x[i] + h_s * k3[i]
+            k4 = f(t_s + h_s, x_mid, u_act, d1, p)
+            for i in range(x.shape[0]):
+                x[i] = x[i] + (h_s / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
             t_s = t0_s + (k + 1) * h_s
         return x, u_act
 
-    one_c = numba.njit(one)
+    one_c = jit(one)
 
     def batch(t0_s, x, u_cmd, u_act, lo, hi, rate, d_samples, p, h_s, n_sub):
         x_out = np.empty_like(x)
@@ -86,6 +100,6 @@ def compile_stepper(rates: Callable) -> Stepper:
             u_out[i] = ui
         return x_out, u_out
 
-    stepper = Stepper(one=one_c, batch=numba.njit(parallel=True)(batch), py_one=one)
+    stepper = Stepper(one=one_c, batch=jit(batch, parallel=True), py_one=one)
     _STEPPERS[rates] = stepper
     return stepper

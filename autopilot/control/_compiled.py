@@ -13,12 +13,14 @@ No math lives here (OURS: implementation plumbing).
 from __future__ import annotations
 
 import math
-from dataclasses import fields, is_dataclass
+from dataclasses import dataclass, fields, is_dataclass
+from typing import Callable, NamedTuple
 
 import numba
 import numpy as np
 from numba.extending import register_jitable
 
+from ._jit_cache import jit
 from .base import Reference, VehicleState
 
 STATE_FIELDS = ("pos_ned_m", "vel_ned_mps", "euler_rad", "omega_frd_radps", "flap_rad")
@@ -74,8 +76,60 @@ def check_finite_inputs(xin, ref, bnd, p, aux):
     return STATUS_OK
 
 
-def compile_controller(member, check=check_finite_inputs):
-    """(one, batch) compiled around ``member(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u,
+@register_jitable
+def clipped_dt(t_s, t_prev_s, dt_min_s, dt_max_s):
+    """The step a controller integrates: the time since its last update, clipped to
+    [dt_min_s, dt_max_s] (the same in the wrappers and in a compiled closed loop)."""
+    return min(max(t_s - t_prev_s, dt_min_s), dt_max_s)
+
+
+class Kernels(NamedTuple):
+    """The compiled functions of one controller: ``one`` and ``batch`` (see
+    ``compile_controller``), and the compiled ``member`` and ``check`` they call, for a caller
+    that runs the member itself (``sitl_plant.closed_loop``'s compiled loop)."""
+
+    one: Callable
+    batch: Callable
+    member: Callable
+    check: Callable
+
+
+@dataclass
+class LoopSpec:
+    """What a compiled closed loop needs to run a controller's update itself, exactly as the
+    wrapper's ``update`` would (``Controller.compiled_loop``): the kernels, the gains record,
+    the auxiliary array, the state vector ``z`` (rows ``(B, k)``, updated in place: the
+    controller's own), the time origin of ``t_rel_s``, the last update's time, whether the
+    next update is the first after reset, the dt clip, whether the member reads the bounds,
+    the diagnostic layout and its entries, and ``finish(t_last_s)``, which the loop calls
+    after its last update so that the controller goes on from there."""
+
+    kernels: Kernels
+    record: np.ndarray
+    aux: np.ndarray
+    z: np.ndarray
+    t_origin_s: float
+    t_prev_s: float
+    first: bool
+    dt_min_s: float
+    dt_max_s: float
+    takes_bounds: bool
+    diag: "DiagLayout"
+    diag_items: tuple
+    who: str
+    finish: Callable[[float], None]
+
+    def refusal(self, status: int, x: VehicleState, ref: Reference) -> ValueError:
+        """The ValueError the wrapper's ``update`` raises for a refusal ``status``."""
+        try:
+            refuse(self.who, status, x, ref)
+        except ValueError as exc:
+            return exc
+        raise AssertionError("refuse did not raise")
+
+
+def compile_controller(member, check=check_finite_inputs) -> Kernels:
+    """(one, batch, ...) compiled around ``member(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u,
     d)`` (one helicopter: measured state, reference, bounds, gains record, auxiliary array, state
     vector updated in place, command and diagnostics written) and ``check(xin, ref, bnd, p,
     aux) -> status``. ``one(t_rel_s, dt_s, first, <the 5 VehicleState arrays>, <the 6
@@ -85,7 +139,7 @@ def compile_controller(member, check=check_finite_inputs):
     ``batch`` takes rows ``(B, k)`` of every per-member array, checks every member first
     (nothing changes on a refusal), then runs ``member`` on each row, in parallel threads from
     ``PARALLEL_MIN_MEMBERS`` members on."""
-    member_c, check_c = numba.njit(member), numba.njit(check)
+    member_c, check_c = jit(member), jit(check)
 
     def one(t_rel_s, dt_s, first, x_pos, x_vel, x_eul, x_omega, x_flap, r_pos, r_vel, r_acc,
             r_eul, r_eul_rate, r_eul_acc, b_lo, b_hi, b_lo_rate, b_hi_rate, p, aux, z, out):
@@ -111,7 +165,7 @@ def compile_controller(member, check=check_finite_inputs):
             member_c(t_rel_s, dt_s, first, xin, ref, bnd, p[0], aux, z, out[:N_U], out[N_U:])
         return status
 
-    @numba.njit
+    @jit
     def check_all(xin, ref, bnd, p, aux):
         for i in range(xin.shape[0]):
             status = check_c(xin[i], ref[i], bnd[i], p[0], aux)
@@ -135,22 +189,22 @@ def compile_controller(member, check=check_finite_inputs):
                          d[i])
         return status
 
-    one_c = numba.njit(one)
-    serial_c = numba.njit(serial)
-    parallel_c = numba.njit(parallel=True)(parallel)
+    one_c = jit(one)
+    serial_c = jit(serial)
+    parallel_c = jit(parallel, parallel=True)
 
     def batch_dispatch(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
         fn = parallel_c if xin.shape[0] >= PARALLEL_MIN_MEMBERS else serial_c
         return fn(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d)
 
-    return one_c, batch_dispatch
+    return Kernels(one_c, batch_dispatch, member_c, check_c)
 
 
 _COMPILED: dict = {}
 
 
-def compiled(member, check=check_finite_inputs):
-    """The (one, batch) pair of ``member``, compiled at first use, once per process."""
+def compiled(member, check=check_finite_inputs) -> Kernels:
+    """The kernels of ``member``, compiled at first use, once per process."""
     key = (member, check)
     if key not in _COMPILED:
         _COMPILED[key] = compile_controller(member, check)

@@ -408,7 +408,8 @@ class CompiledFlappingController:
     _who = "CompiledFlappingController"
 
     def _setup(self, member, record: np.ndarray, aux: np.ndarray, diag: cp.DiagLayout):
-        self._one, self._batch_fn = cp.compiled(member)
+        self._kernels = cp.compiled(member)
+        self._one, self._batch_fn = self._kernels.one, self._kernels.batch
         self._record, self._aux, self._diag = record, aux, diag
         self._t_reset_s: float | None = None
 
@@ -435,7 +436,7 @@ class CompiledFlappingController:
         t = cp.require_finite_time(who, t_s)
         batch = self._batch
         first = self._first
-        dt_s = min(max(t - self._t_prev_s, DT_MIN_S), DT_MAX_S)
+        dt_s = cp.clipped_dt(t, self._t_prev_s, DT_MIN_S, DT_MAX_S)
         t_rel = t - self._t_reset_s
         size = self._diag.size
         if batch == ():
@@ -458,6 +459,20 @@ class CompiledFlappingController:
         self._t_prev_s = t
         self._first = False
         return ActuatorCmd(u, self.input_names), Diag(self._diag.values(d))
+
+    def compiled_loop(self, bound_names: tuple[str, ...]) -> cp.LoopSpec:
+        """The compiled update for a loop that runs it itself (``cp.LoopSpec``); the bounds
+        are not read."""
+        if self._t_reset_s is None:
+            raise RuntimeError(f"{self._who}.compiled_loop called before reset")
+        z = self._z if self._batch != () else self._z.reshape(1, -1)
+        return cp.LoopSpec(self._kernels, self._record, self._aux, z, self._t_reset_s,
+                           self._t_prev_s, self._first, DT_MIN_S, DT_MAX_S, False, self._diag,
+                           self._diag._all, f"{self._who}.update", self._loop_finished)
+
+    def _loop_finished(self, t_last_s: float) -> None:
+        self._t_prev_s = t_last_s
+        self._first = False
 
 
 class PpcNnController(CompiledFlappingController):

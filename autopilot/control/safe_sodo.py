@@ -542,7 +542,8 @@ class SafeSodoController:
         values = cp.dataclass_values(g)
         values["protection_code"] = PROTECTIONS.index(g.protection)
         self._record = cp.gains_record(values)
-        self._one, self._batch_fn = cp.compiled(safe_sodo_member, check_safe_sodo)
+        self._kernels = cp.compiled(safe_sodo_member, check_safe_sodo)
+        self._one, self._batch_fn = self._kernels.one, self._kernels.batch
         self._layout = _Layout(None)
         self._z = None
 
@@ -588,7 +589,7 @@ class SafeSodoController:
             self._layout = _Layout(names)
         lay, batch = self._layout, self._batch
         first = self._first
-        dt_s = min(max(t - self._t_prev_s, _DT_MIN_S), _DT_MAX_S)
+        dt_s = cp.clipped_dt(t, self._t_prev_s, _DT_MIN_S, _DT_MAX_S)
         arrays = ((cp.NO_BOUNDS,) * 4 if bounds is None
                   else (bounds.lo, bounds.hi, bounds.lo_rate, bounds.hi_rate))
         if batch == ():
@@ -612,3 +613,20 @@ class SafeSodoController:
         self._t_prev_s = t
         self._first = False
         return ActuatorCmd(u, self.input_names), Diag(DIAG.values(d, lay.diag_items))
+
+    def compiled_loop(self, bound_names: tuple[str, ...]) -> cp.LoopSpec:
+        """The compiled update for a loop that runs it itself (``cp.LoopSpec``), for a
+        reference whose bounds are over ``bound_names`` (empty: none)."""
+        if self._z is None:
+            raise RuntimeError(f"{self._who}.compiled_loop called before reset")
+        names = tuple(bound_names) or None
+        if names != self._layout.names:
+            self._layout = _Layout(names)
+        z = self._z if self._batch != () else self._z.reshape(1, -1)
+        return cp.LoopSpec(self._kernels, self._record, self._layout.chan_idx, z, 0.0,
+                           self._t_prev_s, self._first, _DT_MIN_S, _DT_MAX_S, True, DIAG,
+                           self._layout.diag_items, f"{self._who}.update", self._loop_finished)
+
+    def _loop_finished(self, t_last_s: float) -> None:
+        self._t_prev_s = t_last_s
+        self._first = False

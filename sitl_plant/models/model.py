@@ -7,6 +7,7 @@ a batch (numpy). ``xdot`` here is the public numpy view on ``(..., n)`` arrays.
 
 from __future__ import annotations
 
+import hashlib
 from collections import namedtuple
 from dataclasses import dataclass, fields
 from enum import IntEnum
@@ -51,7 +52,14 @@ class ActuatorLimits:
 
 @lru_cache(maxsize=None)
 def _tuple_type(type_name: str, field_names: tuple[str, ...]):
-    return namedtuple(type_name, field_names)
+    """The named tuple class, an attribute of this module (named by its fields' hash too), so
+    that it pickles by reference: numba's disk cache (``autopilot.control._jit_cache``) finds
+    a kernel compiled for it again in another process only if the class unpickles as itself."""
+    name = f"{type_name}_{hashlib.sha256(repr(field_names).encode()).hexdigest()[:12]}"
+    cls = namedtuple(type_name, field_names)
+    cls.__qualname__, cls.__module__ = name, __name__
+    globals()[name] = cls
+    return cls
 
 
 def kernel_tuple(type_name: str, *dataclasses_: Any):

@@ -1,11 +1,12 @@
 """The autopilot's UDP links: answer whoever spoke, default remote before that, clear errors."""
 
 import socket
+import threading
 import time
 
 import pytest
 
-from autopilot.udp import LinkError, UdpLink
+from autopilot.udp import LinkError, UdpLink, wait_readable
 
 
 def _free_port():
@@ -53,3 +54,27 @@ def test_a_port_in_use_is_a_clear_error_naming_it():
             UdpLink("api", ("127.0.0.1", port), None)
     finally:
         first.close()
+
+
+def test_wait_readable_finds_a_datagram_during_the_spin_and_after_it_and_times_out():
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    try:
+        fds = [rx.fileno()]
+        # nothing comes: the whole timeout passes (spin, then sleep) and nothing is ready
+        t0 = time.monotonic()
+        assert wait_readable(fds, 0.05, spin_s=0.01) == []
+        assert time.monotonic() - t0 >= 0.045
+        # a datagram already waiting is found at once
+        tx.sendto(b"a", rx.getsockname())
+        assert wait_readable(fds, 1.0, spin_s=0.01) == fds
+        rx.recv(16)
+        # one that comes after the spin ended is found by the sleeping select
+        threading.Timer(0.05, lambda: tx.sendto(b"b", rx.getsockname())).start()
+        t0 = time.monotonic()
+        assert wait_readable(fds, 2.0, spin_s=0.005) == fds
+        assert 0.04 <= time.monotonic() - t0 < 1.5
+    finally:
+        rx.close()
+        tx.close()
