@@ -315,7 +315,7 @@ class AutopilotNode:
             return data
 
     def _send_hil(self, msg) -> None:
-        self.hil_udp.send(self._pack(msg, self.codec), self.clock.now_s())
+        self.hil_udp.send(self._pack(msg, self.codec), 0.0, to=self._plant_addr)
 
     def _send_gcs(self, link: GcsLink, msg) -> None:
         link.udp.send(self._pack(msg), self.clock.now_s())

@@ -140,7 +140,7 @@ class HilClient:
     send: Callable[[Msg], None]
     codec: Any
     period_us: int | None = None
-    silence_s: float = 0.5
+    silence_s: float = 0.1
     lockstep: bool = True
     counters: HilCounters = field(default_factory=HilCounters, init=False)
     last_t_us: int | None = field(default=None, init=False)  # the newest state's time [us]

@@ -5,6 +5,7 @@ fixture that started it."""
 from __future__ import annotations
 
 import os
+import socket
 import time
 from contextlib import contextmanager
 
@@ -22,6 +23,9 @@ def sitl(instance: int, tmp_path, *extra: str, startup_timeout_s: float = 60.0):
     with sitl_process(instance, tmp_path, *extra) as proc:
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{Ports(instance).api_remote}",
                                           source_system=245, source_component=190)
+        # a script decoding every message in Python lags a full-speed lockstep run: a deep
+        # receive buffer (as gcs_tools' links have) keeps the bursts instead of dropping them
+        conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         conn.sitl_log = proc.log_path  # SimWaits quotes its tail when a wait fails
         try:
             hb = conn.wait_heartbeat(timeout=startup_timeout_s)

@@ -195,9 +195,9 @@ def test_the_client_kicks_off_with_a_heartbeat_and_resends_its_answer_after_sile
     link.plant_sends(0, now_s=1.0)
     link.client.answer(1.0, 0, np.zeros(4))
     link.plant_receives()
-    link.client.on_tick(1.2)
+    link.client.on_tick(1.05)
     assert link.plant_receives() == []
-    link.client.on_tick(1.6)
+    link.client.on_tick(1.15)
     # THEN the last answer goes out again, and the client says what it waits for
     (msg,) = link.plant_receives()
     assert msg.get_type() == "HIL_ACTUATOR_CONTROLS" and msg.time_usec == 0

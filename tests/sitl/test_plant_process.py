@@ -112,6 +112,7 @@ class Peer:
         self.codec = make_codec(instance + 1, 1)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
+        self.last_t_us: int | None = None  # the newest state returned by state()
 
     def close(self):
         self.sock.close()
@@ -137,8 +138,9 @@ class Peer:
             out += parse(self.codec, data)[0]
         return out
 
-    def state(self, timeout_s: float = 10.0):
-        """The next HELI_HIL_STATE; fails loudly on timeout."""
+    def state(self, timeout_s: float = 10.0, new: bool = True):
+        """The next HELI_HIL_STATE (with ``new``, the next one later than the last returned:
+        resends of a state are skipped); fails loudly on timeout."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             self.sock.settimeout(max(0.01, deadline - time.monotonic()))
@@ -147,9 +149,16 @@ class Peer:
             except socket.timeout:
                 break
             for m in parse(self.codec, data)[0]:
-                if m.get_type() == "HELI_HIL_STATE":
+                if m.get_type() == "HELI_HIL_STATE" and not (
+                        new and self.last_t_us is not None and m.time_usec <= self.last_t_us):
+                    self.last_t_us = m.time_usec
                     return m
         raise AssertionError(f"no state from the plant at {self.plant} within {timeout_s} s")
+
+
+def _state_times(msgs) -> set[int]:
+    """The state times among ``msgs`` (a state resent after silence repeats its time)."""
+    return {m.time_usec for m in msgs if m.get_type() == "HELI_HIL_STATE"}
 
 
 def _state_fields(m):
@@ -189,7 +198,7 @@ def test_lockstep_steps_once_per_answer_and_is_bit_identical_across_runs(start_p
         peer.hello()
         st = peer.state()
         assert st.time_usec == 0
-        assert [m for m in peer.messages(0.3) if m.get_type() == "HELI_HIL_STATE"] == []
+        assert _state_times(peer.messages(0.3)) <= {0}  # (the same state resent, no step)
         # THEN each answer advances the plant by exactly one control period
         times = [st.time_usec]
         for _ in range(20):
@@ -243,7 +252,7 @@ def test_silence_resends_the_state_reports_the_stall_and_a_new_autopilot_resumes
     st = a.state()
     waiting_t = st.time_usec
     # WHEN the autopilot stops answering, THEN the same state comes again, unchanged
-    again = a.state(timeout_s=5.0)
+    again = a.state(timeout_s=5.0, new=False)
     assert _state_fields(again) == _state_fields(st)
     # and the stall is reported, naming the message, the side and the state
     line = plant.wait_line("err", r"stall", timeout_s=15.0)
@@ -276,13 +285,13 @@ def test_duplicate_and_late_answers_are_counted_and_ignored_and_sigterm_summaris
         t1 = peer.state().time_usec
         # WHEN the answer to t0 comes again: a duplicate, nothing steps
         peer.answer(t0, [0.0] * 4)
-        assert [m for m in peer.messages(0.3) if m.get_type() == "HELI_HIL_STATE"] == []
+        assert _state_times(peer.messages(0.3)) <= {t1}
         peer.answer(t1, [0.0] * 4)
         t2 = peer.state().time_usec
         # WHEN answers for older states than the last accepted arrive: late, ignored
         peer.answer(t0, [0.0] * 4)
         peer.answer(t1, [0.0] * 4)  # (the last accepted one again: a duplicate)
-        assert [m for m in peer.messages(0.3) if m.get_type() == "HELI_HIL_STATE"] == []
+        assert _state_times(peer.messages(0.3)) <= {t2}
         peer.answer(t2, [0.0] * 4)
         assert peer.state().time_usec == t2 + PERIOD_US
     finally:
