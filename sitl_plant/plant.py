@@ -19,10 +19,6 @@ from .integrate import compile_stepper, substep_times_s
 from .models.model import ActuatorLimits, Model
 
 
-DIST_BLOCK = 256
-"""Control steps whose disturbance samples are taken in one call (about 1 s at 250 Hz)."""
-
-
 class Plant:
     """State ``x`` of shape ``(n,)`` or ``(B, n)`` and time ``t_us`` of a model.
 
@@ -55,7 +51,6 @@ class Plant:
             raise ValueError(f"{model.name}: actuator limits for {len(limits.lo)} inputs, the "
                              f"model has {model.n_input}")
         self._stepper = compile_stepper(model.rates)
-        self._dist_block: tuple | None = None  # (profile, step [us], first t [us], samples)
         self.reset(x0, u0, t0_us)
 
     def reset(self, x0: np.ndarray, u0: np.ndarray, t0_us: int = 0) -> None:
@@ -89,22 +84,6 @@ class Plant:
         """The disturbance at the current time, ``(nd,)``."""
         return self.disturbance.sample(np.array([self.t_s]))[0]
 
-    def _disturbance_samples(self, duration_us: int, n_sub: int, h_s: float) -> np.ndarray:
-        """The disturbance at the substep instants of the step starting now, ``(2 n_sub + 1,
-        nd)``. Profiles are functions of time, so the plant samples DIST_BLOCK steps of the
-        same length at once (a profile's numpy call cost ~10 us per step, one by one); the
-        values are those of ``sample(substep_times_s(...))``, bit for bit (tested)."""
-        c = self._dist_block
-        if c is not None and c[0] is self.disturbance and c[1] == duration_us:
-            k, rem = divmod(self.t_us - c[2], duration_us)
-            if rem == 0 and 0 <= k < len(c[3]):
-                return c[3][k]
-        starts_s = (self.t_us + duration_us * np.arange(DIST_BLOCK)) * 1e-6
-        times = starts_s[:, None] + substep_times_s(0.0, h_s, n_sub)[None, :]
-        block = self.disturbance.sample(times.reshape(-1)).reshape(DIST_BLOCK, 2 * n_sub + 1, -1)
-        self._dist_block = (self.disturbance, duration_us, self.t_us, block)
-        return block[0]
-
     def step(self, u_cmd: np.ndarray, duration_us: int) -> None:
         """Advance ``duration_us`` with ``u_cmd`` held, through the actuator limits.
 
@@ -124,7 +103,7 @@ class Plant:
             raise ValueError(f"{self.model.name}: non-finite actuator command {u_cmd}")
         n_sub = duration_us // self.plant_dt_us
         h_s = self.plant_dt_us * 1e-6
-        d = self._disturbance_samples(duration_us, n_sub, h_s)
+        d = self.disturbance.sample(substep_times_s(self.t_s, h_s, n_sub))
         self.last_disturbance = d[0]
         lim = self.limits
         if self.x.ndim == 1:

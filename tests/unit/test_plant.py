@@ -47,29 +47,3 @@ def test_commands_beyond_the_limits_are_clipped_and_slewed(plant):
     for _ in range(2000):
         plant.step(cmd, 4000)
     np.testing.assert_array_equal(plant.u_applied, lim.hi)
-
-
-def test_disturbances_sampled_in_blocks_are_the_profile_at_each_substep_bit_for_bit():
-    """The plant samples its disturbance for many steps at once: every profile kind gives the
-    same values, to the bit, as sampling each step's substep instants alone."""
-    from sitl_plant.disturbances import combine, make_profile
-    from sitl_plant.integrate import substep_times_s
-    from sitl_plant.plant import DIST_BLOCK
-    from sitl_plant.scenario import load_scenario
-
-    sc = load_scenario("sitl_six_dof")
-    nd = sc.model.n_dist
-    rng = np.random.default_rng(7)
-    profiles = [make_profile("gusts", nd, rng, rms=0.3, corner_radps=2.0),
-                make_profile("ma2023", nd, rng),
-                combine([make_profile("step", nd, rng, at_s=0.5, after=0.2),
-                         make_profile("sinusoid", nd, rng, amplitude=0.1, freq_radps=3.0)], nd)]
-    for profile in profiles:
-        plant = sc.make_plant()
-        plant.disturbance = profile
-        h_s, n_sub = plant.plant_dt_us * 1e-6, sc.control_period_us // plant.plant_dt_us
-        for _ in range(DIST_BLOCK + 40):  # across a block boundary
-            got = plant._disturbance_samples(sc.control_period_us, n_sub, h_s)
-            want = profile.sample(substep_times_s(plant.t_s, h_s, n_sub))
-            assert np.array_equal(got, want)
-            plant.t_us += sc.control_period_us
