@@ -58,6 +58,8 @@ ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM p2: force arm / kill
 GCS_DATAGRAMS_PER_PASS = 16  # per link and loop pass: a flood waits in the kernel buffer
 GCS_BUDGET_S = 0.001  # ... and at most this much wall time of ground traffic per pass, so a
 # flood cannot slow the control loop (the kernel drops what overflows its buffer)
+HEARTBEAT_MIN_GAP_S = 0.05  # a change is sent at once, but not more often than this (a flag
+# toggling at a constraint's edge must not become a heartbeat per tick)
 LOCKSTEP_SPIN_S = 0.002  # after an answer, poll this long for the next state before sleeping
 FAILSAFE_EVERY_S = 0.01  # wall time between failsafe evaluations (and at once on a change)
 WARN_EVERY_S = 1.0  # the same refusal STATUSTEXT at most this often (a NaN setpoint stream)
@@ -574,7 +576,8 @@ class AutopilotNode:
         else happens), then the timers: HIL silence, failsafes, protocol retries."""
         now = self.clock.now_s()
         said = self._heartbeat_says()
-        if now >= self._next_heartbeat_s or said != self._heartbeat_said:
+        if now >= self._next_heartbeat_s or (said != self._heartbeat_said and now
+                                             - self._last_heartbeat_s >= HEARTBEAT_MIN_GAP_S):
             self._heartbeat(now)
             self._heartbeat_said = said
             self._next_heartbeat_s = now + 1.0

@@ -101,6 +101,8 @@ class ParamServer:
 
     def on_tick(self, now_s: float) -> None:
         """Send the next few PARAM_VALUEs of a list in progress."""
+        if not self._pending:
+            return
         batch, self._pending = self._pending[:self.per_tick], self._pending[self.per_tick:]
         for i in batch:
             self.send(self.value_message(self.store.name_at(i)))
