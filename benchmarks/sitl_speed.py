@@ -17,6 +17,9 @@ pymavlink script on the API link, then measures:
   loopback of one pymavlink message each way (a HELI_HIL_STATE packed, sent, parsed by an echo
   process that answers with a packed HIL_ACTUATOR_CONTROLS, parsed here), plus the plant and
   controller arithmetic of the case; each case's step is reported as a multiple of its floor.
+  Measured twice: both ends sleeping in ``select`` (the floor as defined), and both ends
+  polling first as the SITL's lockstep waits do (``autopilot.udp.wait_readable``), which skips
+  the process wake-ups and is the stricter reference for the SITL's step.
 
     python benchmarks/sitl_speed.py [--seconds 10] [--realtime-s 60] [--json f]
 """
@@ -41,6 +44,7 @@ from autopilot.control.registry import make_controller  # noqa: E402
 from autopilot.mavlink.codec import make_codec, parse  # noqa: E402
 from autopilot.mavlink.ports import Ports  # noqa: E402
 from autopilot.protocol.hil import actuator_controls_message  # noqa: E402
+from autopilot.udp import wait_readable  # noqa: E402
 from sitl_plant.hil_server import hil_state_message  # noqa: E402
 from sitl_plant.scenario import load_scenario  # noqa: E402
 
@@ -135,27 +139,30 @@ def _command_rtt(conn, n: int = 200) -> tuple[float, float]:
     return 1e3 * statistics.median(rtts), 1e3 * float(np.percentile(rtts, 99))
 
 
-def _echo_server(port: int) -> None:
+def _wait(sock, spin_s: float) -> bool:
+    """Wait up to 10 s for a datagram: blocking in select, or polling first (the SITL's own
+    lockstep wait, ``autopilot.udp.wait_readable``)."""
+    return bool(wait_readable([sock.fileno()], 10.0, spin_s))
+
+
+def _echo_server(port: int, spin_s: float) -> None:
     """The floor's far end: answer every state with one HIL_ACTUATOR_CONTROLS."""
     import socket
     codec = make_codec(1, 1)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", port))
-    sock.settimeout(10.0)
     u = np.zeros(4)
-    while True:
-        try:
-            data, addr = sock.recvfrom(2048)
-        except socket.timeout:
-            return
+    while _wait(sock, spin_s):
+        data, addr = sock.recvfrom(2048)
         if data == b"stop":
             return
         for msg in parse(codec, data)[0]:
             sock.sendto(actuator_controls_message(codec, msg.time_usec, u).pack(codec), addr)
 
 
-def _udp_round_trip_us(n: int = 3000) -> float:
-    """Median round trip of one message each way between two processes (see the docstring)."""
+def _udp_round_trip_us(spin_s: float = 0.0, n: int = 3000) -> float:
+    """Median round trip of one message each way between two processes (see the docstring);
+    both ends wait as ``spin_s`` says (0: blocking)."""
     import socket
     probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     probe.bind(("127.0.0.1", 0))
@@ -164,9 +171,8 @@ def _udp_round_trip_us(n: int = 3000) -> float:
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     echo = subprocess.Popen([sys.executable, "-c", f"import sys; sys.path.insert(0, {root!r}); "
                              f"from benchmarks.sitl_speed import _echo_server; "
-                             f"_echo_server({port})"])
+                             f"_echo_server({port}, {spin_s!r})"])
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.settimeout(5.0)
     tx, rx = make_codec(1, 25), make_codec(1, 25)
     sc = load_scenario(SCENARIO["six_dof"])
     plant = sc.make_plant()
@@ -176,14 +182,14 @@ def _udp_round_trip_us(n: int = 3000) -> float:
         deadline = time.monotonic() + 30.0
         while time.monotonic() < deadline:  # until the echo process answers
             sock.sendto(hil_state_message(tx, 0, vs, u0, acc).pack(tx), ("127.0.0.1", port))
-            try:
+            if wait_readable([sock.fileno()], 0.2):
                 sock.recvfrom(2048)
                 break
-            except socket.timeout:
-                continue
         for i in range(n):
             t0 = time.perf_counter()
             sock.sendto(hil_state_message(tx, i, vs, u0, acc).pack(tx), ("127.0.0.1", port))
+            if not _wait(sock, spin_s):
+                raise RuntimeError("the echo process stopped answering")
             data, _ = sock.recvfrom(2048)
             parse(rx, data)
             rtts.append(time.perf_counter() - t0)
@@ -234,6 +240,7 @@ def main(argv=None) -> list[dict]:
     args = ap.parse_args(argv)
     rows = []
     rtt_us = statistics.median(_udp_round_trip_us() for _ in range(args.repeats))
+    rtt_poll_us = statistics.median(_udp_round_trip_us(0.002) for _ in range(args.repeats))
     rss = {"plant": 0.0, "autopilot": 0.0}
 
     def note_rss(proc):
@@ -253,11 +260,14 @@ def main(argv=None) -> list[dict]:
         split = _split_us(model, controller)
         step_us = 4000.0 / rtf  # the default control period is 4 ms
         floor_us = rtt_us + split["plant_us"] + split["controller_us"]
+        floor_poll_us = rtt_poll_us + split["plant_us"] + split["controller_us"]
         rows.append({"case": f"lockstep {model} {controller}", "rtf": rtf, "rtf_min": min(rtfs),
                      "rtf_max": max(rtfs), "step_us": step_us,
                      **split, "transport_loop_us": step_us - sum(split.values()),
                      "udp_rtt_us": rtt_us, "floor_us": floor_us,
-                     "step_over_floor": step_us / floor_us, "floor_rtf": 4000.0 / floor_us})
+                     "step_over_floor": step_us / floor_us, "floor_rtf": 4000.0 / floor_us,
+                     "udp_rtt_poll_us": rtt_poll_us, "floor_poll_us": floor_poll_us,
+                     "step_over_floor_poll": step_us / floor_poll_us})
     proc, conn = _launch("six_dof", "safe_sodo", "--speedup", "1")
     try:
         _armed_and_up(conn, "six_dof")
@@ -275,6 +285,8 @@ def main(argv=None) -> list[dict]:
                  "controller_us": float("nan"), "transport_loop_us": float("nan"),
                  "udp_rtt_us": float("nan"), "floor_us": float("nan"),
                  "step_over_floor": float("nan"), "floor_rtf": float("nan"),
+                 "udp_rtt_poll_us": float("nan"), "floor_poll_us": float("nan"),
+                 "step_over_floor_poll": float("nan"),
                  "jitter_p50_ms": float(jitter.group(1)) if jitter else float("nan"),
                  "jitter_p99_ms": float(jitter.group(2)) if jitter else float("nan"),
                  "jitter_max_ms": float(jitter.group(3)) if jitter else float("nan"),
@@ -286,9 +298,12 @@ def main(argv=None) -> list[dict]:
                  ("codec [us]", "codec_us", ".0f"), ("controller [us]", "controller_us", ".0f"),
                  ("transport + loop [us]", "transport_loop_us", ".0f"),
                  ("floor [us]", "floor_us", ".0f"), ("step / floor", "step_over_floor", ".1f"),
-                 ("RTF at the floor", "floor_rtf", ".0f")], rows[:-1])
-    print(f"\nfloor: one pymavlink message each way between two processes on loopback "
-          f"{rtt_us:.0f} us (median), plus each case's plant and controller arithmetic")
+                 ("RTF at the floor", "floor_rtf", ".0f"),
+                 ("polling floor [us]", "floor_poll_us", ".0f"),
+                 ("step / polling floor", "step_over_floor_poll", ".1f")], rows[:-1])
+    print(f"\nfloor: one pymavlink message each way between two processes on loopback, "
+          f"{rtt_us:.0f} us (median) waiting in select, {rtt_poll_us:.0f} us polling first as "
+          f"the SITL's lockstep does, plus each case's plant and controller arithmetic")
     rt = rows[-1]
     print(f"\nreal time x1 ({args.realtime_s:.0f} s, six_dof safe_sodo): period jitter p50 "
           f"{rt['jitter_p50_ms']:.3f} ms, p99 {rt['jitter_p99_ms']:.3f} ms, max "
