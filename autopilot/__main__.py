@@ -17,6 +17,7 @@ do) arms at the first state and holds there. Parameters persist in ``--params-fi
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import os
 import signal
@@ -137,6 +138,11 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    # everything built so far (modules, compiled kernels, the dialect) lives for the whole run:
+    # out of the collector's reach, so no collection in flight walks it (a full one took
+    # 40-65 ms, a dozen control ticks)
+    gc.collect()
+    gc.freeze()
     try:
         node.run(lambda: stop["flag"])
     finally:

@@ -47,7 +47,12 @@ def targets(runs: dict[str, list[dict]]) -> list[dict]:
                   row["rtf"] >= 20)
             check("lockstep six_dof safe_sodo: step / floor", row["step_over_floor"], "<= 2",
                   row["step_over_floor"] <= 2)
+            check("lockstep six_dof safe_sodo: step / polling floor",
+                  row["step_over_floor_poll"], "<= 2", row["step_over_floor_poll"] <= 2)
         if row["case"].startswith("real time"):
+            check("real time x1: step lateness p99 (machine floor "
+                  f"{row['floor_lateness_p99_ms']:.3g} ms)", row["lateness_p99_ms"], "<= 1 ms",
+                  row["lateness_p99_ms"] <= 1.0, " ms")
             check("real time x1: period jitter p99", row["jitter_p99_ms"], "<= 1 ms",
                   row["jitter_p99_ms"] <= 1.0, " ms")
             check("real time x1: overruns", row["overruns"], "0", row["overruns"] == 0)
@@ -82,9 +87,10 @@ def main(argv: list[str] | None = None) -> int:
     for name, (module, full, quick) in SUITE.items():
         print(f"## {name}", flush=True)
         text = io.StringIO()
+        t0 = time.monotonic()
         with contextlib.redirect_stdout(text):
             rows = module.main(quick if args.quick else full)
-        print(text.getvalue(), flush=True)
+        print(text.getvalue() + f"({time.monotonic() - t0:.0f} s)", flush=True)
         results["runs"][name] = rows
         report += [f"## {name}", "", text.getvalue().strip(), ""]
     results["targets"] = goals = targets(results["runs"])

@@ -1,5 +1,6 @@
 """The SITL over UDP: lockstep real-time factor per controller, the split of one lockstep step,
-real-time period jitter at speed 1, and the COMMAND_LONG -> COMMAND_ACK round trip in flight.
+real-time step lateness at speed 1, the COMMAND_LONG -> COMMAND_ACK round trip in flight, and
+each process's peak memory.
 
 Each case launches ``heli-sitl`` (two processes) on its own instance, arms and takes off from a
 pymavlink script on the API link, then measures:
@@ -8,8 +9,10 @@ pymavlink script on the API link, then measures:
 * the step split, in-process on the same messages: plant integration per control period,
   MAVLink encode + decode of one state (HELI_HIL_STATE) and one
   HIL_ACTUATOR_CONTROLS, the controller update; transport and loop overhead = the rest;
-* real time at speed 1 for ``--realtime-s``: the plant's own report of its step-period jitter
-  (p50/p99/max of |wall period - target|) and pacer overruns, printed at exit;
+* real time at speed 1 for ``--realtime-s``: the plant's own report, printed at exit, of each
+  step's lateness (its start minus its deadline, p50/p99/max), the older period jitter
+  (|wall period - target|) and pacer overruns; beside it, the machine's floor: the same pacer
+  in another process waiting for 250 Hz deadlines with nothing to do, its lateness;
 * command round trip: REQUEST_MESSAGE(AUTOPILOT_VERSION) answered by COMMAND_ACK, median/p99;
 * peak memory: the resident-set high-water mark (VmHWM) of the plant and autopilot processes,
   read just before each launch is stopped;
@@ -199,6 +202,29 @@ def _udp_round_trip_us(spin_s: float = 0.0, n: int = 3000) -> float:
     return 1e6 * statistics.median(rtts)
 
 
+def _deadline_floor(seconds: float, period_s: float = 0.004) -> None:
+    """The real-time floor of this machine: the plant's own pacer, waiting for the deadlines
+    of a 250 Hz loop that does nothing; prints its lateness (run beside the SITL)."""
+    from autopilot.clock import MonotonicClock
+    from sitl_plant.pacing import DeadlinePacer
+    clock = MonotonicClock()
+    pacer = DeadlinePacer(clock)
+    late = []
+    for _ in range(int(seconds / period_s)):
+        pacer.pace(period_s)
+        late.append(max(clock.now_s() - pacer.due_s, 0.0))
+    ms = 1e3 * np.array(late)
+    print(f"lateness p50 {np.percentile(ms, 50):.3f} ms, p99 {np.percentile(ms, 99):.3f} ms, "
+          f"max {ms.max():.3f} ms")
+
+
+def _start_deadline_floor(seconds: float) -> subprocess.Popen:
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    return subprocess.Popen([sys.executable, "-c", f"import sys; sys.path.insert(0, {root!r}); "
+                             f"from benchmarks.sitl_speed import _deadline_floor; "
+                             f"_deadline_floor({seconds!r})"], stdout=subprocess.PIPE, text=True)
+
+
 def _split_us(model, controller) -> dict[str, float]:
     """In-process costs of one lockstep step's parts, median of repeats [us]."""
     sc = load_scenario(SCENARIO[model])
@@ -271,6 +297,7 @@ def main(argv=None) -> list[dict]:
     proc, conn = _launch("six_dof", "safe_sodo", "--speedup", "1")
     try:
         _armed_and_up(conn, "six_dof")
+        floor = _start_deadline_floor(args.realtime_s)
         t_end = time.monotonic() + args.realtime_s
         rtt_med, rtt_p99 = _command_rtt(conn)
         while time.monotonic() < t_end:
@@ -278,19 +305,25 @@ def main(argv=None) -> list[dict]:
         note_rss(proc)
     finally:
         out = _stop(proc, conn)
+    floor_out, _ = floor.communicate(timeout=args.realtime_s + 30)
+    late = re.search(r"step lateness p50 ([\d.]+) ms, p99 ([\d.]+) ms, max ([\d.]+) ms", out)
     jitter = re.search(r"period jitter p50 ([\d.]+) ms, p99 ([\d.]+) ms, max ([\d.]+) ms over "
-                       r"(\d+) steps, pacer overruns (\d+)", out)
-    rows.append({"case": "real time x1, six_dof safe_sodo", "rtf": float("nan"),
-                 "step_us": float("nan"), "plant_us": float("nan"), "codec_us": float("nan"),
-                 "controller_us": float("nan"), "transport_loop_us": float("nan"),
-                 "udp_rtt_us": float("nan"), "floor_us": float("nan"),
-                 "step_over_floor": float("nan"), "floor_rtf": float("nan"),
-                 "udp_rtt_poll_us": float("nan"), "floor_poll_us": float("nan"),
-                 "step_over_floor_poll": float("nan"),
-                 "jitter_p50_ms": float(jitter.group(1)) if jitter else float("nan"),
-                 "jitter_p99_ms": float(jitter.group(2)) if jitter else float("nan"),
-                 "jitter_max_ms": float(jitter.group(3)) if jitter else float("nan"),
-                 "overruns": int(jitter.group(5)) if jitter else -1,
+                       r"\d+ steps, pacer overruns (\d+)", out)
+    floor_late = re.search(r"lateness p50 ([\d.]+) ms, p99 ([\d.]+) ms, max ([\d.]+) ms",
+                           floor_out)
+
+    def group(m, i, kind=float):
+        return kind(m.group(i)) if m else float("nan")
+
+    rows.append({"case": "real time x1, six_dof safe_sodo",
+                 "lateness_p50_ms": group(late, 1), "lateness_p99_ms": group(late, 2),
+                 "lateness_max_ms": group(late, 3),
+                 "floor_lateness_p50_ms": group(floor_late, 1),
+                 "floor_lateness_p99_ms": group(floor_late, 2),
+                 "floor_lateness_max_ms": group(floor_late, 3),
+                 "jitter_p50_ms": group(jitter, 1), "jitter_p99_ms": group(jitter, 2),
+                 "jitter_max_ms": group(jitter, 3),
+                 "overruns": group(jitter, 4, int) if jitter else -1,
                  "cmd_rtt_median_ms": rtt_med, "cmd_rtt_p99_ms": rtt_p99,
                  "plant_peak_rss_mb": rss["plant"], "autopilot_peak_rss_mb": rss["autopilot"]})
     print_table([("case", "case", "s"), ("real-time factor", "rtf", ".1f"),
@@ -305,9 +338,13 @@ def main(argv=None) -> list[dict]:
           f"{rtt_us:.0f} us (median) waiting in select, {rtt_poll_us:.0f} us polling first as "
           f"the SITL's lockstep does, plus each case's plant and controller arithmetic")
     rt = rows[-1]
-    print(f"\nreal time x1 ({args.realtime_s:.0f} s, six_dof safe_sodo): period jitter p50 "
-          f"{rt['jitter_p50_ms']:.3f} ms, p99 {rt['jitter_p99_ms']:.3f} ms, max "
-          f"{rt['jitter_max_ms']:.3f} ms, overruns {rt['overruns']}; COMMAND_LONG -> ACK "
+    print(f"\nreal time x1 ({args.realtime_s:.0f} s, six_dof safe_sodo): step lateness p50 "
+          f"{rt['lateness_p50_ms']:.3f} ms, p99 {rt['lateness_p99_ms']:.3f} ms, max "
+          f"{rt['lateness_max_ms']:.3f} ms (the machine's floor, an idle deadline loop at the "
+          f"same time: p50 {rt['floor_lateness_p50_ms']:.3f} ms, p99 "
+          f"{rt['floor_lateness_p99_ms']:.3f} ms, max {rt['floor_lateness_max_ms']:.3f} ms); "
+          f"period jitter p50 {rt['jitter_p50_ms']:.3f} ms, p99 {rt['jitter_p99_ms']:.3f} ms, "
+          f"max {rt['jitter_max_ms']:.3f} ms; overruns {rt['overruns']}; COMMAND_LONG -> ACK "
           f"median {rt['cmd_rtt_median_ms']:.2f} ms, p99 {rt['cmd_rtt_p99_ms']:.2f} ms")
     print(f"\npeak memory (VmHWM over every run above): plant {rss['plant']:.0f} MB, autopilot "
           f"{rss['autopilot']:.0f} MB")

@@ -9,6 +9,7 @@ or scenario. The in-process closed loop (no sockets) is ``python -m sitl_plant.c
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import sys
 
@@ -85,6 +86,11 @@ def main(argv: list[str] | None = None) -> int:
     except NodeError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1 if isinstance(exc, LinkError) else 2
+    # everything built so far (modules, compiled kernels, the model) lives for the whole run:
+    # out of the collector's reach, so no collection in flight walks it (a full one took
+    # 30-70 ms, several real-time steps)
+    gc.collect()
+    gc.freeze()
     return serve(node)
 
 

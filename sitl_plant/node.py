@@ -13,11 +13,12 @@ plant holds its initial state and sends nothing.
   reported on stderr, naming the missing message, the side and the state, repeated every
   ``report_every_s`` while it lasts. Deterministic: the same scenario, seed and commands give
   bit-identical states.
-* **Real time** (``speedup``): the plant steps on a sleep-debt pacer at ``speedup`` times wall
-  time with the latest accepted command held, sending every state and waiting up to
-  ``answer_wait_s`` of wall time for its answer before the next step (so the command applied
-  does not depend on the speed factor while the autopilot keeps up); a silent autopilot is
-  reported the same way.
+* **Real time** (``speedup``): steps are released on absolute deadlines (``DeadlinePacer``) at
+  ``speedup`` times wall time with the latest accepted command held; after each state the
+  plant waits for its answer in the slack before the next deadline, and up to
+  ``answer_wait_s`` past it while the autopilot keeps up (so the command applied does not
+  depend on the speed factor); a silent autopilot is reported the same way. Each step's
+  lateness (its start minus its deadline) is the real-time jitter reported at exit.
 
 Answers are checked by timestamp (``HilServer``): duplicates, late, unknown and non-finite ones
 are counted and ignored (a non-finite one still lets lockstep advance, on the held command).
@@ -42,13 +43,15 @@ from autopilot.mavlink.codec import dialect, make_codec, parse
 from autopilot.mavlink.ports import Ports
 from autopilot.protocol.hil import PLANT_COMPID
 from autopilot.snapshot import GeoOrigin
+from autopilot.udp import wait_readable
 
 from .ground import GroundContact, GroundEvent
 from .hil_server import HilServer, Verdict
-from .pacing import LockstepAction, LockstepPacer, SleepDebtPacer
+from .pacing import DeadlinePacer, LockstepAction, LockstepPacer
 from .scenario import Scenario, load_scenario
 
 DEFAULT_HOME = GeoOrigin(47.397742, 8.545594, 488.0)
+LOCKSTEP_SPIN_S = 0.002  # lockstep: poll this long for an answer before sleeping (udp.py)
 HARD_TOUCHDOWN_MPS = 2.0  # a touchdown faster than this is reported as a warning
 Address = tuple[str, int]
 
@@ -72,7 +75,7 @@ class NodeOptions:
     speedup: float | None = None  # None: lockstep
     control_rate_hz: float = 250.0
     host: str = "127.0.0.1"
-    resend_after_s: float = 0.5
+    resend_after_s: float = 0.1  # a lost datagram stalls lockstep this long (wall time)
     stall_after_s: float = 2.0
     report_every_s: float = 5.0
     answer_wait_s: float = 0.02  # real time: the longest wait for the answer to a state
@@ -135,11 +138,18 @@ class PlantNode:
         self._pacer: LockstepPacer | None = None
         self._last_answer_s: float | None = None
         self._t0_wall = self.clock.now_s()
-        self._periods_s: list[float] = []  # real time: wall time between steps
-        self._last_tick_s: float | None = None
-        self._realtime_overruns = 0
+        # real time, per step (the first 2**20, 70 min at 250 Hz): its release by the pacer and
+        # its lateness (start of the step - its deadline) [s]; preallocated (pages are touched
+        # only as they fill), so the loop allocates nothing to record
+        self._release_s = np.empty(1 << 20)
+        self._lateness_s = np.empty(1 << 20)
+        self._rt_recorded = 0
+        self._rt_pacer: DeadlinePacer | None = None
+        self._answer_missed = False  # real time: the last state's answer did not come in time
+        self._rx_socks = [self.sock]
         self._stop = False
         self._acc_ned = np.zeros(3)
+        self._vel_prev: np.ndarray | None = None
         self._frame = self._encode_state()
         self._texts: list[tuple[str, int]] = []
         self._warned_mode = False
@@ -208,7 +218,9 @@ class PlantNode:
         waiting_since = self.clock.now_s()
         while not self._stop:
             timeout = pacer.timeout_s() if self.peer else self.opts.report_every_s
-            if select.select([self.sock], [], [], min(timeout, 0.2))[0]:
+            # the answer to a state just sent comes within a fraction of a millisecond
+            spin = LOCKSTEP_SPIN_S if self.peer and pacer.silence_s() < LOCKSTEP_SPIN_S else 0.0
+            if wait_readable([self.sock.fileno()], min(timeout, 0.2), spin):
                 self._drain()
             if self.peer is None:
                 if self.clock.now_s() - waiting_since >= self.opts.report_every_s:
@@ -222,14 +234,16 @@ class PlantNode:
                 self._print(self.err, self._stall_text(pacer.silence_s()))
 
     def _run_realtime(self) -> None:
-        pacer = SleepDebtPacer(self.clock, self.opts.speedup)
+        pacer = DeadlinePacer(self.clock, self.opts.speedup)
+        self._rt_pacer = pacer
         period_s = self.period_us * 1e-6
         waiting_since = self.clock.now_s()
         stalled = False
         reported_s = -math.inf
+        release, lateness = self._release_s, self._lateness_s
         while not self._stop:
             if self.peer is None:
-                if select.select([self.sock], [], [], 0.2)[0]:
+                if select.select(self._rx_socks, [], [], 0.2)[0]:
                     self._drain()
                 if self.peer is None:
                     if self.clock.now_s() - waiting_since >= self.opts.report_every_s:
@@ -238,11 +252,15 @@ class PlantNode:
                     continue
                 self._last_answer_s = self.clock.now_s()
                 pacer.restart()
-            self._drain()
-            self._await_answer()
+            now = self.clock.now_s()  # the step starts (released by the pacer)
+            n = self._rt_recorded
+            if n < len(release):
+                release[n], lateness[n] = now, now - pacer.due_s
+                self._rt_recorded = n + 1
             self._step(self.u_hold)
             self._send(self._frame)
             self._flush_texts()
+            self._await_answer(pacer.next_due_s(period_s))
             now = self.clock.now_s()
             silence = now - self._last_answer_s
             if silence >= self.opts.stall_after_s:
@@ -255,29 +273,30 @@ class PlantNode:
             else:
                 stalled = False
             pacer.pace(period_s)
-            tick_s = self.clock.now_s()
-            if self._last_tick_s is not None and len(self._periods_s) < 1_000_000:
-                self._periods_s.append(tick_s - self._last_tick_s)
-            self._last_tick_s = tick_s
-            self._realtime_overruns = pacer.overruns
 
     # ---- receiving
-    def _await_answer(self) -> None:
-        """Real time: give the autopilot up to ``answer_wait_s`` of wall time to answer the
-        state just sent, then step on (with the held command if no answer came). Why: above
-        speed 1 the wall period is shorter than the pacer's shortest sleep, so the pacer steps
-        back to back between sleeps; without this wait every other step would hold the previous
-        command, a control delay that grows with the speed factor and the machine's load
-        (without it the same script flown at x1 and x3 differed by 0.08 rad in attitude, and
-        one x3 flight on a loaded machine lost control; with it they agree to 1e-4). The
-        sleep-debt pacer absorbs the wait."""
+    def _await_answer(self, next_due_s: float) -> None:
+        """Real time, after a state went out: wait for its answer, so that the next step (due
+        at ``next_due_s``) applies it. The wait fills the slack before that deadline, and may
+        run ``answer_wait_s`` past it (that step is then late) unless the previous answer did
+        not come in time either: a stalled autopilot makes one step at most ``answer_wait_s``
+        late (and the catch-up after it), then the plant steps on time with the command held,
+        as a real plant would. Why wait past the deadline at all: without it a step whose
+        answer is a little late (above speed 1 the wall period is close to the round trip)
+        would hold the previous command, a control delay that grows with the speed factor and
+        the machine's load (without it the same script flown at x1 and x3 differed by 0.08 rad
+        in attitude, and one x3 flight on a loaded machine lost control; with it they agree to
+        1e-4)."""
         s = self.server
-        deadline = self.clock.now_s() + self.opts.answer_wait_s
+        until_s = next_due_s + (0.0 if self._answer_missed else self.opts.answer_wait_s)
+        self._drain()
         while s.latest_sent_t_us is not None and s.last_accepted_t_us != s.latest_sent_t_us:
-            left = deadline - self.clock.now_s()
-            if left <= 0 or not select.select([self.sock], [], [], left)[0]:
+            left = until_s - self.clock.now_s()
+            if left <= 0 or not select.select(self._rx_socks, [], [], left)[0]:
+                self._answer_missed = True
                 return
             self._drain()
+        self._answer_missed = False
 
     def _drain(self) -> None:
         for _ in range(512):  # bounded, so a flood cannot starve the loop
@@ -339,22 +358,26 @@ class PlantNode:
 
     # ---- stepping and sending
     def _step(self, u: np.ndarray) -> None:
-        v_prev = self.plant.vehicle_state().vel_ned_mps.copy()
         self.plant.step(u, self.period_us)
         x, event = self.ground.apply(self.plant.t_us, self.plant.x, self.plant.u_applied)
         self.plant.x = x
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             raise _Diverged(f"the plant state is not finite at t = {self.plant.t_s:.3f} s "
                             f"(inputs {self.plant.u_applied.tolist()})")
         self.steps += 1
-        self._acc_ned = (self.plant.vehicle_state().vel_ned_mps - v_prev) / (self.period_us * 1e-6)
         if event is not None:
             self._on_ground_event(event)
         self._frame = self._encode_state()
 
     def _encode_state(self) -> bytes:
-        return self.server.state_datagram(self.plant.t_us, self.plant.vehicle_state(),
-                                          self.plant.u_applied, self._acc_ned)
+        """The state datagram of now; the acceleration is the velocity change over the last
+        period (zero at the start)."""
+        vs = self.plant.vehicle_state()
+        if self._vel_prev is not None:
+            self._acc_ned = (vs.vel_ned_mps - self._vel_prev) * (1e6 / self.period_us)
+        self._vel_prev = vs.vel_ned_mps
+        return self.server.state_datagram(self.plant.t_us, vs, self.plant.u_applied,
+                                          self._acc_ned)
 
     def _on_ground_event(self, ev: GroundEvent) -> None:
         hard = ev.kind == "touchdown" and ev.down_speed_mps > HARD_TOUCHDOWN_MPS
@@ -417,14 +440,27 @@ class PlantNode:
                 f"{self.bad_frames}" + self._jitter_text())
 
     def _jitter_text(self) -> str:
-        """Real-time pacing: how far each step's wall period strayed from the target."""
-        if len(self._periods_s) < 2:
+        """Real-time pacing, over the recorded steps. The figure a real-time user cares about
+        is each step's lateness: the wall time at which it starts minus its deadline on the
+        pacer's absolute schedule, p50/p99/max (a wait for a late answer, a slow step, a late
+        wake-up and the catch-up after any of them all show); overruns are steps later than the
+        pacer's ``max_lag_s``, whose lag was slipped rather than caught up (the total is given).
+        The period jitter, |wall time between two step starts - target period|, is the older
+        figure, kept for comparison: it counts a late step twice (its long period and the short
+        catch-up one after it) and misses a lag that builds up slowly."""
+        n = self._rt_recorded
+        if n < 2 or self._rt_pacer is None:
             return ""
         target_s = self.period_us * 1e-6 / self.opts.speedup
-        dev_ms = 1e3 * np.abs(np.array(self._periods_s) - target_s)
-        return (f"; period jitter p50 {np.percentile(dev_ms, 50):.3f} ms, p99 "
+        late_ms = 1e3 * np.maximum(self._lateness_s[:n], 0.0)
+        dev_ms = 1e3 * np.abs(np.diff(self._release_s[:n]) - target_s)
+        p = self._rt_pacer
+        return (f"; step lateness p50 {np.percentile(late_ms, 50):.3f} ms, p99 "
+                f"{np.percentile(late_ms, 99):.3f} ms, max {late_ms.max():.3f} ms over {n} "
+                f"steps; period jitter p50 {np.percentile(dev_ms, 50):.3f} ms, p99 "
                 f"{np.percentile(dev_ms, 99):.3f} ms, max {dev_ms.max():.3f} ms over "
-                f"{len(dev_ms)} steps, pacer overruns {self._realtime_overruns}")
+                f"{len(dev_ms)} steps, pacer overruns {p.overruns} (slipped "
+                f"{1e3 * p.slipped_s:.1f} ms)")
 
     @staticmethod
     def _print(stream: TextIO, text: str) -> None:

@@ -1,16 +1,30 @@
 """Pacing policies of the plant process, on an injected ``Clock`` (wall time).
 
-* ``SleepDebtPacer``: real-time mode with a speed factor, ArduPilot's ``sync_frame_time``
-  scheme. Each step adds (target wall period - wall time since the last step) to a sleep debt;
-  it sleeps only once the debt is worth a sleep (a few ms, so short periods are paced by
-  occasional sleeps instead of many tiny ones), and a large negative debt (the machine fell
-  behind) is clamped, so a slow patch is not followed by a burst of unpaced steps.
+* ``DeadlinePacer``: real-time mode with a speed factor (what the node uses). Step k is due at
+  the absolute deadline t0 + sum of the wall periods (period / speed), so one late step does not
+  shift the steps after it. It waits with a coarse sleep to ``spin_s`` before the deadline, then
+  a short busy wait to the deadline itself (a sleep overshoots by 0.05-0.2 ms even on an idle
+  Linux machine; the spin absorbs that). A step late by up to ``max_lag_s`` is caught up: the
+  next steps run back to back until the schedule is met again, so simulated time stays locked
+  to wall time; a step later than that re-anchors the schedule at its own time instead (an
+  overrun: the lag is slipped, counted and never caught up, so a long stall is not followed by
+  a burst of unpaced steps). Periods shorter than a sleep (high speed factors) need no special
+  case: the pacer then only spins, and the deadlines keep the speed exact.
+  (It replaced ArduPilot's sleep-debt scheme, which released steps early by up to 1.3 ms at
+  p99 rather than sleep less than its minimum, let sleeps overshoot unchecked, and after a
+  long stall stayed behind and won the lag back in a burst.)
 * ``LockstepPacer``: lockstep mode, where a step happens when the autopilot answers. What is
   left to time is the silence: after ``resend_after_s`` without an answer the last state is sent
   again (so a restarted or lossy autopilot can rejoin), after ``stall_after_s`` a stall is
   reported, and the report repeats every ``report_every_s`` while it lasts.
 
-Both are pure policy: the node sleeps, sends and prints; these decide when.
+All are pure policy: the node sleeps, sends and prints; these decide when.
+
+What real-time jitter means here: the lateness of each step, i.e. the wall time at which the
+step starts minus its deadline (``DeadlinePacer.due_s``). A statistic of the wall period
+between steps counts one late step twice (the long period, then the short one that catches up)
+and every step of a catch-up once more, yet misses a lag that grows slowly (each period a
+little long).
 """
 
 from __future__ import annotations
@@ -22,45 +36,56 @@ from enum import Enum
 from autopilot.clock import Clock
 
 
-class SleepDebtPacer:
-    """Keep simulated time at ``speed`` times wall time.
+class DeadlinePacer:
+    """Release each step at its absolute deadline, simulated time at ``speed`` x wall time.
 
     Parameters
     ----------
     clock : wall clock (``now_s``, ``sleep``)
     speed : simulated seconds per wall second (> 0)
-    min_sleep_s : sleep only when the debt exceeds this [s]
-    max_lag_s : the most the pacer falls behind before it forgets the lag [s]
+    spin_s : the last part of each wait is a busy wait on ``clock.now_s`` [s]; 0 = sleep only
+    max_lag_s : the most lag that is caught up; a later step re-anchors the schedule [s]
+
+    ``due_s`` is the deadline of the step just released (as scheduled, before any re-anchor),
+    so its lateness is ``clock.now_s() - due_s``. ``overruns`` counts re-anchors and
+    ``slipped_s`` the wall time they gave up (simulated time fell behind by that much).
     """
 
-    def __init__(self, clock: Clock, speed: float = 1.0, min_sleep_s: float = 0.002,
+    def __init__(self, clock: Clock, speed: float = 1.0, spin_s: float = 0.0003,
                  max_lag_s: float = 0.1):
+        self.clock = clock
         if not (math.isfinite(speed) and speed > 0):
             raise ValueError(f"speed factor must be a positive number, got {speed!r}")
-        self.clock = clock
         self.speed = float(speed)
-        self.min_sleep_s = min_sleep_s
+        self.spin_s = spin_s
         self.max_lag_s = max_lag_s
-        self.debt_s = 0.0
-        self.overruns = 0  # steps after which the debt was clamped (fell behind by max_lag_s)
-        self._last_s = clock.now_s()
+        self.overruns = 0
+        self.slipped_s = 0.0
+        self.restart()
 
     def restart(self) -> None:
-        """Forget the past (e.g. after a pause while no autopilot was connected)."""
-        self.debt_s = 0.0
-        self._last_s = self.clock.now_s()
+        """Anchor the schedule now (at the start, and after a pause with no autopilot)."""
+        self.due_s = self._anchor_s = self.clock.now_s()
+
+    def next_due_s(self, period_s: float) -> float:
+        """The deadline of the step after the one running (before any re-anchor)."""
+        return self._anchor_s + period_s / self.speed
 
     def pace(self, period_s: float) -> None:
-        """Call once per simulated step of ``period_s``; sleeps as needed."""
+        """Call after each step of ``period_s`` simulated seconds; returns when the next step is
+        due (at once while catching up, or after re-anchoring a step later than max_lag_s)."""
+        due = self.due_s = self._anchor_s = self.next_due_s(period_s)
         now = self.clock.now_s()
-        self.debt_s += period_s / self.speed - (now - self._last_s)
-        if self.debt_s < -self.max_lag_s:
-            self.debt_s = -self.max_lag_s
+        if now - due > self.max_lag_s:
             self.overruns += 1
-        if self.debt_s > self.min_sleep_s:
-            self.clock.sleep(self.debt_s)
-            self.debt_s -= self.clock.now_s() - now
-        self._last_s = self.clock.now_s()
+            self.slipped_s += now - due
+            self._anchor_s = now  # later steps count from here: no burst to win the lag back
+            return
+        if due - now > self.spin_s:
+            self.clock.sleep(due - now - self.spin_s)
+        if self.spin_s > 0:
+            while self.clock.now_s() < due:
+                pass
 
 
 class LockstepAction(Enum):

@@ -14,7 +14,7 @@ from autopilot.protocol.hil import (LOCKSTEP_FLAG, PLANT_COMPID, HilClient,
 from autopilot.snapshot import GeoOrigin
 from sitl_plant.ground import GroundContact
 from sitl_plant.hil_server import HilServer, Verdict
-from sitl_plant.pacing import LockstepAction, LockstepPacer, SleepDebtPacer
+from sitl_plant.pacing import LockstepAction, LockstepPacer
 from sitl_plant.scenario import load_scenario
 
 HOME = GeoOrigin(47.397742, 8.545594, 488.0)
@@ -239,43 +239,6 @@ def test_lockstep_pacer_resends_after_silence_then_reports_a_stall_at_a_slow_rat
     clock.advance(2.0)
     pacer.poll()
     assert pacer.stalls == 2
-
-
-def test_sleep_debt_pacer_keeps_sim_time_at_the_speed_factor():
-    clock = FakeClock()
-    pacer = SleepDebtPacer(clock, speed=5.0)
-    for _ in range(1000):  # 4 s of sim time, each step costing 0.1 ms of "work"
-        clock.advance(0.0001)
-        pacer.pace(0.004)
-    assert clock.now_s() == pytest.approx(4.0 / 5.0, rel=0.01)
-
-
-def test_sleep_debt_pacer_sleeps_only_in_worthwhile_chunks_and_forgets_a_long_lag():
-    class CountingClock(FakeClock):
-        sleeps: list = []
-
-        def sleep(self, duration_s):
-            self.sleeps.append(duration_s)
-            super().sleep(duration_s)
-
-    clock = CountingClock()
-    pacer = SleepDebtPacer(clock, speed=1.0, min_sleep_s=0.002, max_lag_s=0.1)
-    for _ in range(10):
-        pacer.pace(0.0005)  # 0.5 ms steps: a sleep every few steps, never a tiny one
-    assert clock.sleeps and min(clock.sleeps) > 0.002
-    clock.advance(1.0)  # a one-second hiccup
-    pacer.pace(0.0005)
-    assert pacer.debt_s == pytest.approx(-0.1 + 0.0) and pacer.overruns == 1
-    # the catch-up is bounded by max_lag_s: 0.1 s of steps run unpaced, then sleeping resumes
-    slept_before = len(clock.sleeps)
-    for _ in range(400):
-        pacer.pace(0.0005)
-    assert len(clock.sleeps) > slept_before
-
-
-def test_a_speed_factor_must_be_positive():
-    with pytest.raises(ValueError):
-        SleepDebtPacer(FakeClock(), speed=0.0)
 
 
 # ---- ground contact
