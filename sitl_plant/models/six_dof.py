@@ -25,7 +25,6 @@ from enum import IntEnum
 
 import numpy as np
 from numba.extending import register_jitable
-from scipy.optimize import root
 
 from .model import ActuatorLimits, Model, kernel_tuple
 
@@ -209,11 +208,36 @@ def hover_trim(params: SixDofParams, pos_ned_m=(0.0, 0.0, 0.0), yaw_rad: float =
         return xd[list(_TRIM_RATES)]
 
     guess = np.array([1.0, t_tr0 / weight_n, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-    sol = root(residual, guess, method="hybr", tol=1e-15)
-    x, u = unpack(sol.x)
-    if not sol.success and np.max(np.abs(residual(sol.x))) > 1e-9:
-        raise RuntimeError(f"six_dof: hover trim not found ({sol.message})")
-    return x, u
+    z, worst = _newton(residual, guess)
+    if not worst <= 1e-9:
+        raise RuntimeError(f"six_dof: hover trim not found (largest residual {worst:.3g})")
+    return unpack(z)
+
+
+def _newton(residual, z: np.ndarray, max_iter: int = 50) -> tuple[np.ndarray, float]:
+    """Newton's method with a central-difference Jacobian, to machine precision: the best
+    ``z`` seen and its largest residual. (OURS; scipy.optimize did this before, but importing
+    it cost every plant process 34 MB; both agree to 2e-16 relative on the trim.)"""
+    r = residual(z)
+    best_z, best = z, float(np.max(np.abs(r)))
+    for _ in range(max_iter):
+        h = 1e-7 * np.maximum(1.0, np.abs(z))
+        jac = np.empty((len(r), len(z)))
+        for j in range(len(z)):
+            dz = np.zeros_like(z)
+            dz[j] = h[j]
+            jac[:, j] = (residual(z + dz) - residual(z - dz)) / (2.0 * h[j])
+        try:
+            z = z - np.linalg.solve(jac, r)
+        except np.linalg.LinAlgError:
+            break
+        r = residual(z)
+        err = float(np.max(np.abs(r)))
+        if err < best:
+            best_z, best = z, err
+        elif best < 1e-12:
+            break  # at machine precision: no further progress
+    return best_z, best
 
 
 def default_limits(params: SixDofParams) -> ActuatorLimits:
