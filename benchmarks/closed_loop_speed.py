@@ -64,7 +64,8 @@ def main(argv=None) -> list[dict]:
     rows = []
     for scenario, controller in CASES:
         sc = load_scenario(scenario)
-        loop_speed(scenario, controller, 0.05, 1)  # compile the plant kernel
+        loop_speed(scenario, controller, 0.05, 1)  # compile (or load) the kernels of one
+        loop_speed(scenario, controller, 0.01, args.batch)  # ... and of a batch this size
         cost = statistics.median(update_cost_us(scenario, controller) for _ in range(args.repeats))
         one = statistics.median(loop_speed(scenario, controller, args.sim_s, 1)
                                 for _ in range(args.repeats))

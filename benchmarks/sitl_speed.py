@@ -120,13 +120,29 @@ def _armed_and_up(conn, model):
 
 
 def _rtf(conn, seconds: float) -> float:
-    first = conn.recv_match(type="SYSTEM_TIME", blocking=True, timeout=10)
+    """Simulated seconds per wall second over ``seconds``, by SYSTEM_TIME.time_boot_ms at the
+    start and the end. In between the script sleeps and its socket's backlog is discarded
+    unread: a Python script decoding every telemetry message of a 20x run would take half a
+    core from the two processes it measures."""
+    first = _next_system_time(conn)
     t0 = time.monotonic()
-    last = first
-    while time.monotonic() - t0 < seconds:
-        m = conn.recv_match(type="SYSTEM_TIME", blocking=True, timeout=10)
-        last = m or last
+    time.sleep(seconds)
+    try:  # (mavutil's UDP socket is non-blocking)
+        while True:
+            conn.port.recv(65536)
+    except (BlockingIOError, InterruptedError):
+        pass
+    conn.mav.buf = bytearray()  # nothing half-parsed from before the discard
+    conn.mav.buf_index = 0
+    last = _next_system_time(conn)
     return (last.time_boot_ms - first.time_boot_ms) * 1e-3 / (time.monotonic() - t0)
+
+
+def _next_system_time(conn):
+    m = conn.recv_match(type="SYSTEM_TIME", blocking=True, timeout=10)
+    if m is None:
+        raise RuntimeError("no SYSTEM_TIME from the SITL")
+    return m
 
 
 def _command_rtt(conn, n: int = 200) -> tuple[float, float]:
