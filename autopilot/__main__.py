@@ -92,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
                     "this .tlog (MAVProxy's format; survives a kill up to the last message)")
     ap.add_argument("--airborne-start", action="store_true",
                     help="the scenario starts in flight: arm at the first state and hold there")
+    ap.add_argument("--wait-gcs", action="store_true",
+                    help="do not start the plant (simulated time stays at 0) until a heartbeat "
+                         "is heard on the API link")
     ap.add_argument("--realtime", action="store_true",
                     help="the plant runs in real time (no lockstep flag on the answers)")
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -118,7 +121,8 @@ def main(argv: list[str] | None = None) -> int:
                           airborne_start=args.airborne_start)
         node = AutopilotNode(vehicle, store, NodeOptions(ports, args.identity,
                                                          lockstep=not args.realtime,
-                                                         signing_key=key, tlog=args.tlog))
+                                                         signing_key=key, tlog=args.tlog,
+                                                         wait_gcs=args.wait_gcs))
     except (LinkError, ValueError, OSError, tomllib.TOMLDecodeError) as exc:
         print(f"autopilot: {exc}", file=sys.stderr)
         return 2

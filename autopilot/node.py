@@ -117,6 +117,8 @@ class NodeOptions:
     epoch_at_boot_us: int = field(default_factory=lambda: int(time.time() * 1e6))
     signing_key: bytes | None = field(default=None, repr=False)  # never shown
     tlog: str | None = None  # path of the ground links' .tlog (autopilot/tlog.py), or None
+    wait_gcs: bool = False  # no kick-off to the plant (simulated time stays at 0) until a
+    # heartbeat is heard on the API link (a script or MAVSDK that flies on the vehicle's clock)
 
 
 class AutopilotNode:
@@ -613,7 +615,8 @@ class AutopilotNode:
             except Exception:  # noqa: BLE001
                 self.stats.handler_errors += 1
                 log.exception("error in the %s link's handling", link.name)
-        self.hil.on_tick(now)
+        if not self.opt.wait_gcs or self.links[1].heard_gcs:
+            self.hil.on_tick(now)  # (the kick-off, and resends after silence)
         try:
             inputs = self._failsafe_inputs()
             if now >= self._next_failsafe_s or inputs != self._failsafe_seen:

@@ -46,6 +46,8 @@ def build_commands(args: argparse.Namespace, scenario_path: str, model: str,
         autopilot.append("--realtime")
     if airborne:
         autopilot.append("--airborne-start")
+    if getattr(args, "wait_gcs", False):
+        autopilot.append("--wait-gcs")
     if args.controller:
         autopilot += ["--controller", args.controller]
     if args.home:
@@ -96,6 +98,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int)
     ap.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"))
     ap.add_argument("--tlog", help="the autopilot logs every GCS/API message to this .tlog")
+    ap.add_argument("--wait-gcs", action="store_true",
+                    help="simulated time starts when the first heartbeat is heard on the API "
+                         "link (a script flying a scenario on its clock joins at t = 0)")
     ap.add_argument("--signing-key-file", help="MAVLink 2 signing key for the GCS/API links")
     args = ap.parse_args(argv)
     try:

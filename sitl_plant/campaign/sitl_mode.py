@@ -177,9 +177,13 @@ def compare_sitl(c: Campaign, samples: list[int], controller: str, out_dir: str 
             path.write_text(to_toml(data))
             log_path = out / f"sample-{index:06d}.log"
             log = open(log_path, "w")
+            # lockstep runs at 20x or more: its clock starts only when fly-scenario (on the API
+            # link) speaks, or it would join the scenario's clock seconds late (and refuse to,
+            # more than 10 m from the reference)
             sitl = subprocess.Popen([sys.executable, "-m", "sitl_plant.launcher", "-I", str(n),
-                                     "--lockstep", "--scenario", str(path), "--controller",
-                                     controller], stdout=log, stderr=subprocess.STDOUT, env=env)
+                                     "--lockstep", "--wait-gcs", "--scenario", str(path),
+                                     "--controller", controller], stdout=log,
+                                    stderr=subprocess.STDOUT, env=env)
             flight = subprocess.Popen([sys.executable, "-m", "gcs_tools", "-I", str(n),
                                        "--timeout", "90", "fly-scenario", str(path),
                                        "--duration", f"{duration:g}"],

@@ -55,3 +55,32 @@ def test_a_process_that_dies_stops_the_other_and_the_launcher_fails(tmp_path):
     assert proc.returncode != 0
     assert f"UDP port {Ports(instance).gcs_local}" in out and "already in use" in out
     assert "the autopilot process exited" in out
+
+
+def test_wait_gcs_holds_simulated_time_at_zero_until_the_api_link_hears_a_heartbeat(tmp_path):
+    from .launch import free_instance
+    instance = free_instance(75)
+    proc = _start(instance, tmp_path, "--lockstep", "--wait-gcs")
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{Ports(instance).api_remote}",
+                                      source_system=245, source_component=190)
+    try:
+        # GIVEN a lockstep SITL that serves heartbeats, and a listener that sends none
+        assert conn.wait_heartbeat(timeout=60) is not None
+        time.sleep(1.0)
+        # THEN nothing runs on simulated time: no SYSTEM_TIME, no state
+        assert conn.recv_match(type=["SYSTEM_TIME", "ATTITUDE"], blocking=True,
+                               timeout=1.0) is None
+        # WHEN a ground station's heartbeat arrives on the API link
+        conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
+                                0, 0, 0)
+        # THEN simulated time starts from zero and runs on
+        first = conn.recv_match(type="SYSTEM_TIME", blocking=True, timeout=10)
+        assert first is not None and first.time_boot_ms < 1000, first
+        time.sleep(0.5)
+        conn.recv_match(type="SYSTEM_TIME", blocking=True, timeout=10)
+        later = conn.recv_match(type="SYSTEM_TIME", blocking=True, timeout=10)
+        assert later.time_boot_ms > first.time_boot_ms + 1000
+    finally:
+        conn.close()
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=30)

@@ -70,7 +70,9 @@ def test_the_small_model_flies_its_paper_scenario_through_the_sitl(tmp_path):
 
         # 20 s of flight: every diagnostic sample checked
         ppf, rotor, local, att = [], [], [], []
-        start_ms = w.t_boot_ms
+        # the window starts at the first time stamp after the ACK: lockstep ran on from boot
+        # while this script waited, so the last stamp it saw before arming may be long gone
+        start_ms = w.recv(["ATTITUDE"]).time_boot_ms
         wall0 = time.monotonic()
         while w.t_boot_ms - start_ms < FLIGHT_MS:
             assert time.monotonic() - wall0 < 100, "flight window: too slow in wall time"
