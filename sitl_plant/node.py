@@ -52,6 +52,7 @@ from .scenario import Scenario, load_scenario
 
 DEFAULT_HOME = GeoOrigin(47.397742, 8.545594, 488.0)
 LOCKSTEP_SPIN_S = 0.002  # lockstep: poll this long for an answer before sleeping (udp.py)
+SILENT_AFTER_S = 0.25  # real time: an autopilot silent this long is not waited for
 HARD_TOUCHDOWN_MPS = 2.0  # a touchdown faster than this is reported as a warning
 Address = tuple[str, int]
 
@@ -145,7 +146,6 @@ class PlantNode:
         self._lateness_s = np.empty(1 << 20)
         self._rt_recorded = 0
         self._rt_pacer: DeadlinePacer | None = None
-        self._answer_missed = False  # real time: the last state's answer did not come in time
         self._rx_socks = [self.sock]
         self._stop = False
         self._acc_ned = np.zeros(3)
@@ -278,25 +278,25 @@ class PlantNode:
     def _await_answer(self, next_due_s: float) -> None:
         """Real time, after a state went out: wait for its answer, so that the next step (due
         at ``next_due_s``) applies it. The wait fills the slack before that deadline, and may
-        run ``answer_wait_s`` past it (that step is then late) unless the previous answer did
-        not come in time either: a stalled autopilot makes one step at most ``answer_wait_s``
-        late (and the catch-up after it), then the plant steps on time with the command held,
-        as a real plant would. Why wait past the deadline at all: without it a step whose
-        answer is a little late (above speed 1 the wall period is close to the round trip)
-        would hold the previous command, a control delay that grows with the speed factor and
-        the machine's load (without it the same script flown at x1 and x3 differed by 0.08 rad
-        in attitude, and one x3 flight on a loaded machine lost control; with it they agree to
-        1e-4)."""
+        run ``answer_wait_s`` past it (that step is then late) while the autopilot answers at
+        all: one silent for ``SILENT_AFTER_S`` (stopped, or stalled) is not waited for, and
+        the plant steps on time with the command held, as a real plant would. Why wait past
+        the deadline: without it a step whose answer is a little late (above speed 1 the wall
+        period is close to the round trip; on a loaded machine any answer may be) would hold
+        the previous command, a control delay that grows with the speed factor and the load
+        (without it the same script flown at x1 and x3 differed by 0.08 rad in attitude, and
+        x3 flights on a loaded machine lost control, two SITLs at once among them; with it
+        they agree to 1e-4)."""
         s = self.server
-        until_s = next_due_s + (0.0 if self._answer_missed else self.opts.answer_wait_s)
+        silent = (self._last_answer_s is not None
+                  and self.clock.now_s() - self._last_answer_s > SILENT_AFTER_S)
+        until_s = next_due_s + (0.0 if silent else self.opts.answer_wait_s)
         self._drain()
         while s.latest_sent_t_us is not None and s.last_accepted_t_us != s.latest_sent_t_us:
             left = until_s - self.clock.now_s()
             if left <= 0 or not select.select(self._rx_socks, [], [], left)[0]:
-                self._answer_missed = True
                 return
             self._drain()
-        self._answer_missed = False
 
     def _drain(self) -> None:
         for _ in range(512):  # bounded, so a flood cannot starve the loop
