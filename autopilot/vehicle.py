@@ -55,7 +55,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from autopilot.control.base import ActuatorCmd, Bounds, Reference, VehicleState
+from autopilot.control.base import ActuatorCmd, Bounds, Diag, Reference, VehicleState
 from autopilot.control.nominal import FlappingNominalModel, SixDofNominalModel
 from autopilot.control.registry import make_controller
 from autopilot.failsafe import constraint_breach
@@ -211,7 +211,7 @@ class Vehicle:
         self._mode_obj: FlightMode | None = None
         self.shaper = SetpointShaper()
         self.reference: Reference | None = None
-        self.diag: dict[str, np.ndarray] = {}
+        self._diag = Diag()  # the last controller update's internals (read at telemetry rates)
         self.setpoints = SetpointSource()
         self.mission_items: list[msn.MissionItem] = []
         self.fence_items: list[msn.MissionItem] = []
@@ -431,7 +431,7 @@ class Vehicle:
                     self._do_disarm("controller failure on the ground")
                     return idle_command(self.model_name)
             return self._last_cmd
-        self.diag = diag.values
+        self._diag = diag
         self._last_cmd = cmd
         return cmd
 
@@ -457,6 +457,11 @@ class Vehicle:
         if self.sequencer is not None and self.sequencer.current > 0:
             return MISSION_PAUSED
         return MISSION_NOT_STARTED
+
+    @property
+    def diag(self) -> dict[str, np.ndarray]:
+        """The last controller update's internals (made now if the controller defers them)."""
+        return self._diag.values
 
     def snapshot(self) -> Snapshot:
         return Snapshot(t_us=self.t_us, state=self.state, armed=self.armed, mode=self.mode,

@@ -9,7 +9,7 @@ Every record is batch-aware: each field may carry leading batch axes, ``(..., 3)
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
@@ -99,6 +99,24 @@ class Diag:
     """
 
     values: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @staticmethod
+    def lazy(make: Callable[[], dict[str, np.ndarray]]) -> "Diag":
+        """A Diag whose ``values`` are made by ``make()`` when first read: a controller's
+        update runs every control tick, its internals are read at telemetry rates."""
+        return _LazyDiag(make)
+
+
+class _LazyDiag(Diag):
+    def __init__(self, make):
+        object.__setattr__(self, "_make", make)
+
+    @property
+    def values(self) -> dict[str, np.ndarray]:
+        if self._make is not None:
+            object.__setattr__(self, "_values", self._make())
+            object.__setattr__(self, "_make", None)
+        return self._values
 
 
 class Controller(Protocol):

@@ -458,7 +458,8 @@ class CompiledFlappingController:
             cp.refuse(who, status, x, ref)
         self._t_prev_s = t
         self._first = False
-        return ActuatorCmd(u, self.input_names), Diag(self._diag.values(d))
+        layout = self._diag
+        return ActuatorCmd(u, self.input_names), Diag.lazy(lambda: layout.values(d))
 
     def compiled_loop(self, bound_names: tuple[str, ...]) -> cp.LoopSpec:
         """The compiled update for a loop that runs it itself (``cp.LoopSpec``); the bounds

@@ -612,7 +612,7 @@ class SafeSodoController:
             cp.refuse(who, status, x, ref)
         self._t_prev_s = t
         self._first = False
-        return ActuatorCmd(u, self.input_names), Diag(DIAG.values(d, lay.diag_items))
+        return ActuatorCmd(u, self.input_names), Diag.lazy(lambda: DIAG.values(d, lay.diag_items))
 
     def compiled_loop(self, bound_names: tuple[str, ...]) -> cp.LoopSpec:
         """The compiled update for a loop that runs it itself (``cp.LoopSpec``), for a
