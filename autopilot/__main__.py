@@ -2,15 +2,18 @@
 
     python -m autopilot [-I N] [--model six_dof|flapping_attitude] [--controller NAME]
                         [--identity generic|px4|ardupilot] [--scenario-file PATH]
-                        [--home LAT LON ALT] [--params-file PATH] [--realtime]
-                        [--airborne-start] [--signing-key-file PATH] [--tlog PATH]
+                        [--control-rate-hz HZ] [--home LAT LON ALT] [--params-file PATH]
+                        [--speedup X] [--airborne-start] [--signing-key-file PATH] [--tlog PATH]
 
 It talks to the plant on UDP 4560+N (the plant's clock drives the control loop) and to ground
 stations on the GCS and API links (port table printed at start). ``--scenario-file`` reads the
-scenario's ``[constraints]`` (time-varying bounds every reference then carries, e.g. the 2023
-paper's cave) and, for the altitude/attitude model, its ``[reference]`` attitude channels.
-``--airborne-start`` (the launcher sets it for a scenario that starts in flight, as both papers'
-do) arms at the first state and holds there. Parameters persist in ``--params-file`` (default: ``$HELI_SITL_STATE`` or
+scenario with the loader every process shares (``autopilot.mavlink.scenario_file``): its model
+(the default of ``--model``, which must match it), its control rate (CTL_RATE_HZ, unless
+``--control-rate-hz`` says otherwise), its ``[constraints]`` (time-varying bounds every
+reference then carries, e.g. the 2023 paper's cave) and, for the altitude/attitude model, its
+``[reference]`` attitude channels. ``--airborne-start`` (the launcher sets it for a scenario
+that starts in flight, as the 2023 paper's does) arms at the first state and holds there.
+Parameters persist in ``--params-file`` (default: ``$HELI_SITL_STATE`` or
 ``~/.local/state/heli-sitl``, one file per instance). SIGINT/SIGTERM stop it cleanly.
 """
 
@@ -19,38 +22,58 @@ from __future__ import annotations
 import argparse
 import gc
 import logging
+import math
 import os
 import signal
 import sys
-import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 
 from .control.registry import controller_names
-from .guidance.reference import Trajectory, trajectory_from_spec
+from .guidance.reference import Trajectory
 from .mavlink.ports import Ports
+from .mavlink.scenario_file import read_scenario_file
 from .mavlink.signing import load_key
 from .node import AutopilotNode, NodeOptions
-from .params import ParamStore, controller_index, controller_name
+from .params import CONTROLLERS, ParamStore, controller_index, controller_name
 from .snapshot import GeoOrigin
 from .udp import LinkError
 from .vehicle import Vehicle
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
+DEFAULT_MODEL = "six_dof"
 
 
 def _state_dir() -> Path:
     return Path(os.environ.get("HELI_SITL_STATE", Path.home() / ".local" / "state" / "heli-sitl"))
 
 
-def _scenario_tables(path: str | None) -> tuple[Trajectory | None, Trajectory | None]:
-    """(bounds, reference) from a scenario file's [constraints] and [reference] tables."""
+@dataclass(frozen=True)
+class ScenarioSettings:
+    """What the autopilot takes from a scenario file (see the module docstring)."""
+
+    model: str
+    control_rate_hz: float | None  # None: CTL_RATE_HZ as stored
+    bounds: Trajectory | None
+    attitude_reference: Trajectory | None
+
+
+def scenario_settings(path: str | None, model: str | None,
+                      control_rate_hz: float | None) -> ScenarioSettings:
+    """The settings of ``--scenario-file``, ``--model`` and ``--control-rate-hz`` together;
+    ValueError (a ScenarioError for the file) naming what is wrong."""
     if not path:
-        return None, None
-    data = tomllib.loads(Path(path).read_text())
-    constraints, reference = data.get("constraints", {}), data.get("reference", {})
-    bounds = trajectory_from_spec({}, constraints, path) if constraints else None
-    ref = trajectory_from_spec(reference, {}, path) if reference else None
-    return bounds, ref
+        return ScenarioSettings(model or DEFAULT_MODEL, control_rate_hz, None, None)
+    sf = read_scenario_file(path)
+    if sf.model not in CONTROLLERS:
+        raise ValueError(f"{path}: scenario.model: the autopilot flies no {sf.model!r}; "
+                         f"expected one of {sorted(CONTROLLERS)}")
+    if model is not None and model != sf.model:
+        raise ValueError(f"--model {model} does not match {path}, whose model is {sf.model}")
+    return ScenarioSettings(
+        sf.model, sf.control_rate_hz if control_rate_hz is None else control_rate_hz,
+        Trajectory({}, sf.bounds) if sf.bounds else None,
+        Trajectory(sf.reference, {}) if sf.reference else None)
 
 
 def warm_up(model_name: str, controller: str) -> float:
@@ -78,10 +101,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m autopilot", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-I", "--instance", type=int, default=0)
-    ap.add_argument("--model", choices=("six_dof", "flapping_attitude"), default="six_dof")
+    ap.add_argument("--model", choices=sorted(CONTROLLERS),
+                    help=f"the model (default: the scenario file's, else {DEFAULT_MODEL})")
     ap.add_argument("--controller", help="controller name (sets CTL_CONTROLLER)")
     ap.add_argument("--identity", choices=("generic", "px4", "ardupilot"), default="generic")
-    ap.add_argument("--scenario-file", help="scenario TOML whose constraints to respect")
+    ap.add_argument("--scenario-file", help="scenario TOML whose model, control rate, "
+                    "constraints and attitude reference to take")
+    ap.add_argument("--control-rate-hz", type=float, help="control loop rate (sets "
+                    "CTL_RATE_HZ; default: the scenario file's control_rate_hz, else the "
+                    "stored CTL_RATE_HZ)")
     ap.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"),
                     default=DEFAULT_HOME)
     ap.add_argument("--params-file", help="where parameters persist")
@@ -95,41 +123,49 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--wait-gcs", action="store_true",
                     help="do not start the plant (simulated time stays at 0) until a heartbeat "
                          "is heard on the API link")
-    ap.add_argument("--realtime", action="store_true",
-                    help="the plant runs in real time (no lockstep flag on the answers)")
+    ap.add_argument("--speedup", type=float, metavar="X",
+                    help="the plant paces its steps in real time at X (default: lockstep): "
+                         "the loop's overruns count against the wall period, and the loop "
+                         "does not poll for the next state")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="autopilot: %(message)s")
     try:
         ports = Ports(args.instance)
+        if args.speedup is not None and not (math.isfinite(args.speedup) and args.speedup > 0):
+            raise ValueError(f"--speedup must be a positive number, got {args.speedup}")
         params_path = Path(args.params_file) if args.params_file else (
             _state_dir() / f"params-{args.instance}.txt")
         params_path.parent.mkdir(parents=True, exist_ok=True)
         store = ParamStore(path=params_path)
         for problem in store.load_problems:
             print(f"autopilot: {params_path}: {problem}", file=sys.stderr)
+        scenario = scenario_settings(args.scenario_file, args.model, args.control_rate_hz)
+        model = scenario.model
         if args.controller:
-            if args.controller not in controller_names(args.model):
-                raise ValueError(f"no controller {args.controller!r} for {args.model}; "
-                                 f"available: {controller_names(args.model)}")
-            store.set("CTL_CONTROLLER", controller_index(args.model, args.controller))
+            if args.controller not in controller_names(model):
+                raise ValueError(f"no controller {args.controller!r} for {model}; "
+                                 f"available: {controller_names(model)}")
+            store.set("CTL_CONTROLLER", controller_index(model, args.controller))
+        if scenario.control_rate_hz is not None:
+            store.set("CTL_RATE_HZ", scenario.control_rate_hz)
         key = load_key(args.signing_key_file) if args.signing_key_file else None
-        bounds, reference = _scenario_tables(args.scenario_file)
-        vehicle = Vehicle(args.model, controller_name(store, args.model), store,
-                          GeoOrigin(*args.home), bounds=bounds, attitude_reference=reference,
+        vehicle = Vehicle(model, controller_name(store, model), store,
+                          GeoOrigin(*args.home), bounds=scenario.bounds,
+                          attitude_reference=scenario.attitude_reference,
                           airborne_start=args.airborne_start)
         node = AutopilotNode(vehicle, store, NodeOptions(ports, args.identity,
-                                                         lockstep=not args.realtime,
+                                                         speedup=args.speedup,
                                                          signing_key=key, tlog=args.tlog,
                                                          wait_gcs=args.wait_gcs))
-    except (LinkError, ValueError, OSError, tomllib.TOMLDecodeError) as exc:
+    except (LinkError, ValueError, OSError) as exc:
         print(f"autopilot: {exc}", file=sys.stderr)
         return 2
-    compile_s = warm_up(args.model, vehicle.controller_name)
+    compile_s = warm_up(model, vehicle.controller_name)
     print(ports.table(), flush=True)
-    print(f"autopilot: {args.model}, controller {vehicle.controller_name} (ready in "
-          f"{compile_s:.1f} s), identity "
+    print(f"autopilot: {model}, controller {vehicle.controller_name} at "
+          f"{store.get_int('CTL_RATE_HZ')} Hz (ready in {compile_s:.1f} s), identity "
           f"{args.identity}, parameters in {params_path}"
           + (f", telemetry log {args.tlog}" if args.tlog else ""), flush=True)
     if key is not None:

@@ -4,7 +4,8 @@ It wires the sans-I/O pieces together:
 
 * the HIL link (``protocol/hil.py``) to the plant on UDP 4560+N: every state the plant sends is
   the autopilot's clock; the vehicle core (``vehicle.py``) ticks once per control period of
-  simulated time and its command answers that state (lockstep: the plant waits for it);
+  simulated time and its command answers that state (the plant waits for it in every mode
+  but its free-running one: lockstep steps at once, real time on a wall-clock schedule);
 * two GCS-facing links (``udp.py``): the GCS link (18570+N -> 14550) and the API link
   (14580+N -> 14540+N), each with its own parameter, command and mission machines and stream
   scheduler (``protocol/*``) over one shared parameter store and mission stores;
@@ -68,29 +69,35 @@ FLOAT32_MAX = 3.4e38  # HIL_ACTUATOR_CONTROLS carries float32
 
 @dataclass
 class LoopStats:
-    """Control-loop statistics: ticks, simulated period, wall compute time and overruns."""
+    """Control-loop statistics: ticks, simulated period, compute time per tick (wall time,
+    which on a busy machine includes the time others ran, and the loop's own CPU time) and
+    overruns."""
 
     ticks: int = 0
     period_us: int = 0
     compute_s_max: float = 0.0
     compute_s_sum: float = 0.0
-    overruns: int = 0  # ticks whose compute took longer than the period (at speed 1)
+    cpu_s_sum: float = 0.0
+    overruns: int = 0  # ticks whose compute took longer than the wall period (period/speed)
     bad_frames: int = 0
     handler_errors: int = 0
     foreign_hil: int = 0  # datagrams on the HIL socket from anyone but the plant: dropped
     warnings_suppressed: int = 0  # repeated refusal STATUSTEXTs not sent (rate limit)
 
-    def record(self, compute_s: float, period_s: float) -> None:
+    def record(self, compute_s: float, period_s: float, cpu_s: float = 0.0) -> None:
         self.ticks += 1
         self.compute_s_sum += compute_s
+        self.cpu_s_sum += cpu_s
         self.compute_s_max = max(self.compute_s_max, compute_s)
         if compute_s > period_s:
             self.overruns += 1
 
     def summary(self) -> str:
         mean_us = 1e6 * self.compute_s_sum / max(self.ticks, 1)
+        cpu_us = 1e6 * self.cpu_s_sum / max(self.ticks, 1)
         return (f"loop: {self.ticks} ticks at {1e6 / max(self.period_us, 1):.0f} Hz, compute "
-                f"mean {mean_us:.0f} us max {1e6 * self.compute_s_max:.0f} us, "
+                f"mean {mean_us:.0f} us max {1e6 * self.compute_s_max:.0f} us (CPU mean "
+                f"{cpu_us:.0f} us), "
                 f"{self.overruns} overruns, {self.bad_frames} bad frames, "
                 f"{self.handler_errors} handler errors, {self.foreign_hil} foreign HIL "
                 f"datagrams, {self.warnings_suppressed} repeated warnings suppressed")
@@ -113,7 +120,8 @@ class GcsLink:
 class NodeOptions:
     ports: Ports
     identity: str = "generic"
-    lockstep: bool = True
+    speedup: float | None = None  # the plant's real-time pacing (None: lockstep): the wall
+    # period the loop statistics count overruns against, and no polling for the next state
     epoch_at_boot_us: int = field(default_factory=lambda: int(time.time() * 1e6))
     signing_key: bytes | None = field(default=None, repr=False)  # never shown
     tlog: str | None = None  # path of the ground links' .tlog (autopilot/tlog.py), or None
@@ -151,7 +159,8 @@ class AutopilotNode:
                                                 if vehicle.has_position or not r.needs_position))
         self.stats = LoopStats()
         self.hil_udp = UdpLink("HIL", (ports.host, 0), (ports.host, ports.hil), peer_timeout_s=1e9)
-        self.hil = HilClient(send=self._send_hil, codec=self.codec, lockstep=options.lockstep)
+        # the lockstep flag says "this autopilot answers every state", true in every mode
+        self.hil = HilClient(send=self._send_hil, codec=self.codec, lockstep=True)
         self.mission_stores: dict[int, MissionStore] = {}
         self.links = [self._make_link("GCS", UdpLink("GCS", (ports.host, ports.gcs_local),
                                                      (ports.host, ports.gcs_remote))),
@@ -301,7 +310,12 @@ class AutopilotNode:
     def _accept_unsigned(self, _codec, msg_id: int) -> bool:
         """Signing: an unsigned or wrongly signed message is accepted unless MAV_SIGN_REQ is
         1; then only those MAVLink allows unsigned (RADIO_STATUS)."""
-        return self.store.get("MAV_SIGN_REQ") != 1 or msg_id in UNSIGNED_ALLOWED
+        return not self._signing_required() or msg_id in UNSIGNED_ALLOWED
+
+    def _signing_required(self) -> bool:
+        """MAV_SIGN_REQ 1 with a key: only correctly signed messages make their sender a peer
+        (an unsigned RADIO_STATUS is read, but its sender gets nothing)."""
+        return self.opt.signing_key is not None and self.store.get("MAV_SIGN_REQ") == 1
 
     @property
     def signing_rejected(self) -> int:
@@ -358,7 +372,7 @@ class AutopilotNode:
         self.stats.period_us = period_us
         due = (self._last_tick_t_us is None or frame.restarted
                or frame.t_us - self._last_tick_t_us >= period_us)
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.thread_time()
         if due:
             self._last_tick_t_us = frame.t_us
             try:
@@ -378,7 +392,9 @@ class AutopilotNode:
         self.hil.answer(now_s, frame.t_us, cmd, self.vehicle.armed)
         self._answered_at_s = now_s
         if due:
-            self.stats.record(time.perf_counter() - t0, period_us * 1e-6)
+            self.stats.record(time.perf_counter() - t0,
+                              period_us * 1e-6 / (self.opt.speedup or 1.0),
+                              time.thread_time() - cpu0)
             self._after_tick(frame)
 
     def _after_tick(self, frame: HilFrame) -> None:
@@ -439,7 +455,11 @@ class AutopilotNode:
     def _failsafe_tick(self, now_s: float) -> None:
         """Gather the health flags, let ``failsafe.evaluate`` decide, apply and publish."""
         v = self.vehicle
+        # a real-time plant is silent between its states by design: only what goes beyond its
+        # wall period (the control period over the speed factor) is a silence of the link
         hil_silence = self.hil.silent_for_s(now_s)
+        if self.opt.speedup is not None:
+            hil_silence = max(0.0, hil_silence - self.stats.period_us * 1e-6 / self.opt.speedup)
         health = fs.Health(
             armed=v.armed, airborne=v._airborne(),
             gcs_silence_s=None if self._gcs_heartbeat_s is None else now_s - self._gcs_heartbeat_s,
@@ -471,9 +491,11 @@ class AutopilotNode:
             self._broadcast(d.MAVLink_named_value_float_message(
                 t_us // 1000 % (2 ** 32), name.encode("ascii"), float(value)))
 
-    def _on_gcs_datagram(self, now_s: float, link: GcsLink, data: bytes) -> None:
+    def _on_gcs_datagram(self, now_s: float, link: GcsLink, data: bytes, addr) -> None:
         msgs, bad = parse(self.gcs_rx_codec, data)
         self.stats.bad_frames += bad
+        if msgs and (not self._signing_required() or any(m._signed for m in msgs)):
+            link.udp.heard(addr, now_s)  # a peer speaks (signed) MAVLink; see udp.py
         for msg in msgs:
             if self.tlog is not None:
                 with self._tx_lock:
@@ -585,7 +607,7 @@ class AutopilotNode:
             self._next_heartbeat_s = now + 1.0
         timeout = max(0.0, min(self._next_heartbeat_s - now, max_wait_s))
         # in lockstep the plant's next state follows our answer within a fraction of a ms
-        spin = LOCKSTEP_SPIN_S if self.opt.lockstep and self._answered_at_s is not None \
+        spin = LOCKSTEP_SPIN_S if self.opt.speedup is None and self._answered_at_s is not None \
             and now - self._answered_at_s < LOCKSTEP_SPIN_S else 0.0
         readable = wait_readable(self._fds, timeout, spin)
         now = self.clock.now_s()
@@ -609,7 +631,7 @@ class AutopilotNode:
                     got = link.udp.receive(now, 1)
                     if not got:
                         break
-                    self._on_gcs_datagram(now, link, got[0][0])
+                    self._on_gcs_datagram(now, link, *got[0])
                     if time.perf_counter() > budget_end:
                         break  # the rest waits in the kernel buffer
             except Exception:  # noqa: BLE001

@@ -1,8 +1,14 @@
-"""UDP links of the autopilot's node: one bound socket each, answering whoever sent to it.
+"""UDP links of the autopilot's node: one bound socket each, answering whoever speaks MAVLink
+to it.
 
 Only the node (``autopilot/node.py``) creates these; everything below it is sans-I/O.
-A link sends to every peer heard within ``peer_timeout_s`` (wall time), or to its default
-remote when nobody spoke yet (PX4's rule: the GCS link sends to 14550 until a GCS answers).
+
+Who gets what a link sends: its default remote, always (the GCS link's 14550, the API link's
+14540+N: a ground station that only listens there keeps its telemetry whatever else arrives),
+and every peer heard within ``peer_timeout_s`` of wall time. A peer is an address the node
+vouched for with ``heard``: one that sent a datagram holding at least one valid MAVLink frame
+(correctly signed, where signing is required). Garbage, oversized datagrams and rejected
+signatures make nobody a peer; ``receive`` only hands the datagrams over.
 """
 
 from __future__ import annotations
@@ -52,6 +58,8 @@ class LinkStats:
 
 class UdpLink:
     MAX_DATAGRAM = 2048  # a MAVLink 2 frame is at most 280 bytes; anything larger is junk
+    MAX_PEERS = 16  # beyond this the longest silent peer makes room (a sender of valid
+    # MAVLink from thousands of ports must not multiply every send)
 
     def __init__(self, name: str, local: Address, default_remote: Address | None,
                  peer_timeout_s: float = 10.0):
@@ -76,7 +84,8 @@ class UdpLink:
         return self.sock.fileno()
 
     def receive(self, now_s: float, limit: int = 512) -> list[tuple[bytes, Address]]:
-        """Every datagram waiting (at most ``limit``, so a flood cannot starve the loop)."""
+        """Every datagram waiting (at most ``limit``, so a flood cannot starve the loop), with
+        its sender; nobody becomes a peer by sending (see ``heard``)."""
         out = []
         for _ in range(limit):
             try:
@@ -89,15 +98,24 @@ class UdpLink:
             if len(data) > self.MAX_DATAGRAM:
                 self.stats.oversized += 1
                 continue
-            self.peers[addr] = now_s
             out.append((data, addr))
         return out
 
+    def heard(self, addr: Address, now_s: float) -> None:
+        """``addr`` spoke valid MAVLink at ``now_s``: a peer for ``peer_timeout_s`` more."""
+        if addr not in self.peers and len(self.peers) >= self.MAX_PEERS:
+            del self.peers[min(self.peers, key=self.peers.__getitem__)]
+        self.peers[addr] = now_s
+
     def targets(self, now_s: float) -> list[Address]:
-        live = [a for a, t in self.peers.items() if now_s - t <= self.peer_timeout_s]
-        if not live and self.default_remote is not None:
-            return [self.default_remote]
-        return live
+        """The default remote, then every live peer (each address once); peers silent for
+        longer than ``peer_timeout_s`` are forgotten."""
+        stale = [a for a, t in self.peers.items() if now_s - t > self.peer_timeout_s]
+        for a in stale:
+            del self.peers[a]
+        out = [] if self.default_remote is None else [self.default_remote]
+        out += [a for a in self.peers if a != self.default_remote]
+        return out
 
     def send(self, data: bytes, now_s: float, to: Address | None = None) -> None:
         for addr in ([to] if to is not None else self.targets(now_s)):

@@ -18,7 +18,8 @@ import sys
 import time
 from pathlib import Path
 
-from . import bridge_speed, campaign_speed, closed_loop_speed, plant_speed, sitl_speed
+from . import (bridge_speed, campaign_speed, closed_loop_speed, plant_speed, realtime_load,
+               sitl_speed)
 from .report import print_table
 
 SUITE = {  # name -> (module, full arguments, quick arguments)
@@ -27,6 +28,7 @@ SUITE = {  # name -> (module, full arguments, quick arguments)
                     ["--sim-s", "0.5", "--repeats", "1", "--batch", "100"]),
     "sitl": (sitl_speed, ["--seconds", "10", "--realtime-s", "60"],
              ["--seconds", "2", "--realtime-s", "5", "--cases", "1", "--repeats", "1"]),
+    "realtime_load": (realtime_load, ["--sim-s", "20"], ["--sim-s", "3"]),
     "bridge": (bridge_speed, ["--sim-s", "60", "--repeats", "3"], ["--sim-s", "10", "--repeats", "1"]),
     "campaign": (campaign_speed, ["--samples", "128", "--horizon-s", "20"],
                  ["--samples", "16", "--horizon-s", "2", "--chunk-size", "8"]),
@@ -64,6 +66,9 @@ def targets(runs: dict[str, list[dict]]) -> list[dict]:
                   0 < row["autopilot_peak_rss_mb"] <= 200, " MB")
             check("plant peak RSS", row["plant_peak_rss_mb"], "<= 150 MB",
                   0 < row["plant_peak_rss_mb"] <= 150, " MB")
+    for row in runs.get("realtime_load", []):
+        check(f"{row['case']}: trajectory vs lockstep", row["max_diff_vs_lockstep"], "0",
+              row["max_diff_vs_lockstep"] == 0.0)
     for row in runs.get("closed_loop", []):
         name = f"in-process {row['scenario']} {row['controller']}"
         check(f"{name}, 1 helicopter: sim-s / wall-s", row["one_sim_s_per_wall_s"], ">= 50",

@@ -234,11 +234,12 @@ def _deadline_floor(seconds: float, period_s: float = 0.004) -> None:
           f"max {ms.max():.3f} ms")
 
 
-def _start_deadline_floor(seconds: float) -> subprocess.Popen:
+def _start_deadline_floor(seconds: float, period_s: float = 0.004) -> subprocess.Popen:
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     return subprocess.Popen([sys.executable, "-c", f"import sys; sys.path.insert(0, {root!r}); "
                              f"from benchmarks.sitl_speed import _deadline_floor; "
-                             f"_deadline_floor({seconds!r})"], stdout=subprocess.PIPE, text=True)
+                             f"_deadline_floor({seconds!r}, {period_s!r})"],
+                            stdout=subprocess.PIPE, text=True)
 
 
 def _split_us(model, controller) -> dict[str, float]:

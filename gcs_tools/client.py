@@ -787,10 +787,28 @@ def attitude_target(mav, sysid: int, compid: int, time_boot_ms: int, euler_rad,
             | d.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
     if thrust is None:
         mask |= d.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
-    return mav.set_attitude_target_encode(time_boot_ms, sysid, compid, mask,
-                                          [float(x) for x in q], 0.0, 0.0, 0.0,
-                                          0.5 if thrust is None else float(thrust),
-                                          [0.0, 0.0, 0.0, 0.0])
+    fields = dict(time_boot_ms=time_boot_ms, target_system=sysid, target_component=compid,
+                  type_mask=mask, q=[float(x) for x in q], body_roll_rate=0.0,
+                  body_pitch_rate=0.0, body_yaw_rate=0.0,
+                  thrust=0.5 if thrust is None else float(thrust))
+    return mav.set_attitude_target_encode(**fields, **zero_extensions(
+        d.MAVLink_set_attitude_target_message, fields))
+
+
+def zero_extensions(cls, given: dict) -> dict:
+    """Zeros for the fields of message class ``cls`` that ``given`` lacks: the extension fields
+    that differ between pymavlink releases, since the dialect is generated from the installed
+    one's XML (SET_ATTITUDE_TARGET's ``thrust_body``, float[3], is in some MAVLink versions and
+    in none of pymavlink 2.4.40 .. 2.4.50). A zero extension is what a receiver that lacks the
+    field sees anyway (MAVLink 2 trims trailing zeros)."""
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    types = dict(zip(cls.fieldnames, cls.fieldtypes))
+    out = {}
+    for name in cls.fieldnames:
+        if name not in given:
+            zero = 0.0 if types[name] in ("float", "double") else 0
+            out[name] = [zero] * lengths[name] if lengths[name] else zero
+    return out
 
 
 class OffboardStream:

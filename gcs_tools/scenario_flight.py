@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -39,7 +38,8 @@ import numpy as np
 
 from autopilot.mavlink.codec import dialect as d
 from autopilot.mavlink.modes import Mode
-from autopilot.mavlink.signals import REF_CHANNELS, SignalSum, channels_from_spec
+from autopilot.mavlink.scenario_file import read_scenario_file
+from autopilot.mavlink.signals import REF_CHANNELS, SignalSum
 
 from .client import Vehicle
 
@@ -97,19 +97,13 @@ class ScenarioReference:
 
 
 def load_reference(name: str) -> ScenarioReference:
-    path = scenario_path(name)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: {exc}") from None
-    reference = data.get("reference")
-    if not reference:
-        raise ValueError(f"{path}: the scenario has no [reference] table to fly")
-    channels = channels_from_spec(reference, str(path))
-    duration = data.get("scenario", {}).get("duration_s")
-    if not isinstance(duration, (int, float)) or not duration > 0:
-        raise ValueError(f"{path}: [scenario] duration_s missing or not positive")
-    return ScenarioReference(path.stem, channels, float(duration))
+    """The reference to fly of scenario ``name`` (a path or a shipped scenario's name), read
+    with the loader the SITL's processes use (``autopilot.mavlink.scenario_file``): a bad file
+    is the same ScenarioError, naming the file and the key, as the SITL would give."""
+    sf = read_scenario_file(scenario_path(name))
+    if not sf.reference:
+        raise ValueError(f"{sf.source}: the scenario has no [reference] table to fly")
+    return ScenarioReference(Path(sf.source).stem, sf.reference, sf.duration_s)
 
 
 @dataclass

@@ -1,6 +1,8 @@
 """``python -m sitl_plant``: the plant process of the SITL. It holds the true helicopter, serves
 the HIL link on UDP 127.0.0.1:4560+N and steps in lockstep with the autopilot (default) or in
-real time with a speed factor. Stop it with Ctrl-C or SIGTERM; it prints a summary.
+real time with a speed factor (lockstep with a pacer: each step still waits for the autopilot's
+answer, so the physics is the same at any speed; a machine that cannot keep up slows the
+simulation and says so). Stop it with Ctrl-C or SIGTERM; it prints a summary.
 
 Exit codes: 0 stopped by a signal, 1 the plant diverged or its port is in use, 2 a bad option
 or scenario. The in-process closed loop (no sockets) is ``python -m sitl_plant.closed_loop``.
@@ -56,8 +58,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                       help="step only when the autopilot answered the last state (default)")
     pace.add_argument("--speedup", type=_positive, metavar="X",
                       help="real time: simulated time runs at X times wall time")
-    ap.add_argument("--control-rate-hz", type=_positive, default=250.0,
-                    help="HIL exchange rate: one state and one answer per period (default 250)")
+    ap.add_argument("--free-running", action="store_true",
+                    help="with --speedup: hardware-like timing, each step on its deadline with "
+                    "the newest command, answered or not (steps with a held command are counted "
+                    "as control delay); off by default")
+    ap.add_argument("--state-log", metavar="PATH",
+                    help="write every state (time, model state, applied inputs) to PATH "
+                    "(format: sitl_plant/state_log.py)")
+    ap.add_argument("--control-rate-hz", type=_positive,
+                    help="HIL exchange rate: one state and one answer per period (default: the "
+                    "scenario's control_rate_hz)")
     return ap.parse_args(argv)
 
 
@@ -78,9 +88,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --model {args.model} does not match scenario {sc.name}, whose model is "
               f"{sc.model.name}", file=sys.stderr)
         return 2
+    if args.free_running and args.speedup is None:
+        print("error: --free-running is a real-time mode: give --speedup X with it",
+              file=sys.stderr)
+        return 2
     opts = NodeOptions(scenario=name, seed=args.seed, home=GeoOrigin(lat, lon, alt),
                        instance=args.instance, speedup=args.speedup,
-                       control_rate_hz=args.control_rate_hz)
+                       free_running=args.free_running,
+                       control_rate_hz=args.control_rate_hz or sc.control_rate_hz,
+                       state_log=args.state_log)
     try:
         node = PlantNode(opts, scenario=sc)
     except NodeError as exc:

@@ -1,7 +1,9 @@
 """``heli-sitl``: start the plant and the autopilot as two processes with one set of options.
 
-    heli-sitl [-I N] [--lockstep | --speedup X (default 1)] [--scenario NAME] [--controller NAME]
-              [--identity generic|px4|ardupilot] [--seed S] [--home LAT LON ALT]
+    heli-sitl [-I N] [--lockstep | --speedup X (default 1)] [--free-running] [--state-log PATH]
+              [--scenario NAME] [--controller NAME]
+              [--identity generic|px4|ardupilot] [--seed S] [--control-rate-hz HZ]
+              [--home LAT LON ALT]
               [--tlog PATH] [--signing-key-file PATH]
 
 A scenario whose initial state is in the air (the papers' set-ups, e.g. ``ma2023_cave``) starts
@@ -36,20 +38,29 @@ def build_commands(args: argparse.Namespace, scenario_path: str, model: str,
     pacing = ["--lockstep"] if args.lockstep else ["--speedup", str(args.speedup)]
     plant = [sys.executable, "-m", "sitl_plant", "--scenario", scenario_path, "-I",
              str(args.instance), *pacing]
+    if getattr(args, "free_running", False):
+        plant.append("--free-running")
+    if getattr(args, "state_log", None):
+        plant += ["--state-log", args.state_log]
     if args.seed is not None:
         plant += ["--seed", str(args.seed)]
+    rate = getattr(args, "control_rate_hz", None)  # None: both take the scenario's
+    if rate is not None:
+        plant += ["--control-rate-hz", str(rate)]
     if args.home:
         plant += ["--home", *map(str, args.home)]
     autopilot = [sys.executable, "-m", "autopilot", "-I", str(args.instance), "--model", model,
                  "--scenario-file", scenario_path, "--identity", args.identity]
     if not args.lockstep:
-        autopilot.append("--realtime")
+        autopilot += ["--speedup", str(args.speedup)]
     if airborne:
         autopilot.append("--airborne-start")
     if getattr(args, "wait_gcs", False):
         autopilot.append("--wait-gcs")
     if args.controller:
         autopilot += ["--controller", args.controller]
+    if rate is not None:
+        autopilot += ["--control-rate-hz", str(rate)]
     if args.home:
         autopilot += ["--home", *map(str, args.home)]
     for option in ("tlog", "signing_key_file"):
@@ -88,7 +99,14 @@ def main(argv: list[str] | None = None) -> int:
     pace.add_argument("--lockstep", action="store_true",
                       help="lockstep: deterministic, as fast as the CPU allows")
     pace.add_argument("--speedup", type=float, default=1.0,
-                      help="real time times this factor (default 1: real time)")
+                      help="real time times this factor (default 1: real time); lockstep with a "
+                           "pacer: a machine that cannot keep up slows the simulation, never "
+                           "changes its physics")
+    ap.add_argument("--free-running", action="store_true",
+                    help="real time, hardware-like: each step on its deadline whether or not "
+                         "the autopilot answered (a control delay, counted); off by default")
+    ap.add_argument("--state-log", metavar="PATH",
+                    help="the plant writes every state to PATH (sitl_plant/state_log.py)")
     ap.add_argument("--model", choices=sorted(DEFAULT_SCENARIO), default="six_dof",
                     help="model, when no --scenario is given (default six_dof)")
     ap.add_argument("--scenario", help="scenario name or TOML path (default: the model's "
@@ -96,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controller", help="controller name (default: the autopilot's for the model)")
     ap.add_argument("--identity", choices=("generic", "px4", "ardupilot"), default="generic")
     ap.add_argument("--seed", type=int)
+    ap.add_argument("--control-rate-hz", type=float,
+                    help="control rate of both processes (default: the scenario's)")
     ap.add_argument("--home", type=float, nargs=3, metavar=("LAT", "LON", "ALT"))
     ap.add_argument("--tlog", help="the autopilot logs every GCS/API message to this .tlog")
     ap.add_argument("--wait-gcs", action="store_true",
@@ -103,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
                          "link (a script flying a scenario on its clock joins at t = 0)")
     ap.add_argument("--signing-key-file", help="MAVLink 2 signing key for the GCS/API links")
     args = ap.parse_args(argv)
+    if args.free_running and args.lockstep:
+        ap.error("--free-running is a real-time mode; it cannot go with --lockstep")
     try:
         ports = Ports(args.instance)
         sc = load_scenario(args.scenario or DEFAULT_SCENARIO[args.model])

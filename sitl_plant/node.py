@@ -2,34 +2,44 @@
 and the loop. Everything it wires is sans-I/O: the ``Plant``, the ``GroundContact``, the
 ``HilServer`` (codec and answer checks) and the pacers.
 
-The HIL link is one UDP socket on ``127.0.0.1:4560+N``; the plant serves whoever sent to it
-last (an autopilot that restarts on a new port is followed). Before any autopilot speaks, the
-plant holds its initial state and sends nothing.
+The HIL link is one UDP socket on ``127.0.0.1:4560+N``; the plant serves an autopilot (a
+sender of MAVLink as component MAV_COMP_ID_AUTOPILOT1) at the address it last spoke from (an
+autopilot that restarts on a new port is followed; any other component's datagrams, a ground
+tool's say, are dropped and counted). Before the autopilot speaks, the plant holds its initial state and sends nothing.
 
-* **Lockstep** (default): send the state of ``t``, wait for the HIL_ACTUATOR_CONTROLS whose
-  ``time_usec`` is ``t``, step one control period with it held (zero-order hold), send the next
-  state. After ``resend_after_s`` of wall time without that answer the same state datagram is
-  sent again, unchanged, so a restarted autopilot can rejoin; after ``stall_after_s`` a stall is
-  reported on stderr, naming the missing message, the side and the state, repeated every
-  ``report_every_s`` while it lasts. Deterministic: the same scenario, seed and commands give
-  bit-identical states.
-* **Real time** (``speedup``): steps are released on absolute deadlines (``DeadlinePacer``) at
-  ``speedup`` times wall time with the latest accepted command held; after each state the
-  plant waits for its answer in the slack before the next deadline, and up to
-  ``answer_wait_s`` past it while the autopilot keeps up (so the command applied does not
-  depend on the speed factor); a silent autopilot is reported the same way. Each step's
-  lateness (its start minus its deadline) is the real-time jitter reported at exit.
+The physics never depends on the wall clock: in every mode but ``free_running`` the plant steps
+state k+1 only with the autopilot's answer to state k (a HIL_ACTUATOR_CONTROLS whose
+``time_usec`` names state k), zero-order held over one control period, as PX4's lockstep and
+ArduPilot's SITL do. The modes differ only in when a step is released:
+
+* **Lockstep** (``speedup`` None): at once, as fast as the answers come. After
+  ``resend_after_s`` of wall time without the answer the same state datagram is sent again,
+  unchanged (a lost datagram, or a restarted autopilot rejoining); after ``stall_after_s`` a
+  stall is reported on stderr, naming the missing message, the side and the state, repeated
+  every ``report_every_s`` while it lasts.
+* **Real time** (``speedup`` X): lockstep with a pacer. The answer is awaited exactly as in
+  lockstep (with the same resends and stall reports); the next state is then sent at its
+  absolute deadline on the wall-clock schedule of X (``DeadlinePacer``). A machine that cannot
+  keep up (a slow answer, a busy core) slips: the step waits, a lag up to the pacer's
+  ``max_lag_s`` is caught up, a longer one is given up; the achieved real-time factor and the
+  lag are reported on stderr at most every ``report_every_s`` while it falls short, and in the
+  summary. The same scenario, seed and ground commands at the same ticks give the same states,
+  bit for bit, in lockstep and at any speed factor.
+* **Free running** (``free_running``, real time only, off by default): hardware-like timing
+  for studying control delay. Each step is taken at its deadline with the newest command
+  accepted by then; a step whose command does not answer the state before it is counted and
+  reported as a control delay.
 
 Answers are checked by timestamp (``HilServer``): duplicates, late, unknown and non-finite ones
-are counted and ignored (a non-finite one still lets lockstep advance, on the held command).
-Every count appears in the summary printed on exit (SIGINT, SIGTERM).
+are counted and ignored (a non-finite one still lets a step go, on the held command, counted
+as bad). ``state_log`` writes every state (``state_log.py``). Every count appears in the
+summary printed on exit (SIGINT, SIGTERM).
 """
 
 from __future__ import annotations
 
 import errno
 import math
-import select
 import signal
 import socket
 import sys
@@ -49,10 +59,12 @@ from .ground import GroundContact, GroundEvent
 from .hil_server import HilServer, Verdict
 from .pacing import DeadlinePacer, LockstepAction, LockstepPacer
 from .scenario import Scenario, load_scenario
+from .state_log import StateLog
 
 DEFAULT_HOME = GeoOrigin(47.397742, 8.545594, 488.0)
 LOCKSTEP_SPIN_S = 0.002  # lockstep: poll this long for an answer before sleeping (udp.py)
-SILENT_AFTER_S = 0.25  # real time: an autopilot silent this long is not waited for
+AUTOPILOT_COMPID = dialect.MAV_COMP_ID_AUTOPILOT1  # the only component the plant serves
+SLIP_REPORT_FRACTION = 0.95  # real time: a window below this share of the speed is reported
 HARD_TOUCHDOWN_MPS = 2.0  # a touchdown faster than this is reported as a warning
 Address = tuple[str, int]
 
@@ -74,12 +86,13 @@ class NodeOptions:
     home: GeoOrigin = DEFAULT_HOME
     instance: int = 0
     speedup: float | None = None  # None: lockstep
+    free_running: bool = False  # real time only: step on the deadline, answered or not
     control_rate_hz: float = 250.0
     host: str = "127.0.0.1"
-    resend_after_s: float = 0.1  # a lost datagram stalls lockstep this long (wall time)
+    resend_after_s: float = 0.1  # a lost datagram stalls a step this long (wall time)
     stall_after_s: float = 2.0
-    report_every_s: float = 5.0
-    answer_wait_s: float = 0.02  # real time: the longest wait for the answer to a state
+    report_every_s: float = 5.0  # stall and slip reports at most this often (wall time)
+    state_log: str | None = None  # path of the state log (state_log.py), or None
 
     @property
     def lockstep(self) -> bool:
@@ -108,6 +121,8 @@ class PlantNode:
         self.out, self.err = out, err
         self.sc = scenario or load_scenario(opts.scenario, seed=opts.seed)
         self.period_us = control_period_us(opts.control_rate_hz, self.sc.plant_dt_us)
+        if opts.free_running and opts.lockstep:
+            raise NodeError("free running is a real-time mode: give a speed factor with it")
         self.ports = Ports(opts.instance, opts.host)
         self.sock = self._bind()  # first: a port in use is an error before any work
         try:
@@ -130,24 +145,41 @@ class PlantNode:
         self.tx = make_codec(self.ports.sysid, PLANT_COMPID)
         self.rx = make_codec(self.ports.sysid, PLANT_COMPID)
         self.server = HilServer(self.tx, model.n_input, opts.home, self.period_us,
-                                lockstep=opts.lockstep)
+                                lockstep=not opts.free_running)
         self.steps = 0
         self.resent = 0
         self.bad_frames = 0
-        self.stalls = 0  # real-time mode; lockstep counts in its pacer
+        self.foreign = 0  # datagrams with valid MAVLink from anyone but our autopilot: dropped
+        self.held_steps = 0  # free running: steps taken without the answer to the state before
+        self.stalls = 0  # free running; the waiting modes count in their LockstepPacer
+        self._stalled_since: float | None = None  # free running: wall time a stall began
+        self._stall_reported_s = -math.inf
         self.peer: Address | None = None
-        self._pacer: LockstepPacer | None = None
+        self._answered = False  # the answer to the latest state sent has been accepted
+        self._pacer = LockstepPacer(self.clock, opts.resend_after_s, opts.stall_after_s,
+                                    opts.report_every_s)
         self._last_answer_s: float | None = None
         self._t0_wall = self.clock.now_s()
         # real time, per step (the first 2**20, 70 min at 250 Hz): its release by the pacer and
-        # its lateness (start of the step - its deadline) [s]; preallocated (pages are touched
+        # its lateness (the state's send - its deadline) [s]; preallocated (pages are touched
         # only as they fill), so the loop allocates nothing to record
         self._release_s = np.empty(1 << 20)
         self._lateness_s = np.empty(1 << 20)
         self._rt_recorded = 0
         self._rt_pacer: DeadlinePacer | None = None
-        self._rx_socks = [self.sock]
+        self._rt_start: tuple[float, int] | None = None  # (wall s, sim us) the schedule began
+        self._rt_window: tuple[float, int] | None = None  # the same, at the last slip check
+        self._rt_short_windows = 0  # slip checks that found the speed not kept
         self._stop = False
+        self.log: StateLog | None = None
+        if opts.state_log:
+            try:
+                self.log = StateLog(opts.state_log, model.name, self.sc.name, self.period_us,
+                                    model.state_names, model.input_names)
+            except OSError as exc:
+                raise NodeError(f"state log {opts.state_log}: cannot write ({exc.strerror})"
+                                ) from None
+            self.log.write(self.plant.t_us, self.plant.x, self.plant.u_applied)
         self._acc_ned = np.zeros(3)
         self._vel_prev: np.ndarray | None = None
         self._frame = self._encode_state()
@@ -198,105 +230,99 @@ class PlantNode:
         self._t0_wall = self.clock.now_s()
         self._print(self.out, self.banner())
         try:
-            if self.opts.lockstep:
-                self._run_lockstep()
-            else:
-                self._run_realtime()
+            self._run()
             code = 0
         except _Diverged as exc:
             self._print(self.err, f"plant: error: {exc}; stopping")
             code = 1
         finally:
             self.sock.close()
+            if self.log is not None:
+                self.log.close()
         self._print(self.out, self.summary())
         return code
 
-    def _run_lockstep(self) -> None:
-        pacer = LockstepPacer(self.clock, self.opts.resend_after_s, self.opts.stall_after_s,
-                              self.opts.report_every_s)
-        self._pacer = pacer
-        waiting_since = self.clock.now_s()
-        while not self._stop:
-            timeout = pacer.timeout_s() if self.peer else self.opts.report_every_s
-            # the answer to a state just sent comes within a fraction of a millisecond
-            spin = LOCKSTEP_SPIN_S if self.peer and pacer.silence_s() < LOCKSTEP_SPIN_S else 0.0
-            if wait_readable([self.sock.fileno()], min(timeout, 0.2), spin):
-                self._drain()
-            if self.peer is None:
-                if self.clock.now_s() - waiting_since >= self.opts.report_every_s:
-                    waiting_since = self.clock.now_s()
-                    self._report_waiting()
-                continue
-            action = pacer.poll()
-            if action is not LockstepAction.WAIT:
-                self._resend()
-            if action is LockstepAction.RESEND_AND_REPORT:
-                self._print(self.err, self._stall_text(pacer.silence_s()))
-
-    def _run_realtime(self) -> None:
-        pacer = DeadlinePacer(self.clock, self.opts.speedup)
-        self._rt_pacer = pacer
+    def _run(self) -> None:
+        """One loop for every mode (see the module docstring): wait for the answer to the
+        latest state, step with it, release the new state (at once in lockstep, on its
+        deadline in real time)."""
+        opts, ls = self.opts, self._pacer
+        rt = None if opts.lockstep else DeadlinePacer(self.clock, opts.speedup)
+        self._rt_pacer = rt
         period_s = self.period_us * 1e-6
+        fds = [self.sock.fileno()]
+        # lockstep: the answer to a state just sent comes within a fraction of a millisecond;
+        # real time leaves the core to others while it waits
+        spin_s = LOCKSTEP_SPIN_S if opts.lockstep else 0.0
         waiting_since = self.clock.now_s()
-        stalled = False
-        reported_s = -math.inf
-        release, lateness = self._release_s, self._lateness_s
         while not self._stop:
             if self.peer is None:
-                if select.select(self._rx_socks, [], [], 0.2)[0]:
+                if wait_readable(fds, 0.2):
                     self._drain()
                 if self.peer is None:
-                    if self.clock.now_s() - waiting_since >= self.opts.report_every_s:
+                    if self.clock.now_s() - waiting_since >= opts.report_every_s:
                         waiting_since = self.clock.now_s()
                         self._report_waiting()
+                elif rt is not None:  # the schedule starts with the first state sent
+                    rt.restart()
+                    self._rt_start = self._rt_window = (rt.due_s, self.plant.t_us)
+                continue
+            if not self._answered:
+                if opts.free_running:
+                    if self.clock.now_s() < rt.next_due_s(period_s):
+                        self._wait_for_answer(fds, rt.next_due_s(period_s) - self.clock.now_s(),
+                                              0.0)
+                        continue
+                    self.held_steps += 1  # a control delay: stepping on the held command
+                else:
+                    self._wait_for_answer(fds, ls.timeout_s(), spin_s)
                     continue
-                self._last_answer_s = self.clock.now_s()
-                pacer.restart()
-            now = self.clock.now_s()  # the step starts (released by the pacer)
-            n = self._rt_recorded
-            if n < len(release):
-                release[n], lateness[n] = now, now - pacer.due_s
-                self._rt_recorded = n + 1
+            self._answered = False
             self._step(self.u_hold)
+            if rt is not None:
+                rt.pace(period_s)
+                self._record_release(rt)
             self._send(self._frame)
             self._flush_texts()
-            self._await_answer(pacer.next_due_s(period_s))
-            now = self.clock.now_s()
-            silence = now - self._last_answer_s
-            if silence >= self.opts.stall_after_s:
-                if not stalled:
-                    stalled = True
-                    self.stalls += 1
-                if now - reported_s >= self.opts.report_every_s:
-                    reported_s = now
-                    self._print(self.err, self._stall_text(silence))
-            else:
-                stalled = False
-            pacer.pace(period_s)
+            ls.sent()
+            if rt is not None:
+                self._check_slip(rt)
 
     # ---- receiving
-    def _await_answer(self, next_due_s: float) -> None:
-        """Real time, after a state went out: wait for its answer, so that the next step (due
-        at ``next_due_s``) applies it. The wait fills the slack before that deadline, and may
-        run ``answer_wait_s`` past it (that step is then late) while the autopilot answers at
-        all: one silent for ``SILENT_AFTER_S`` (stopped, or stalled) is not waited for, and
-        the plant steps on time with the command held, as a real plant would. Why wait past
-        the deadline: without it a step whose answer is a little late (above speed 1 the wall
-        period is close to the round trip; on a loaded machine any answer may be) would hold
-        the previous command, a control delay that grows with the speed factor and the load
-        (without it the same script flown at x1 and x3 differed by 0.08 rad in attitude, and
-        x3 flights on a loaded machine lost control, two SITLs at once among them; with it
-        they agree to 1e-4)."""
-        s = self.server
-        silent = (self._last_answer_s is not None
-                  and self.clock.now_s() - self._last_answer_s > SILENT_AFTER_S)
-        until_s = next_due_s + (0.0 if silent else self.opts.answer_wait_s)
-        self._drain()
-        while s.latest_sent_t_us is not None and s.last_accepted_t_us != s.latest_sent_t_us:
-            left = until_s - self.clock.now_s()
-            if left <= 0 or not select.select(self._rx_socks, [], [], left)[0]:
-                return
+    def _wait_for_answer(self, fds: list[int], timeout_s: float, spin_s: float) -> None:
+        """Wait up to ``timeout_s`` for datagrams and handle them; a silent autopilot gets the
+        awaited state again after ``resend_after_s`` and a stall report after
+        ``stall_after_s`` (free running: its silence is reported, the steps go on)."""
+        ls = self._pacer
+        spin = spin_s if ls.silence_s() < spin_s else 0.0
+        if wait_readable(fds, min(timeout_s, 0.2), spin):
             self._drain()
+        if self._answered or self._stop:
+            return
+        if self.opts.free_running:
+            self._check_silence()
+            return
+        action = ls.poll()
+        if action is not LockstepAction.WAIT:
+            self._resend()
+        if action is LockstepAction.RESEND_AND_REPORT:
+            self._print(self.err, self._stall_text(ls.silence_s()))
+
+    def _check_silence(self) -> None:
+        """Free running: a stall is a silence of ``stall_after_s`` since the last answer."""
+        now = self.clock.now_s()
+        silence = now - (self._last_answer_s if self._last_answer_s is not None
+                         else self._t0_wall)
+        if silence < self.opts.stall_after_s:
+            self._stalled_since = None
+            return
+        if self._stalled_since is None:
+            self._stalled_since = now
+            self._stall_reported_s = -math.inf
+            self.stalls += 1
+        if now - self._stall_reported_s >= self.opts.report_every_s:
+            self._stall_reported_s = now
+            self._print(self.err, self._stall_text(silence))
 
     def _drain(self) -> None:
         for _ in range(512):  # bounded, so a flood cannot starve the loop
@@ -311,7 +337,10 @@ class PlantNode:
     def _on_datagram(self, data: bytes, addr: Address) -> None:
         msgs, bad = parse(self.rx, data)
         self.bad_frames += bad
-        if not msgs:
+        ours = [m for m in msgs if m.get_srcComponent() == AUTOPILOT_COMPID]
+        if len(ours) < len(msgs):
+            self.foreign += 1  # another program's MAVLink: never our peer, never our input
+        if not ours:
             return
         new_peer = addr != self.peer
         if new_peer:
@@ -319,23 +348,21 @@ class PlantNode:
             self._print(self.err, f"plant: autopilot at {addr[0]}:{addr[1]}"
                         + (f" (was {was[0]}:{was[1]})" if was else "")
                         + f"; t = {self.plant.t_us * 1e-6:.3f} s")
-        stepped = False
-        for msg in msgs:
+        answered = False
+        for msg in ours:
             if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
-                stepped |= self._on_answer(msg)
-        if new_peer and not stepped:  # a newcomer gets the current state right away
+                answered |= self._on_answer(msg)
+        if new_peer and not answered:  # a newcomer gets the current state right away
             self._resend(count=False)
-            if self.opts.lockstep:
-                self._pacer.sent()
+            self._pacer.sent()
 
     def _on_answer(self, msg) -> bool:
-        """Handle one actuator answer; True when lockstep advanced."""
+        """Handle one actuator answer; True when it is the answer to the latest state."""
         verdict, ans = self.server.on_actuator_controls(msg)
-        if ans.lockstep != self.opts.lockstep and not self._warned_mode:
+        if not ans.lockstep and not self.opts.free_running and not self._warned_mode:
             self._warned_mode = True
-            self._print(self.err, f"plant: warning: the autopilot's HIL_ACTUATOR_CONTROLS say "
-                        f"lockstep={ans.lockstep}, the plant runs "
-                        f"{'lockstep' if self.opts.lockstep else 'in real time'}")
+            self._print(self.err, "plant: warning: the autopilot's HIL_ACTUATOR_CONTROLS do "
+                        "not set the lockstep flag; the plant waits for each answer anyway")
         if verdict is Verdict.BAD:
             c = self.server.counters.bad
             if c <= 3 or c % 1000 == 0:
@@ -347,14 +374,10 @@ class PlantNode:
             self.u_hold = ans.u
         else:
             return False
-        if not self.opts.lockstep:
-            self._last_answer_s = self.clock.now_s()
-            return False
-        self._step(self.u_hold)
-        self._send(self._frame)
-        self._flush_texts()
-        self._pacer.sent()
-        return True
+        self._last_answer_s = self.clock.now_s()
+        if ans.answers_t_us == self.server.latest_sent_t_us:
+            self._answered = True
+        return self._answered
 
     # ---- stepping and sending
     def _step(self, u: np.ndarray) -> None:
@@ -365,6 +388,8 @@ class PlantNode:
             raise _Diverged(f"the plant state is not finite at t = {self.plant.t_s:.3f} s "
                             f"(inputs {self.plant.u_applied.tolist()})")
         self.steps += 1
+        if self.log is not None:
+            self.log.write(self.plant.t_us, x, self.plant.u_applied)
         if event is not None:
             self._on_ground_event(event)
         self._frame = self._encode_state()
@@ -407,27 +432,61 @@ class PlantNode:
         except OSError:  # a full buffer or a vanished peer never stops the loop
             pass
 
+    # ---- real-time pacing
+    def _record_release(self, rt: DeadlinePacer) -> None:
+        """The state just released: its wall time and lateness (release - its deadline)."""
+        n = self._rt_recorded
+        if n < len(self._release_s):
+            now = self.clock.now_s()
+            self._release_s[n], self._lateness_s[n] = now, now - rt.due_s
+            self._rt_recorded = n + 1
+
+    def _check_slip(self, rt: DeadlinePacer) -> None:
+        """Every ``report_every_s`` of wall time: if simulated time ran slower than the speed
+        factor over that window (by more than SLIP_REPORT_FRACTION), say so on stderr."""
+        now = self.clock.now_s()
+        wall0, sim0_us = self._rt_window
+        if now - wall0 < self.opts.report_every_s:
+            return
+        self._rt_window = (now, self.plant.t_us)
+        achieved = (self.plant.t_us - sim0_us) * 1e-6 / (now - wall0)
+        if achieved >= SLIP_REPORT_FRACTION * self.opts.speedup:
+            return
+        self._rt_short_windows += 1
+        self._print(self.err, f"plant: real time x{self.opts.speedup:g} not kept: "
+                    f"x{achieved:.2f} over the last {now - wall0:.1f} s of wall time, "
+                    f"{self._lag_s(now):.3f} s behind the schedule in all (t = "
+                    f"{self.plant.t_s:.3f} s); the simulation slows, each step still waits "
+                    f"for its answer")
+
+    def _lag_s(self, now_s: float) -> float:
+        """Wall time the simulation is behind the schedule it started on (>= 0) [s]."""
+        wall0, sim0_us = self._rt_start
+        return max(0.0, (now_s - wall0) - (self.plant.t_us - sim0_us) * 1e-6
+                   / self.opts.speedup)
+
     # ---- reporting
     def _stall_text(self, silence_s: float) -> str:
         t = self.server.latest_sent_t_us
-        if self.opts.lockstep:
-            what = (f"answering the state time_usec {t} (t = {t * 1e-6:.3f} s) for "
-                    f"{silence_s:.1f} s; resending that state every "
-                    f"{self.opts.resend_after_s:g} s")
+        if self.opts.free_running:
+            what = (f"for {silence_s:.1f} s wall; free running: stepping on with the last "
+                    f"command held (t = {t * 1e-6:.3f} s)")
         else:
-            what = (f"for {silence_s:.1f} s wall; stepping on with the last command held "
-                    f"(t = {t * 1e-6:.3f} s)")
+            what = (f"answering the state time_usec {t} (t = {t * 1e-6:.3f} s) for "
+                    f"{silence_s:.1f} s; simulated time waits; resending that state every "
+                    f"{self.opts.resend_after_s:g} s")
         return (f"plant: stall: no HIL_ACTUATOR_CONTROLS from the autopilot at "
                 f"{self.peer[0]}:{self.peer[1]} {what}")
 
     def _report_waiting(self) -> None:
         self._print(self.err, f"plant: waiting for the autopilot: nothing received on udp "
                     f"{self.opts.host}:{self.ports.hil} yet (expecting HEARTBEAT or "
-                    f"HIL_ACTUATOR_CONTROLS); holding the initial state")
+                    f"HIL_ACTUATOR_CONTROLS from an autopilot, component {AUTOPILOT_COMPID}); "
+                    f"holding the initial state")
 
     @property
     def stall_count(self) -> int:
-        return self._pacer.stalls if self._pacer is not None else self.stalls
+        return self.stalls if self.opts.free_running else self._pacer.stalls
 
     def summary(self) -> str:
         c = self.server.counters
@@ -437,17 +496,43 @@ class PlantNode:
                 f"({sim / max(wall, 1e-9):.1f}x); answers accepted {c.accepted}, lost {c.lost}, "
                 f"duplicated {c.duplicated}, late {c.late}, unknown {c.unknown}, bad {c.bad}; "
                 f"states resent {self.resent}, stalls {self.stall_count}, bad frames "
-                f"{self.bad_frames}" + self._jitter_text())
+                f"{self.bad_frames}, foreign datagrams {self.foreign}"
+                + self.realtime_text() + self._jitter_text())
+
+    def realtime_text(self) -> str:
+        """Real time: the speed achieved since the first state, whether it kept up (behind
+        the schedule by no more than the pacer catches up), and, free running, the steps
+        taken with a held command."""
+        rt = self._rt_pacer
+        if rt is None or self._rt_start is None:
+            return ""
+        now = self.clock.now_s()
+        wall_s = now - self._rt_start[0]
+        sim_s = (self.plant.t_us - self._rt_start[1]) * 1e-6
+        lag_s = self._lag_s(now)
+        speed = self.opts.speedup
+        kept = lag_s <= rt.max_lag_s + self.period_us * 1e-6 / speed
+        text = (f"; real time x{speed:g}: achieved x{sim_s / max(wall_s, 1e-9):.3f} (sim "
+                f"{sim_s:.3f} s in {wall_s:.2f} s wall since the first state), "
+                + ("kept up" if kept else
+                   f"could not keep up: {lag_s:.3f} s behind the schedule (slipped "
+                   f"{rt.slipped_s:.3f} s in {rt.overruns} overruns, "
+                   f"{self._rt_short_windows} slow reports)"))
+        if self.opts.free_running:
+            text += (f"; free running: control delay on {self.held_steps} of {self.steps} steps "
+                     f"(stepped with a held command: the answer to the state before was late)")
+        return text
 
     def _jitter_text(self) -> str:
         """Real-time pacing, over the recorded steps. The figure a real-time user cares about
-        is each step's lateness: the wall time at which it starts minus its deadline on the
-        pacer's absolute schedule, p50/p99/max (a wait for a late answer, a slow step, a late
-        wake-up and the catch-up after any of them all show); overruns are steps later than the
-        pacer's ``max_lag_s``, whose lag was slipped rather than caught up (the total is given).
-        The period jitter, |wall time between two step starts - target period|, is the older
-        figure, kept for comparison: it counts a late step twice (its long period and the short
-        catch-up one after it) and misses a lag that builds up slowly."""
+        is each step's lateness: the wall time at which its state is released minus its
+        deadline on the pacer's absolute schedule, p50/p99/max (a wait for a late answer, a
+        slow step, a late wake-up and the catch-up after any of them all show); overruns are
+        steps later than the pacer's ``max_lag_s``, whose lag was slipped rather than caught up
+        (the total is given). The period jitter, |wall time between two releases - target
+        period|, is the older figure, kept for comparison: it counts a late step twice (its
+        long period and the short catch-up one after it) and misses a lag that builds up
+        slowly."""
         n = self._rt_recorded
         if n < 2 or self._rt_pacer is None:
             return ""

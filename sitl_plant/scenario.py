@@ -5,6 +5,11 @@ reference and time-varying constraints, duration and rates. Loading either retur
 ``Scenario`` or raises ``ScenarioError`` naming the file, the key and what was expected (an
 unknown key, a missing field, a wrong unit, a non-finite number); nothing is half-loaded.
 
+What the autopilot and the ground tools read too (the ``[scenario]`` table with the rates, the
+reference, the constraints) is read by the one loader they share,
+``autopilot.mavlink.scenario_file``; this module builds the simulator's part on top of it: the
+model, its parameters and uncertainty, the initial state, actuator limits and disturbances.
+
 Keys carry their unit as a suffix (``duration_s``); a key whose stem matches an expected key but
 whose unit differs (``duration_ms``) is reported as a wrong unit. See ``README.md`` for the
 format; the papers' scenarios are ``cja2018_flapping.toml`` and ``ma2023_cave.toml``.
@@ -12,15 +17,15 @@ format; the papers' scenarios are ``cja2018_flapping.toml`` and ``ma2023_cave.to
 
 from __future__ import annotations
 
-import math
-import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from autopilot.guidance.reference import Trajectory, trajectory_from_spec
+from autopilot.guidance.reference import Trajectory
+from autopilot.mavlink.scenario_file import (ScenarioError, ScenarioFile, read_toml,
+                                             scenario_file_from_data)
 from autopilot.spec_check import check_keys, number
 
 from .disturbances import PROFILE_NAMES, Profile, combine, make_profile
@@ -33,8 +38,11 @@ SCENARIO_DIR = Path(__file__).with_name("scenarios")
 PRESETS = {"flapping_attitude": {}, "six_dof": SIX_DOF_PRESETS}
 
 
-class ScenarioError(ValueError):
-    """A scenario file is invalid; the message names the file, the key and the expectation."""
+DEFAULT_CONTROLLER = "hover"
+"""The in-process loop's controller for a scenario whose file names none."""
+
+__all__ = ["DEFAULT_CONTROLLER", "PRESETS", "SCENARIO_DIR", "Scenario", "ScenarioError",
+           "load_scenario", "scenario_from_data", "scenario_names"]
 
 
 @dataclass(frozen=True)
@@ -57,6 +65,10 @@ class Scenario:
     plant_dt_us: int
     seed: int
     controller: str
+
+    @property
+    def control_rate_hz(self) -> float:
+        return 1e6 / self.control_period_us
 
     def kernel_params(self):
         return self.model.kernel_params(self.params, self.uncertainty)
@@ -89,25 +101,6 @@ def _string(value: Any, where: str, choices=None) -> str:
     return value
 
 
-def _finite_tree(value: Any, where: str) -> None:
-    """Every number anywhere in the file must be finite (TOML allows nan and inf)."""
-    if isinstance(value, dict):
-        for k, v in value.items():
-            _finite_tree(v, f"{where}.{k}")
-    elif isinstance(value, list):
-        for i, v in enumerate(value):
-            _finite_tree(v, f"{where}[{i}]")
-    elif isinstance(value, float) and not math.isfinite(value):
-        raise ScenarioError(f"{where}: expected a finite number, got {value!r}")
-
-
-def _period_us(rate_hz: float, where: str) -> int:
-    period = 1e6 / rate_hz
-    if abs(period - round(period)) > 1e-6:
-        raise ScenarioError(f"{where}: {rate_hz} Hz has no whole-microsecond period")
-    return int(round(period))
-
-
 def load_scenario(name_or_path: str | Path, seed: int | None = None) -> Scenario:
     """Load a scenario by name (a file in ``sitl_plant/scenarios/``) or by path; ``seed``
     replaces the file's seed (it drives every random disturbance)."""
@@ -117,18 +110,15 @@ def load_scenario(name_or_path: str | Path, seed: int | None = None) -> Scenario
     if not path.is_file():
         known = sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
         raise ScenarioError(f"{path}: no such scenario file (known scenarios: {known})")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    return scenario_from_data(data, str(path), seed)
+    return scenario_from_data(read_toml(path), str(path), seed)
 
 
 def scenario_from_data(data: dict, source: str, seed: int | None = None) -> Scenario:
     """A scenario from already-parsed TOML data (e.g. a campaign's per-sample variant of a
     file); ``source`` names it in error messages."""
+    common = scenario_file_from_data(data, source)  # what every process reads
     try:
-        return _build(data, source, seed)
+        return _build(common, seed)
     except ScenarioError:
         raise
     except ValueError as exc:  # from the signal, profile and model builders
@@ -136,28 +126,15 @@ def scenario_from_data(data: dict, source: str, seed: int | None = None) -> Scen
         raise ScenarioError(msg if msg.startswith(source) else f"{source}: {msg}") from None
 
 
-def _build(data: dict, src: str, seed_override: int | None) -> Scenario:
-    _finite_tree(data, src)
-    _check_keys(data, src, {"scenario", "plant"},
-                {"disturbance", "reference", "constraints"})
-    sc = data["scenario"]
-    w = f"{src}: scenario"
-    _check_keys(sc, w, {"name", "model", "duration_s", "control_rate_hz", "plant_rate_hz"},
-                {"description", "paper", "seed", "controller"})
-    name = _string(sc["name"], f"{w}.name")
-    model = get_model(_string(sc["model"], f"{w}.model"))
-    duration_s = _number(sc["duration_s"], f"{w}.duration_s", positive=True)
-    control_us = _period_us(_number(sc["control_rate_hz"], f"{w}.control_rate_hz", True),
-                            f"{w}.control_rate_hz")
-    plant_us = _period_us(_number(sc["plant_rate_hz"], f"{w}.plant_rate_hz", True),
-                          f"{w}.plant_rate_hz")
-    if control_us % plant_us:
-        raise ScenarioError(f"{w}.plant_rate_hz: the plant step ({plant_us} us) must divide the "
-                            f"control period ({control_us} us) exactly")
-    seed = sc.get("seed", 0) if seed_override is None else seed_override
+def _build(common: ScenarioFile, seed_override: int | None) -> Scenario:
+    data, src = common.data, common.source
+    try:
+        model = get_model(common.model)
+    except ValueError as exc:
+        raise ScenarioError(f"{src}: scenario.model: {exc}") from None
+    seed = common.seed if seed_override is None else seed_override
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ScenarioError(f"{w}.seed: expected a non-negative integer, got {seed!r}")
-    controller = _string(sc.get("controller", "hover"), f"{w}.controller")
+        raise ScenarioError(f"{src}: seed: expected a non-negative integer, got {seed!r}")
     rng = np.random.default_rng(seed)
 
     # plant: parameters, uncertainty, initial state, actuator limits
@@ -214,13 +191,13 @@ def _build(data: dict, src: str, seed_override: int | None) -> Scenario:
             raise ScenarioError(f"{wd}: {exc}") from None
     disturbance = combine(profiles, model.n_dist)
 
-    trajectory = trajectory_from_spec(data.get("reference", {}), data.get("constraints", {}),
-                                      src)
-    return Scenario(name=name, source=src, description=str(sc.get("description", "")),
+    trajectory = Trajectory(channels=common.reference, bounds=common.bounds)
+    return Scenario(name=common.name, source=src, description=common.description,
                     model=model, params=params, uncertainty=uncertainty, x0=x0, u0=u0,
                     limits=limits, disturbance=disturbance, trajectory=trajectory,
-                    duration_s=duration_s, control_period_us=control_us, plant_dt_us=plant_us,
-                    seed=seed, controller=controller)
+                    duration_s=common.duration_s, control_period_us=common.control_period_us,
+                    plant_dt_us=common.plant_dt_us, seed=seed,
+                    controller=common.controller or DEFAULT_CONTROLLER)
 
 
 def scenario_names() -> list[str]:

@@ -11,7 +11,7 @@ import numpy as np
 
 from autopilot.control.base import Bounds, Reference
 from autopilot.mavlink.signals import (BOUND_CHANNELS, REF_CHANNELS, SignalSum,
-                                       channels_from_spec, signal_from_spec)
+                                       bounds_from_spec, channels_from_spec)
 
 
 @dataclass(frozen=True)
@@ -50,15 +50,5 @@ class Trajectory:
 
 def trajectory_from_spec(reference: dict, constraints: dict, where: str) -> Trajectory:
     """Build a Trajectory from the data of a scenario's ``[reference]`` and ``[constraints]``."""
-    channels = channels_from_spec(reference, where)
-    bounds = {}
-    for name, box in constraints.items():
-        at = f"{where}: constraints.{name}"
-        if name not in BOUND_CHANNELS:
-            raise ValueError(f"{at}: unknown channel; expected one of {list(BOUND_CHANNELS)}")
-        if not isinstance(box, dict) or set(box) != {"lo", "hi"}:
-            raise ValueError(f"{at}: expected a table with exactly the keys 'lo' and 'hi', "
-                             f"got {box!r}")
-        bounds[name] = (signal_from_spec(box["lo"], f"{at}.lo"),
-                        signal_from_spec(box["hi"], f"{at}.hi"))
-    return Trajectory(channels=channels, bounds=bounds)
+    return Trajectory(channels=channels_from_spec(reference, where),
+                      bounds=bounds_from_spec(constraints, where))

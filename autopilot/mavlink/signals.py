@@ -160,6 +160,8 @@ def signal_from_spec(terms: Any, where: str = "signal") -> SignalSum:
 
 def channels_from_spec(reference: dict, where: str) -> dict[str, SignalSum]:
     """The channels of a scenario's ``[reference]`` table (missing ones are left out)."""
+    if not isinstance(reference, dict):
+        raise ValueError(f"{where}: reference: expected a table of channels, got {reference!r}")
     channels = {}
     for name, terms in reference.items():
         if name not in REF_CHANNELS:
@@ -167,3 +169,21 @@ def channels_from_spec(reference: dict, where: str) -> dict[str, SignalSum]:
                              f"{list(REF_CHANNELS)}")
         channels[name] = signal_from_spec(terms, f"{where}: reference.{name}")
     return channels
+
+
+def bounds_from_spec(constraints: dict, where: str) -> dict[str, tuple[SignalSum, SignalSum]]:
+    """The bounds of a scenario's ``[constraints.<channel>]`` tables: channel -> (lo, hi)."""
+    if not isinstance(constraints, dict):
+        raise ValueError(f"{where}: constraints: expected tables [constraints.<channel>], got "
+                         f"{constraints!r}")
+    bounds = {}
+    for name, box in constraints.items():
+        at = f"{where}: constraints.{name}"
+        if name not in BOUND_CHANNELS:
+            raise ValueError(f"{at}: unknown channel; expected one of {list(BOUND_CHANNELS)}")
+        if not isinstance(box, dict) or set(box) != {"lo", "hi"}:
+            raise ValueError(f"{at}: expected a table with exactly the keys 'lo' and 'hi', "
+                             f"got {box!r}")
+        bounds[name] = (signal_from_spec(box["lo"], f"{at}.lo"),
+                        signal_from_spec(box["hi"], f"{at}.hi"))
+    return bounds

@@ -48,6 +48,7 @@ from pathlib import Path
 from typing import Any
 
 from autopilot.control.registry import controller_names
+from autopilot.mavlink.scenario_file import read_toml
 from autopilot.spec_check import check_keys, number
 
 from ..scenario import SCENARIO_DIR, ScenarioError, load_scenario
@@ -218,7 +219,7 @@ def load_campaign(path: str | Path) -> Campaign:
         sc = load_scenario(scenario_path)
     except ScenarioError as exc:
         raise CampaignError(f"{w}.scenario: {exc}") from None
-    scenario_data = tomllib.loads(scenario_path.read_text())
+    scenario_data = read_toml(scenario_path)  # the loaded file's data, for per-sample variants
     model = sc.model
 
     ctrls = c["controllers"]

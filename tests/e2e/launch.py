@@ -14,9 +14,11 @@ from pathlib import Path
 
 from autopilot.mavlink.ports import Ports
 
-# instances other test files use by fixed number (60-65 ground tools, 71-74 pymavlink, 80-86
-# lockstep and edges, 90-91 two instances); 0-39 belong to other engineers' tests
-_TAKEN = set(range(60, 70)) | set(range(71, 75)) | set(range(80, 87)) | {90, 91}
+# instances other test files use by fixed number (60-65 ground tools, 71-74 pymavlink, 75-77 and
+# 87-89 real time under load, 80-86 lockstep and edges, 90-91 two instances, 92-93 stray
+# datagrams, 94 fly-scenario cja2018_flapping, 95 the plant at a scenario's rate); 0-39 belong
+# to other engineers' tests (39: the real-time benchmark)
+_TAKEN = set(range(60, 70)) | set(range(71, 78)) | set(range(80, 96))
 
 
 def free_instance(preferred: int) -> int:

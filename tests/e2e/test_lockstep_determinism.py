@@ -250,7 +250,7 @@ def _realtime_flight(instance: int, tmp_path: Path, speedup: float) -> Recorder:
         return rec
 
 
-def test_real_time_at_two_speed_factors_flies_the_same_trajectory(tmp_path):
+def test_real_time_at_two_speed_factors_flies_the_same_trajectory(tmp_path, busy_machine):
     # GIVEN the same script at speed 1 and speed 3 (real-time pacing)
     slow = _realtime_flight(84, tmp_path / "x1", 1.0)
     fast = _realtime_flight(85, tmp_path / "x3", 3.0)

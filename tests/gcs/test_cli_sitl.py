@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from rerun.chunk import RrdReader
 
 from gcs_tools import missions
@@ -260,3 +261,66 @@ def test_fly_scenario_keeps_the_cave_constraints(tmp_path):
             assert (np.array(m.lower[:3]) <= pos).all() and (pos <= np.array(m.upper[:3])).all()
             checked += 1
     assert checked > 100
+
+
+FLAP_BOUND_RAD = 0.3  # cja2018_flapping's [constraints.flap_a_rad] / flap_b_rad
+
+
+def test_fly_scenario_flies_the_2018_paper_at_its_control_rate(tmp_path):
+    """The 2018 paper's scenario through the full stack, as the README says to run it:
+    ``heli-sitl --lockstep --wait-gcs --scenario cja2018_flapping`` then ``heli-gcs fly-scenario
+    cja2018_flapping`` (SET_ATTITUDE_TARGET in ALT_ATT, with the pymavlink the project
+    installs). It exits 0 having flown the scenario's 10 s; this test's own client, on the GCS
+    link, sees the square waves tracked in both directions and the flapping inside the
+    scenario's +-0.3 rad bound at every HELI_ROTOR_STATE; both processes ran at the scenario's
+    1000 Hz (banners, CTL_HZ telemetry, and steps per simulated second at the end)."""
+    from gcs_tools.client import Vehicle
+    from gcs_tools.link import instance_url
+    from tests.e2e.launch import sitl_process
+
+    n = free_instance(94)
+    flight = None
+    with sitl_process(n, tmp_path, "--lockstep", "--wait-gcs", "--scenario",
+                      "cja2018_flapping") as proc:
+        try:
+            with Vehicle.connect(instance_url(n, "gcs", "udpout"), timeout_s=90) as watcher, \
+                    watcher.subscribe(["HELI_ROTOR_STATE", "ATTITUDE", "LOCAL_POSITION_NED",
+                                       "NAMED_VALUE_FLOAT"]) as sub:
+                flight = subprocess.Popen(
+                    [sys.executable, "-m", "gcs_tools", "-I", str(n), "--timeout", "90",
+                     "fly-scenario", "cja2018_flapping"], stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE, text=True)
+                out, err = flight.communicate(timeout=240)
+                assert flight.returncode == 0, f"{out}\n{err}\n{log_tail(proc.log_path)}"
+                msgs = sub.drain()
+        finally:
+            if flight is not None and flight.poll() is None:
+                flight.kill()
+    log = proc.log_path.read_text()
+    m = re.search(r"flew cja2018_flapping for (\S+) s \(flight clock\): tracking error max "
+                  r"(\S+) rad, rms (\S+) rad, smallest constraint margin (\S+)", out)
+    assert m, out
+    flown_s, max_err, rms_err, margin = map(float, m.groups())
+    assert flown_s == pytest.approx(10.0, abs=0.1) and rms_err < 0.15 and margin > 0.0, out
+
+    # the flight as the ground sees it: from the first roll command on, both signs of the
+    # +-0.2 rad square waves reached, the altitude held near 10 m, the flapping bounded
+    att = [a for a in msgs if a.get_type() == "ATTITUDE"]
+    rotor = [r for r in msgs if r.get_type() == "HELI_ROTOR_STATE"]
+    alt = [-p.z for p in msgs if p.get_type() == "LOCAL_POSITION_NED"]
+    assert len(rotor) > 100, len(rotor)  # 10 Hz over the climb and the 10 s flight
+    roll = np.array([a.roll for a in att])
+    assert roll.max() > 0.15 and roll.min() < -0.15, (roll.min(), roll.max())
+    assert max(alt) == pytest.approx(10.0, abs=1.0)
+    flap = np.array([[r.flap_a, r.flap_b] for r in rotor])
+    assert np.abs(flap).max() < FLAP_BOUND_RAD, np.abs(flap).max(axis=0)
+
+    # at the scenario's rate: said by both processes, reported in flight, and kept
+    assert "control 1000 Hz (1000 us)" in log
+    assert re.search(r"autopilot: flapping_attitude, controller ppc_nn at 1000 Hz", log), log
+    ctl_hz = {v.value for v in msgs if v.get_type() == "NAMED_VALUE_FLOAT"
+              and v.name.rstrip("\x00") == "CTL_HZ"}
+    assert ctl_hz == {1000.0}, ctl_hz
+    steps, sim_s = re.search(r"plant summary: (\d+) steps, sim ([\d.]+) s", log).groups()
+    assert int(steps) == pytest.approx(1000 * float(sim_s), abs=1)
+    assert re.search(r"autopilot: loop: \d+ ticks at 1000 Hz", log), log

@@ -39,7 +39,7 @@ def test_typed_results_and_errors(sitl):
         assert not v.armed and v.landed_state == d.MAV_LANDED_STATE_ON_GROUND
 
 
-def test_two_vehicles_at_once_into_one_recording(tmp_path_factory, tmp_path):
+def test_two_vehicles_at_once_into_one_recording(tmp_path_factory, tmp_path, busy_machine):
     """Two SITLs (instances N, M): each client commands its own vehicle, each climbs to its
     own altitude, and one bridge records both, one subtree per system id."""
     alts = (6.0, 12.0)

@@ -71,7 +71,7 @@ def sitl_pair(preferred: int, tmp_path: Path, params: dict[str, float] | None = 
     with ExitStack() as stack:
         plant = stack.enter_context(process(plant_args(instance, *plant_extra,
                                                        lockstep=lockstep), tmp_path, "plant"))
-        ap_extra = autopilot_extra if lockstep else ("--realtime", *autopilot_extra)
+        ap_extra = autopilot_extra if lockstep else ("--speedup", "1", *autopilot_extra)
         ap = stack.enter_context(process(autopilot_args(instance, tmp_path, *ap_extra),
                                          tmp_path, "autopilot"))
         yield instance, plant, ap

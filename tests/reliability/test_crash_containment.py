@@ -34,7 +34,7 @@ def test_a_raising_telemetry_builder_is_counted_and_the_loop_goes_on(tmp_path, m
     n = free_instance(57)
     store = ParamStore(path=tmp_path / "params.txt")
     core = VehicleCore("six_dof", "safe_sodo", store, GeoOrigin(47.397742, 8.545594, 488.0))
-    ap = AutopilotNode(core, store, NodeOptions(Ports(n), lockstep=True))
+    ap = AutopilotNode(core, store, NodeOptions(Ports(n)))
     stop = threading.Event()
     loop = threading.Thread(target=ap.run, args=(stop.is_set,), daemon=True)
     try:

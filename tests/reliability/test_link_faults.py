@@ -100,6 +100,7 @@ import sys, time, math
 from autopilot.mavlink.codec import make_codec, dialect as d
 port, sysid, rate, seconds, n, e, down = (int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]),
                                           float(sys.argv[4]), *map(float, sys.argv[5:8]))
+WARM_UP_S = float(sys.argv[8])
 c = make_codec(250, 190)
 sp = c.set_position_target_local_ned_encode(0, sysid, 1, d.MAV_FRAME_LOCAL_NED, 0b0000_1111_1111_1000,
                                             n, e, down, 0, 0, 0, 0, 0, 0, math.nan, math.nan).pack(c)
@@ -108,6 +109,13 @@ import socket
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
 sent = {"setpoint": 0, "param_request": 0}
+# first the stream of an ordinary offboard client (50 Hz), in which the test enters OFFBOARD
+print("flood: streaming", flush=True)
+t0 = time.monotonic()
+while time.monotonic() - t0 < WARM_UP_S:
+    s.sendto(sp, ("127.0.0.1", port))
+    time.sleep(0.02)
+print("flood: sending", flush=True)
 t0 = time.monotonic()
 while time.monotonic() - t0 < seconds:
     due = int((time.monotonic() - t0) * rate)
@@ -121,9 +129,10 @@ print(f"flood: {sent['setpoint'] / wall:.0f} setpoints/s and {sent['param_reques
 """
 FLOOD_RATE_HZ = 5000.0  # of each kind: 10,000 datagrams per second in all
 FLOOD_S = 8.0
+WARM_UP_S = 3.0  # the ordinary stream before the flood
 
 
-def test_setpoint_and_param_request_floods_do_not_stall_the_loop_or_starve_telemetry(tmp_path):
+def test_setpoint_and_param_request_floods_do_not_stall_the_loop_or_starve_telemetry(tmp_path, busy_machine):
     with sitl_pair(55, tmp_path, lockstep=False) as (n, plant, ap):
         v = observer(n)
         try:
@@ -131,12 +140,17 @@ def test_setpoint_and_param_request_floods_do_not_stall_the_loop_or_starve_telem
             hold = v.position_ned_m()
             p = Ports(n)
             args = [PY, "-c", FLOOD_SCRIPT, str(p.api_local), str(p.sysid), str(FLOOD_RATE_HZ),
-                    str(FLOOD_S), *map(str, hold)]
+                    str(FLOOD_S), *map(str, hold), str(WARM_UP_S)]
             with process(args, tmp_path, "flood") as flood:
+                wait_for_log(flood.log_path, "flood: streaming", timeout_s=60)  # busy machine
                 time.sleep(0.5)
                 v.set_mode(Mode.OFFBOARD)  # flown on the flood's own setpoints
+                # (during the flood itself a command may take many resends: beyond what the
+                # loop can decode, the link's kernel buffer drops what does not fit)
+                wait_for_log(flood.log_path, "flood: sending", timeout_s=60)
+                flood_end = time.monotonic() + FLOOD_S
                 att = v.subscribe("ATTITUDE")
-                time.sleep(FLOOD_S - 2.0)
+                time.sleep(flood_end - 1.5 - time.monotonic())  # judged while the flood runs
                 got = []
                 while (msg := att.get(0.01)) is not None:
                     got.append(msg.time_boot_ms)
@@ -161,9 +175,10 @@ def test_setpoint_and_param_request_floods_do_not_stall_the_loop_or_starve_telem
             assert drift < 0.5
             assert att_hz > 15.0  # telemetry keeps its rate
             assert accepted >= 0.95 * steps  # the loop answered (nearly) every period
-            # the loop's own work per tick stays a small part of the 4 ms period (the plant's
-            # period jitter above is reported, not asserted: it is the whole machine's load)
-            mean_us = float(re.search(r"compute mean (\d+) us", ap_log).group(1))
+            # the loop's own work per tick (its CPU time) stays a small part of the 4 ms period
+            # (its wall time and the plant's jitter are reported, not asserted: on a busy
+            # machine they are the whole machine's load)
+            mean_us = float(re.search(r"CPU mean (\d+) us", ap_log).group(1))
             assert mean_us < 1000.0
         except BaseException:
             print(logs(tmp_path))

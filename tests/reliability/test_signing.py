@@ -3,8 +3,9 @@
 Codec level (``autopilot.mavlink.signing`` over the real generated codec): the key file rules,
 signed frames accepted, unsigned / wrongly signed / replayed ones refused, unsigned
 RADIO_STATUS still accepted. End to end (real plant and autopilot, ``--signing-key-file`` and
-MAV_SIGN_REQ 1): an unsigned and a wrongly signed COMMAND_LONG get no answer, a signed one
-(gcs_tools with ``signing_key``) is ACKed, the same signed packet replayed gets no answer, and
+MAV_SIGN_REQ 1): an unsigned and a wrongly signed client get no telemetry (they never become
+peers of the link) and their COMMAND_LONGs no answer, a signed one (gcs_tools with
+``signing_key``) is ACKed, the same signed packet replayed gets no answer, and
 the key appears in no output.
 """
 
@@ -106,12 +107,17 @@ def test_a_vehicle_requiring_signatures_answers_only_correctly_signed_fresh_comm
             finally:
                 signed.close()
             for key, sysid in ((None, 248), (hashlib.sha256(b"wrong").digest(), 249)):
-                other = Vehicle.connect(url, timeout_s=30, signing_key=key, source_system=sysid)
-                try:  # telemetry reaches it, but its commands are never answered
-                    with pytest.raises(VehicleTimeout):
-                        other.command_long(d.MAV_CMD_REQUEST_MESSAGE, 148, timeout_s=3.0)
-                finally:
-                    other.close()
+                # an unsigned or wrongly signed client never becomes a peer of the link: no
+                # telemetry reaches it (so it never hears the vehicle it would command)
+                with pytest.raises((VehicleTimeout, TimeoutError), match="no heartbeat"):
+                    Vehicle.connect(url, timeout_s=5, signing_key=key, source_system=sysid)
+            # ... and their commands are never answered
+            for codec in (make_codec(248, 190), make_codec(249, 190)):
+                if codec.srcSystem == 249:
+                    enable_signing(codec, hashlib.sha256(b"wrong").digest())
+                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                    sock.sendto(_command(codec, Ports(n).sysid), ("127.0.0.1", Ports(n).api_local))
+                    assert not _acked(sock, make_codec(248, 190), 3.0)
 
             # a replay: the same signed bytes twice from a raw socket
             tx = make_codec(250, 190)

@@ -311,22 +311,98 @@ def test_real_time_at_speedup_5_runs_sim_time_about_5x_wall_and_sigint_summarise
         # GIVEN a plant that holds its initial state until an autopilot speaks
         assert peer.messages(0.3) == []
         peer.hello()
-        first = peer.state()
+        first = last = peer.state()
         wall0 = time.monotonic()
-        last = first
         while time.monotonic() - wall0 < 2.0:
-            st = peer.state()
-            peer.answer(st.time_usec, [0.0] * 4, lockstep=False)
-            last = st
+            peer.answer(last.time_usec, [0.0] * 4)
+            last = peer.state()
         wall = time.monotonic() - wall0
     finally:
         peer.close()
     # THEN simulated time ran at about 5x wall time (generous bounds: a loaded 2-core machine)
     ratio = (last.time_usec - first.time_usec) * 1e-6 / wall
     assert 3.0 < ratio < 6.0, ratio
-    # AND Ctrl-C (SIGINT) stops it cleanly with a summary
+    # AND Ctrl-C (SIGINT) stops it cleanly with a summary that gives the factor achieved
     assert plant.stop(signal.SIGINT) == 0
-    assert "steps" in plant.wait_line("out", r"plant summary")
+    summary = plant.wait_line("out", r"plant summary")
+    assert re.search(r"real time x5: achieved x\d", summary), summary
+
+
+def _slow_peer_flight(plant, n: int, delay_s: float, steps: int):
+    """Answer each state after ``delay_s`` of wall time with a command unique to that state;
+    the states seen and the command that answered each."""
+    peer = Peer(n)
+    states, answers = [], []
+    try:
+        peer.hello()
+        st = peer.state()
+        for k in range(steps):
+            states.append(st)
+            time.sleep(delay_s)
+            u = [0.0, 0.0, 0.001 * (k + 1), 0.0]
+            answers.append(u)
+            peer.answer(st.time_usec, u)
+            st = peer.state()
+        states.append(st)
+    finally:
+        peer.close()
+    return states, answers
+
+
+def test_real_time_never_steps_without_the_answer_and_says_it_could_not_keep_up(start_plant):
+    # GIVEN real time x4 (a 1 ms wall period) and an autopilot that answers after 5 ms
+    n = free_instance()
+    plant = start_plant("-I", str(n), "--speedup", "4").ready()
+    states, answers = _slow_peer_flight(plant, n, 0.005, 40)
+    # THEN every state follows the one before by one period, stepped with the answer to it
+    # (the applied lateral cyclic is the command: the SITL scenario does not slew-limit it)
+    times = [s.time_usec for s in states]
+    assert times == [times[0] + k * PERIOD_US for k in range(len(times))]
+    assert [s.actuator[2] for s in states[1:]] == [np.float32(u[2]) for u in answers]
+    # AND the summary says that the speed was not kept, with the factor achieved
+    assert plant.stop(signal.SIGINT) == 0
+    summary = plant.wait_line("out", r"plant summary")
+    assert "lost 0" in summary and "late 0" in summary, summary
+    m = re.search(r"real time x4: achieved x([\d.]+) .*could not keep up: ([\d.]+) s behind",
+                  summary)
+    assert m and float(m.group(1)) < 1.0 and float(m.group(2)) > 0.05, summary
+
+
+def test_free_running_steps_on_its_deadlines_and_counts_the_held_commands(start_plant):
+    # GIVEN the hardware-like mode and the same slow autopilot
+    n = free_instance()
+    plant = start_plant("-I", str(n), "--speedup", "4", "--free-running").ready()
+    states, answers = _slow_peer_flight(plant, n, 0.005, 20)
+    rc = plant.stop(signal.SIGINT)
+    assert rc == 0, (rc, plant.wait_line("out", "summary"), list(plant.lines["err"].queue))
+    # THEN the plant did not wait: many steps were taken with a held command, and counted
+    summary = plant.wait_line("out", r"plant summary")
+    m = re.search(r"control delay on (\d+) of (\d+) steps", summary)
+    assert m and int(m.group(1)) >= 20, summary
+
+
+def test_another_programs_mavlink_on_the_hil_port_neither_steps_nor_steals_the_plant(start_plant):
+    n = free_instance()
+    plant = start_plant("-I", str(n)).ready()
+    ours = Peer(n)
+    rogue = Peer(n)
+    rogue.codec = make_codec(200, 190)  # a ground tool's identity, not our autopilot's
+    try:
+        ours.hello()
+        st = ours.state()
+        # WHEN a stranger speaks valid MAVLink to the HIL port and "answers" the state
+        rogue.hello()
+        rogue.answer(st.time_usec, [2 * WEIGHT_N, 0.0, 0.0, 0.0])
+        # THEN it gets nothing and nothing steps; our autopilot is still the peer
+        assert rogue.messages(0.3) == []
+        ours.answer(st.time_usec, [0.0] * 4)
+        nxt = ours.state()
+        assert nxt.time_usec == st.time_usec + PERIOD_US and nxt.actuator[0] == 0.0
+    finally:
+        ours.close()
+        rogue.close()
+    assert plant.stop() == 0
+    assert re.search(r"foreign datagrams 2\b", plant.wait_line("out", r"plant summary"))
 
 
 def test_a_port_in_use_is_a_clear_error_naming_the_port(start_plant):

@@ -17,7 +17,7 @@ def _free_port():
     return port
 
 
-def test_a_link_sends_to_its_default_remote_until_a_peer_speaks_then_to_the_peer():
+def test_a_link_sends_to_its_default_remote_always_and_to_the_peers_it_heard():
     remote = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     remote.bind(("127.0.0.1", 0))
     remote.settimeout(2.0)
@@ -34,16 +34,35 @@ def test_a_link_sends_to_its_default_remote_until_a_peer_speaks_then_to_the_peer
         got = []
         while not got and time.monotonic() < deadline:
             got = link.receive(now_s=1.0)
-        assert got and got[0][0] == b"ping"
+        assert got == [(b"ping", peer.getsockname())]
+        # a datagram alone makes nobody a peer: only the node's word (valid MAVLink) does
+        assert link.targets(1.0) == [remote.getsockname()]
+        link.heard(got[0][1], now_s=1.0)
         link.send(b"reply", now_s=1.5)
         assert peer.recv(100) == b"reply"
-        # a peer silent for longer than the timeout is dropped: back to the default remote
-        link.send(b"again", now_s=100.0)
-        assert remote.recv(100) == b"again"
+        assert remote.recv(100) == b"reply"  # the default remote keeps its share
+        # a peer silent for longer than the timeout is dropped: the default remote stays
+        assert link.targets(100.0) == [remote.getsockname()]
+        # the default remote heard as a peer is still sent to once
+        link.heard(remote.getsockname(), now_s=100.0)
+        assert link.targets(100.0) == [remote.getsockname()]
     finally:
         link.close()
         remote.close()
         peer.close()
+
+
+def test_a_link_keeps_at_most_max_peers_the_longest_silent_making_room():
+    link = UdpLink("gcs", ("127.0.0.1", _free_port()), ("127.0.0.1", 14550), peer_timeout_s=1e3)
+    try:
+        for i in range(UdpLink.MAX_PEERS + 5):
+            link.heard(("127.0.0.1", 20000 + i), now_s=float(i))
+        targets = link.targets(float(UdpLink.MAX_PEERS + 5))
+        assert len(targets) == 1 + UdpLink.MAX_PEERS
+        assert ("127.0.0.1", 20000) not in targets  # the oldest went first
+        assert ("127.0.0.1", 20000 + UdpLink.MAX_PEERS + 4) in targets
+    finally:
+        link.close()
 
 
 def test_a_port_in_use_is_a_clear_error_naming_it():
