@@ -91,9 +91,10 @@ class SimWaits:
                              f"{log_tail(getattr(self.conn, 'sitl_log', ''))}")
 
 
-def upload_mission(conn, items: list[tuple[float, float, float]], timeout_s: float = 20.0):
-    """Upload waypoints (lat, lon, relative alt) with the MISSION_*_INT handshake; returns the
-    MISSION_ACK."""
+def upload_mission(conn, items: list[tuple], timeout_s: float = 20.0):
+    """Upload a mission with the MISSION_*_INT handshake; returns the MISSION_ACK. An item is
+    a waypoint ``(lat, lon, relative alt)`` (acceptance radius 2 m), or any item as
+    ``(frame, command, lat, lon, alt)`` ([deg], [m] in that frame)."""
     from pymavlink.dialects.v20 import common as c
     n = len(items)
     conn.mav.mission_count_send(conn.target_system, 1, n, c.MAV_MISSION_TYPE_MISSION)
@@ -105,9 +106,12 @@ def upload_mission(conn, items: list[tuple[float, float, float]], timeout_s: flo
             continue
         if msg.get_type() == "MISSION_ACK":
             return msg
-        lat, lon, alt = items[msg.seq]
+        item = items[msg.seq]
+        if len(item) == 3:
+            item = (c.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, c.MAV_CMD_NAV_WAYPOINT, *item)
+        frame, command, lat, lon, alt = item
         conn.mav.mission_item_int_send(
-            conn.target_system, 1, msg.seq, c.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-            c.MAV_CMD_NAV_WAYPOINT, 1 if msg.seq == 0 else 0, 1, 0.0, 2.0, 0.0, float("nan"),
-            int(round(lat * 1e7)), int(round(lon * 1e7)), alt, c.MAV_MISSION_TYPE_MISSION)
+            conn.target_system, 1, msg.seq, frame, command, 1 if msg.seq == 0 else 0, 1, 0.0,
+            2.0, 0.0, float("nan"), int(round(lat * 1e7)), int(round(lon * 1e7)), alt,
+            c.MAV_MISSION_TYPE_MISSION)
     raise AssertionError("mission upload: no MISSION_ACK")

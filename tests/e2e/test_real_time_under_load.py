@@ -34,7 +34,7 @@ from sitl_plant.scenario import SCENARIO_DIR, load_scenario
 from sitl_plant.state_log import read_state_log
 
 from .launch import free_instance, log_tail, sitl_process
-from .sitl import mavutil, sitl
+from .sitl import sitl, upload_mission
 
 HOME = (47.397742, 8.545594, 488.0)
 CAVE_S = 30.0
@@ -146,33 +146,17 @@ def _command(conn, command: int, *params: float):
     raise AssertionError(f"no COMMAND_ACK for {command}\n{log_tail(conn.sitl_log)}")
 
 
-def _upload_wpl_mission(conn) -> int:
-    """What a QGC WPL file with home, NAV_TAKEOFF, two waypoints and RTL uploads to ArduPilot:
-    seq 0 is home; returns the number of items."""
-    def global_int(n_m, e_m):
-        lat, lon, _ = geodetic_from_ned(np.array([n_m, e_m, 0.0]), *HOME)
-        return int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7))
+def _wpl_mission() -> list[tuple]:
+    """What a QGC WPL file with home, NAV_TAKEOFF, two waypoints and RTL uploads to ArduPilot
+    (seq 0 is home)."""
+    def ll(n_m, e_m):
+        return tuple(float(v) for v in geodetic_from_ned(np.array([n_m, e_m, 0.0]), *HOME)[:2])
 
     rel = c.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-    items = [(c.MAV_FRAME_GLOBAL_INT, c.MAV_CMD_NAV_WAYPOINT, *global_int(0, 0), 0.0),
-             (rel, c.MAV_CMD_NAV_TAKEOFF, *global_int(0, 0), ALT_M)]
-    items += [(rel, c.MAV_CMD_NAV_WAYPOINT, *global_int(n, e), ALT_M) for n, e in MISSION_NE_M]
-    items.append((rel, c.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0.0))
-    conn.mav.mission_count_send(conn.target_system, 1, len(items), c.MAV_MISSION_TYPE_MISSION)
-    deadline = time.monotonic() + 30.0
-    while time.monotonic() < deadline:
-        msg = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
-                              blocking=True, timeout=2.0)
-        if msg is None:
-            continue
-        if msg.get_type() == "MISSION_ACK":
-            assert msg.type == c.MAV_MISSION_ACCEPTED, msg
-            return len(items)
-        frame, cmd, lat, lon, alt = items[msg.seq]
-        conn.mav.mission_item_int_send(conn.target_system, 1, msg.seq, frame, cmd, 0, 1, 0.0,
-                                       0.0, 0.0, math.nan, lat, lon, alt,
-                                       c.MAV_MISSION_TYPE_MISSION)
-    raise AssertionError("mission upload: no MISSION_ACK")
+    return ([(c.MAV_FRAME_GLOBAL_INT, c.MAV_CMD_NAV_WAYPOINT, *ll(0, 0), 0.0),
+             (rel, c.MAV_CMD_NAV_TAKEOFF, *ll(0, 0), ALT_M)]
+            + [(rel, c.MAV_CMD_NAV_WAYPOINT, *ll(n, e), ALT_M) for n, e in MISSION_NE_M]
+            + [(rel, c.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0.0, 0.0, 0.0)])
 
 
 def _mission_run(name: str, preferred: int, tmp_path: Path, scenario: Path):
@@ -184,7 +168,9 @@ def _mission_run(name: str, preferred: int, tmp_path: Path, scenario: Path):
               "--state-log", str(log)) as conn:
         _wait(conn, lambda m: m.onboard_control_sensors_health & c.MAV_SYS_STATUS_PREARM_CHECK,
               "pre-arm checks passed", 120.0, "SYS_STATUS")
-        n_items = _upload_wpl_mission(conn)
+        items = _wpl_mission()
+        assert upload_mission(conn, items, 30.0).type == c.MAV_MISSION_ACCEPTED
+        n_items = len(items)
         # AUTO, then arm: the mission starts at the arming (the rotor run-up, then takeoff)
         _command(conn, c.MAV_CMD_DO_SET_MODE, c.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                  custom_mode(Mode.MISSION, "ardupilot"))

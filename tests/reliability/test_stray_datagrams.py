@@ -13,6 +13,7 @@ import hashlib
 import socket
 import threading
 import time
+from contextlib import closing, contextmanager
 from pathlib import Path
 
 from pymavlink import mavutil
@@ -87,6 +88,21 @@ class Listener:
         self.conn.close()
 
 
+@contextmanager
+def _listening(ports: Ports, key: bytes | None = None):
+    """A listen-only client on each link's default remote (GCS, API), once both hear the
+    vehicle; closed when the block ends."""
+    listeners = {"GCS": Listener(ports.gcs_remote, ports.sysid, key),
+                 "API": Listener(ports.api_remote, ports.sysid, key)}
+    try:
+        for lis in listeners.values():
+            lis.wait_heartbeat(90.0)
+        yield listeners
+    finally:
+        for lis in listeners.values():
+            lis.close()
+
+
 def _sender() -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
@@ -132,53 +148,47 @@ def _phase(listeners, what: str, action=None, commands: bool = False) -> None:
 
 def test_garbage_floods_and_a_rogue_sender_never_blind_a_listening_ground_station(tmp_path):
     with sitl_pair(92, tmp_path, lockstep=False) as (n, _plant, _ap):
-        p = Ports(n)
-        links = {"GCS": p.gcs_local, "API": p.api_local}
-        listeners = {"GCS": Listener(p.gcs_remote, p.sysid),
-                     "API": Listener(p.api_remote, p.sysid)}
-        garbage, rogue = _sender(), _sender()
         try:
-            for lis in listeners.values():
-                lis.wait_heartbeat(90.0)
-            _phase(listeners, "before anything else")
-
-            def one():
-                for port in links.values():
-                    garbage.sendto(GARBAGE, ("127.0.0.1", port))
-
-            def flood():
-                for i in range(10_000):
-                    for port in links.values():
-                        try:
-                            garbage.sendto(GARBAGE[: 1 + i % 9], ("127.0.0.1", port))
-                        except BlockingIOError:
-                            time.sleep(0.001)
-
-            _phase(listeners, "one garbage datagram", one)
-            _phase(listeners, "10,000 garbage datagrams", flood)
-            assert _received(garbage) == 0  # garbage makes nobody a peer
-            tx = make_codec(251, 190)
-
-            def rogue_heartbeat():
-                hb = tx.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0,
-                                         d.MAV_STATE_ACTIVE).pack(tx)
-                for port in links.values():
-                    rogue.sendto(hb, ("127.0.0.1", port))
-
-            _phase(listeners, "a valid HEARTBEAT from a rogue port", rogue_heartbeat)
-            _phase(listeners, "10,000 garbage datagrams, commands", flood, commands=True)
-            # the rogue spoke MAVLink: it is a peer and gets telemetry, beside the listener
-            got = [m.get_type() for m in parse(make_codec(251, 190), b"".join(
-                _recv_all(rogue)))[0]]
-            assert "ATTITUDE" in got and "HEARTBEAT" in got
+            with _listening(Ports(n)) as listeners, closing(_sender()) as garbage, \
+                    closing(_sender()) as rogue:
+                _garbage_then_a_rogue(Ports(n), listeners, garbage, rogue)
         except BaseException:
             print(logs(tmp_path))
             raise
-        finally:
-            for lis in listeners.values():
-                lis.close()
-            garbage.close()
-            rogue.close()
+
+
+def _garbage_then_a_rogue(p: Ports, listeners, garbage, rogue) -> None:
+    links = (p.gcs_local, p.api_local)
+    _phase(listeners, "before anything else")
+
+    def one():
+        for port in links:
+            garbage.sendto(GARBAGE, ("127.0.0.1", port))
+
+    def flood():
+        for i in range(10_000):
+            for port in links:
+                try:
+                    garbage.sendto(GARBAGE[: 1 + i % 9], ("127.0.0.1", port))
+                except BlockingIOError:
+                    time.sleep(0.001)
+
+    _phase(listeners, "one garbage datagram", one)
+    _phase(listeners, "10,000 garbage datagrams", flood)
+    assert _received(garbage) == 0  # garbage makes nobody a peer
+    tx = make_codec(251, 190)
+
+    def rogue_heartbeat():
+        hb = tx.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0,
+                                 d.MAV_STATE_ACTIVE).pack(tx)
+        for port in links:
+            rogue.sendto(hb, ("127.0.0.1", port))
+
+    _phase(listeners, "a valid HEARTBEAT from a rogue port", rogue_heartbeat)
+    _phase(listeners, "10,000 garbage datagrams, commands", flood, commands=True)
+    # the rogue spoke MAVLink: it is a peer and gets telemetry, beside the listener
+    got = [m.get_type() for m in parse(make_codec(251, 190), b"".join(_recv_all(rogue)))[0]]
+    assert "ATTITUDE" in got and "HEARTBEAT" in got
 
 
 def _recv_all(sock: socket.socket) -> list[bytes]:
@@ -197,41 +207,33 @@ def test_with_signing_required_unsigned_and_badly_signed_senders_get_nothing(tmp
     key_file.write_bytes(passphrase)
     with sitl_pair(93, tmp_path, {"MAV_SIGN_REQ": 1}, lockstep=False,
                    autopilot_extra=("--signing-key-file", str(key_file))) as (n, _plant, _ap):
-        p = Ports(n)
-        links = {"GCS": p.gcs_local, "API": p.api_local}
-        listeners = {"GCS": Listener(p.gcs_remote, p.sysid, key),
-                     "API": Listener(p.api_remote, p.sysid, key)}
-        unsigned, wrong = _sender(), _sender()
         try:
-            for lis in listeners.values():
-                lis.wait_heartbeat(90.0)
-            _phase(listeners, "signed listeners")
-            plain = make_codec(252, 190)
-            bad = make_codec(253, 190)
-            enable_signing(bad, hashlib.sha256(b"not the key").digest())
-
-            def strangers():
-                for _ in range(50):
-                    for port in links.values():
-                        for sock, codec in ((unsigned, plain), (wrong, bad)):
-                            for msg in (codec.heartbeat_encode(d.MAV_TYPE_GCS,
-                                                               d.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                               d.MAV_STATE_ACTIVE),
-                                        codec.radio_status_encode(200, 200, 100, 0, 0, 0, 0)):
-                                sock.sendto(msg.pack(codec), ("127.0.0.1", port))
-                    time.sleep(0.02)
-
-            _phase(listeners, "unsigned and badly signed senders", strangers)
-            _phase(listeners, "unsigned and badly signed senders, commands", strangers,
-                   commands=True)
-            # neither became a peer: not a datagram came back to them (an unsigned
-            # RADIO_STATUS is read, as MAVLink allows, but makes nobody a peer)
-            assert _received(unsigned) == 0 and _received(wrong) == 0
+            with _listening(Ports(n), key) as listeners, closing(_sender()) as unsigned, \
+                    closing(_sender()) as wrong:
+                _unsigned_and_badly_signed(Ports(n), listeners, unsigned, wrong)
         except BaseException:
             print(logs(tmp_path))
             raise
-        finally:
-            for lis in listeners.values():
-                lis.close()
-            unsigned.close()
-            wrong.close()
+
+
+def _unsigned_and_badly_signed(p: Ports, listeners, unsigned, wrong) -> None:
+    _phase(listeners, "signed listeners")
+    plain = make_codec(252, 190)
+    bad = make_codec(253, 190)
+    enable_signing(bad, hashlib.sha256(b"not the key").digest())
+
+    def strangers():
+        for _ in range(50):
+            for port in (p.gcs_local, p.api_local):
+                for sock, codec in ((unsigned, plain), (wrong, bad)):
+                    for msg in (codec.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID,
+                                                       0, 0, d.MAV_STATE_ACTIVE),
+                                codec.radio_status_encode(200, 200, 100, 0, 0, 0, 0)):
+                        sock.sendto(msg.pack(codec), ("127.0.0.1", port))
+            time.sleep(0.02)
+
+    _phase(listeners, "unsigned and badly signed senders", strangers)
+    _phase(listeners, "unsigned and badly signed senders, commands", strangers, commands=True)
+    # neither became a peer: not a datagram came back to them (an unsigned RADIO_STATUS is
+    # read, as MAVLink allows, but makes nobody a peer)
+    assert _received(unsigned) == 0 and _received(wrong) == 0
