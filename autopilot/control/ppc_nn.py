@@ -29,17 +29,31 @@ beta_b = 0.2 rad.
   (RECONSTRUCTED, spec 4.4).
 * Observers (35), (36), (45) (spec 4.2, 4.3; form RECONSTRUCTED): first-order nonlinear DOs of
   the lumped term d + (Delta - W^T S), driven by the applied inputs (the command this controller
-  sent, held over the step) and the measured flapping, xi(0) = -Lambda x(0).
+  sent, held over the step) and the measured flapping, xi(0) = -Lambda x(0). The network outputs
+  W^T S are reported (``nn_vr_mps2_radps2``, ``nn_pq_radps2``, ``nn_ab_radps``), so that
+  d_hat + W^T S can be compared with d + Delta.
 * dx2d/dt and dx3d/dt: first-order command filters, tau_c = 0.01 s, x2c(0) = x2d(0),
   x3c(0) = x3d(0) (RECONSTRUCTED, spec 4.2).
 
 Discretisation (OURS, the spec integrated the controller continuously with RK4): the controller
 runs at its caller's rate with zero-order hold; dt comes from successive ``t_s``, clipped to
 [1e-4, 0.05] s, and the first update after ``reset`` integrates nothing. The command filters
-use the blocks' exact exponential step; NN weights and observer states take one explicit Euler
-step per update, from the previous instant's values to the current one (the blocks' order
-"estimate -> law -> step", with the step deferred until dt is known: each update evaluates the
-rates and the next one applies them).
+use the blocks' exact exponential step. The observers and the NN weight laws are stepped with
+``blocks.discretise``'s exact discretisation of their linear parts: each DO integrates its
+estimate's dynamics ``d(d_hat)/dt = Lambda (m - d_hat)`` exactly, with the lumped disturbance
+``m = dx/dt - f_nom - W^T S`` held at its step mean, ``(x_k - x_{k-1}) / dt`` (exact) minus the
+trapezoid mean of the nominal dynamics at the last sample and here (both under the command held
+over the period, the network output at its own sample); each weight law integrates the leakage
+exactly and holds ``Gamma S e^T`` at its trapezoid mean. Each network and observer is advanced
+just before its output is used, once this sample's loop error, basis and network output are
+known (W_Vr, DO_Vr after e_Vr; W_pq, DO_pq after e_pq; W_ab, DO_ab after nu). Why: the explicit
+Euler step used before, with the last sample's rates, biased the estimates by about (dt/2) times
+the rate of change of f_nom, which the cyclic spikes after each square-wave switch make large:
+measured against the continuous-time observers driven by the true lumped term, the Euler DOs
+deviated by up to 3.9x (1 kHz) and 16x (250 Hz) a band of 5 % of that term's peak (rms 6 % and
+27 % of its rms value, pq loop); this step keeps the deviation below 0.5x (1 kHz) and 2x
+(250 Hz) of the band, what is left being the plant's cyclic slew limit (OURS) that the spikes
+reach within a period while the observers take the command as applied.
 
 Convention: the interface is NED/FRD; ``_z_up`` converts altitude, vertical velocity and the
 reference's vertical channel to the paper's z-up once, at this edge. Angles, body rates and
@@ -71,10 +85,11 @@ from .base import ActuatorCmd, Diag, Reference, VehicleState
 from .nominal import FlappingNominalModel
 from .blocks.barrier import barrier_kernel, barrier_margin_kernel
 from .blocks.filters import filter_step_kernel
-from .blocks.observer import do_estimate_kernel, do_rate_kernel
+from .blocks.discretise import zoh1_coefficients_kernel
+from .blocks.observer import do_estimate_kernel, do_step_kernel
 from .blocks.prescribed import performance_bound, performance_bound_kernel, transform_error_kernel
 from .blocks.rbf import (diagonal_centres, rbf_basis_into, rbf_output_into,
-                         sigma_modification_kernel)
+                         sigma_modification_step_kernel)
 from .blocks.saturation import smooth_saturation_kernel
 
 INPUT_NAMES = ("delta_lat_rad", "delta_lon_rad", "delta_col_rad", "delta_ped_rad")
@@ -188,14 +203,17 @@ N_TMP = 24  # scratch of ppc_member: y, rv, x2d_dot (4 each), nn (6), nu, gap, x
 
 @register_jitable
 def state_layout(n_nodes):
-    """Offsets in the state vector (o_w, o_w_rate, o_xi, o_xi_rate, o_x2c, o_x3c, o_s, o_tmp,
-    size): W (3, N, 2) [vr, pq, ab], their rates at the last update, the observers xi (6)
-    [vr, pq, ab] and their rates, the command filters x2c (4), x3c (2), and scratch: the bases
-    S (3, N) and ``N_TMP`` temporaries (no allocation per update)."""
+    """Offsets in the state vector (o_w, o_drive, o_xi, o_x0, o_f0, o_u, o_x2c, o_x3c, o_s,
+    o_tmp, size): W (3, N, 2) [vr, pq, ab]; each law's drive S e^T at the last update (3, N, 2);
+    the observers xi (6) [vr, pq, ab], their observed states and nominal dynamics (inputs as
+    sent) at the last update (6 each); the last command (4); the command filters x2c (4), x3c
+    (2); and scratch: the bases S (3, N) and ``N_TMP`` temporaries (no allocation per
+    update). The last-update values start the next step's trapezoid (``blocks.discretise``)."""
     w = 6 * n_nodes
-    o_s = 2 * w + 18
-    return 0, w, 2 * w, 2 * w + 6, 2 * w + 12, 2 * w + 16, o_s, o_s + 3 * n_nodes, \
-        o_s + 3 * n_nodes + N_TMP
+    o_xi = 2 * w
+    o_s = o_xi + 28
+    return (0, w, o_xi, o_xi + 6, o_xi + 12, o_xi + 18, o_xi + 22, o_xi + 26, o_s,
+            o_s + 3 * n_nodes, o_s + 3 * n_nodes + N_TMP)
 
 
 DIAG = cp.DiagLayout([
@@ -210,6 +228,7 @@ DIAG = cp.DiagLayout([
     ("blf_margin_rad", 2), ("blf_clipped", 0),
     ("nn_norm_vr", 0), ("nn_norm_pq", 0), ("nn_norm_ab", 0),
     ("dhat_vr_mps2_radps2", 2), ("dhat_pq_radps2", 2), ("dhat_ab_radps", 2),
+    ("nn_vr_mps2_radps2", 2), ("nn_pq_radps2", 2), ("nn_ab_radps", 2),
 ], kinds={"ppf_clipped": bool, "blf_clipped": bool})
 _D = {k: (v.start if isinstance(v, slice) else v) for k, v in DIAG.index.items()}
 D_ERR, D_RHO, D_RATIO, D_VARPI = _D["err_z_m"], _D["rho_z_m"], _D["ratio_z"], _D["varpi"]
@@ -219,7 +238,34 @@ D_COL_U, D_PED_U, D_FLAP_DU = _D["col_unsat_rad"], _D["ped_unsat_rad"], _D["flap
 D_FLAP_D, D_FLAP_E, D_BLF_M = _D["flap_d_rad"], _D["flap_err_rad"], _D["blf_margin_rad"]
 D_BLF_CLIP, D_NN_NORM = _D["blf_clipped"], _D["nn_norm_vr"]  # nn norms: vr, pq, ab
 D_DHAT = _D["dhat_vr_mps2_radps2"]  # vr (2), pq (2), ab (2), contiguous
+D_NN = _D["nn_vr_mps2_radps2"]  # W^T S of vr (2), pq (2), ab (2), contiguous
 N_DIAG = DIAG.size
+
+
+@register_jitable
+def adapt_weights(w, drive0, basis, err, gain, coef, first):
+    """Advance one network's weights W (N, 2) from the last update to this one (the law's exact
+    step, ``rbf.sigma_modification_step_kernel``, between the drive S e^T at the last update,
+    ``drive0``, and this one's, ``basis`` S (N,) times ``err`` e (2,)), then store this drive in
+    ``drive0`` for the next step. The first update after reset only stores."""
+    for j in range(w.shape[0]):
+        for m in range(2):
+            drive1 = basis[j] * err[m]
+            if not first:
+                w[j, m] = sigma_modification_step_kernel(w[j, m], drive0[j, m], drive1, gain,
+                                                         coef)
+            drive0[j, m] = drive1
+
+
+@register_jitable
+def advance_observer(z, o_xi, o_x0, o_f0, i, x1, f1, gain, dt_s, coef, first):
+    """Advance DO channel i's xi from the last update to this one (``observer.do_step_kernel``:
+    x and f_nom at the last update, stored, and now, ``x1`` and ``f1`` = f_nom at this state
+    under the last command) and return its estimate d_hat here."""
+    if not first:
+        z[o_xi + i] = do_step_kernel(z[o_xi + i], z[o_x0 + i], z[o_f0 + i], x1, f1, gain, dt_s,
+                                     coef)
+    return do_estimate_kernel(z[o_xi + i], x1, gain)
 
 
 @register_jitable
@@ -232,21 +278,28 @@ def ppc_member(t_rel_s, dt_s, first, xin, ref, bnd, p, centres, z, u, d):
     p: gains record; centres (N, 4): RBF
     centres (the first q columns are the q-input centres); z: the state vector (``state_layout``),
     updated in place; u (4,), d (N_DIAG,): command and diagnostics, written.
+
+    Each network and observer is advanced from the last update to this one just before its
+    output is used, once the signals at this sample that drive it are known (the loop errors,
+    the bases, the network outputs); its values at this sample are stored for the next step.
     """
     n = centres.shape[0]
-    o_w, o_wr, o_xi, o_xir, o_x2c, o_x3c, o_s, o_tmp, _ = state_layout(n)
+    o_w, o_dr, o_xi, o_x0, o_f0, o_u, o_x2c, o_x3c, o_s, o_tmp, _ = state_layout(n)
     w = z[o_w:o_w + 6 * n].reshape((3, n, 2))
-    w_rate = z[o_wr:o_wr + 6 * n].reshape((3, n, 2))
+    drive = z[o_dr:o_dr + 6 * n].reshape((3, n, 2))
     s = z[o_s:o_s + 3 * n].reshape((3, n))
     tmp = z[o_tmp:o_tmp + N_TMP]
-    xi = z[o_xi:o_xi + 6]
-    if not first:  # advance NN weights and observers from the previous update (explicit Euler)
-        for k in range(3):
-            for j in range(n):
-                for m in range(2):
-                    w[k, j, m] = w[k, j, m] + dt_s * w_rate[k, j, m]
-        for i in range(6):
-            xi[i] = xi[i] + dt_s * z[o_xir + i]
+    nn_gain = (p.nn_gain_vr, p.nn_gain_pq, p.nn_gain_ab)
+    nn_sigma = (p.nn_sigma_vr, p.nn_sigma_pq, p.nn_sigma_ab)
+    do_gain = (p.do_gain_vr_ps, p.do_gain_pq_ps, p.do_gain_ab_ps)
+    # the exact steps' coefficients (blocks.discretise), one per network and per observer
+    w_coef = (zoh1_coefficients_kernel(nn_gain[0] * nn_sigma[0], dt_s),
+              zoh1_coefficients_kernel(nn_gain[1] * nn_sigma[1], dt_s),
+              zoh1_coefficients_kernel(nn_gain[2] * nn_sigma[2], dt_s))
+    do_coef = (zoh1_coefficients_kernel(do_gain[0], dt_s),
+               zoh1_coefficients_kernel(do_gain[1], dt_s),
+               zoh1_coefficients_kernel(do_gain[2], dt_s))
+    u_last = z[o_u:o_u + 4]  # the command held over the elapsed period (lat, lon, col, ped)
 
     x1, x2, x3, x1d, dx1d = paper_frame(xin, ref)
     err = tracking_error(x1, x1d)
@@ -285,13 +338,18 @@ def ppc_member(t_rel_s, dt_s, first, xin, ref, bnd, p, centres, z, u, d):
     z_vr = (x2[0], x2[3])
     e_vr = (e2[0], e2[3])
     rbf_basis_into(z_vr, centres[:, :2], p.nn_width, s[0])
+    adapt_weights(w[0], drive[0], s[0], e_vr, nn_gain[0], w_coef[0], first)  # law (33)
     rbf_output_into(w[0], s[0], nn[0:2])
-    dhat_vr = (do_estimate_kernel(xi[0], z_vr[0], p.do_gain_vr_ps),
-               do_estimate_kernel(xi[1], z_vr[1], p.do_gain_vr_ps))
+    g_v = p.nom_zcol_per_mass * cphi * cth
+    f1_v = -p.nom_g_mps2 + g_v * u_last[2] + nn[0]  # f_nom here under the last command
+    f1_r = p.nom_n_col * u_last[2] + p.nom_n_ped * u_last[3] + nn[1]
+    dhat_vr = (advance_observer(z, o_xi, o_x0, o_f0, 0, z_vr[0], f1_v, do_gain[0], dt_s,
+                                do_coef[0], first),
+               advance_observer(z, o_xi, o_x0, o_f0, 1, z_vr[1], f1_r, do_gain[0], dt_s,
+                                do_coef[0], first))  # observer (35)
     w_v = (p.nom_g_mps2 - p.k_vr_ps[0] * e_vr[0] - nn[0] - dhat_vr[0] + x2d_dot[0]
            - coupling[0])
     w_r = (-0.0 - p.k_vr_ps[1] * e_vr[1] - nn[1] - dhat_vr[1] + x2d_dot[3] - coupling[3])
-    g_v = p.nom_zcol_per_mass * cphi * cth
     u_col = w_v / g_v
     d_col = p.nom_col_trim_rad + smooth_saturation_kernel(u_col - p.nom_col_trim_rad,
                                                           p.col_limit_rad)
@@ -303,9 +361,15 @@ def ppc_member(t_rel_s, dt_s, first, xin, ref, bnd, p, centres, z, u, d):
     pq = (x2[1], x2[2])
     e_pq = (e2[1], e2[2])
     rbf_basis_into((x2[1], x2[2], x2[3]), centres[:, :3], p.nn_width, s[1])
+    adapt_weights(w[1], drive[1], s[1], e_pq, nn_gain[1], w_coef[1], first)  # law (34)
     rbf_output_into(w[1], s[1], nn[2:4])
-    dhat_pq = (do_estimate_kernel(xi[2], pq[0], p.do_gain_pq_ps),
-               do_estimate_kernel(xi[3], pq[1], p.do_gain_pq_ps))
+    bpq = p.nom_b_pq
+    f_pq = (x3[0] * bpq[0, 0] + x3[1] * bpq[0, 1] + nn[2],  # input-free: f_nom here
+            x3[0] * bpq[1, 0] + x3[1] * bpq[1, 1] + nn[3])
+    dhat_pq = (advance_observer(z, o_xi, o_x0, o_f0, 2, pq[0], f_pq[0], do_gain[1], dt_s,
+                                do_coef[1], first),
+               advance_observer(z, o_xi, o_x0, o_f0, 3, pq[1], f_pq[1], do_gain[1], dt_s,
+                                do_coef[1], first))  # observer (36)
     v_pq = (-p.k_pq_ps[0] * e_pq[0] - nn[2] - dhat_pq[0] + x2d_dot[1] - coupling[1],
             -p.k_pq_ps[1] * e_pq[1] - nn[3] - dhat_pq[1] + x2d_dot[2] - coupling[2])
     bpi = p.nom_b_pq_inv
@@ -333,11 +397,17 @@ def ppc_member(t_rel_s, dt_s, first, xin, ref, bnd, p, centres, z, u, d):
         _, nu[i], gap[i], _ = barrier_kernel(np.minimum(np.maximum(e3[i], -lim), lim), bound[i])
         d[D_BLF_M + i] = barrier_margin_kernel(e3[i], bound[i])
     rbf_basis_into((x3[0], x3[1], pq[0], pq[1]), centres, p.nn_width, s[2])
+    adapt_weights(w[2], drive[2], s[2], (p.blf_weight * nu[0], p.blf_weight * nu[1]),
+                  nn_gain[2], w_coef[2], first)  # law (44)
     rbf_output_into(w[2], s[2], nn[4:6])
-    dhat_ab = (do_estimate_kernel(xi[4], x3[0], p.do_gain_ab_ps),
-               do_estimate_kernel(xi[5], x3[1], p.do_gain_ab_ps))
     f3 = (-x2[2] - p.nom_inv_tau * x3[0], -x2[1] - p.nom_inv_tau * x3[1])
-    bpq = p.nom_b_pq
+    bab = p.nom_b_ab
+    f1_ab = (f3[0] + (u_last[0] * bab[0, 0] + u_last[1] * bab[0, 1]) + nn[4],
+             f3[1] + (u_last[0] * bab[1, 0] + u_last[1] * bab[1, 1]) + nn[5])
+    dhat_ab = (advance_observer(z, o_xi, o_x0, o_f0, 4, x3[0], f1_ab[0], do_gain[2], dt_s,
+                                do_coef[2], first),
+               advance_observer(z, o_xi, o_x0, o_f0, 5, x3[1], f1_ab[1], do_gain[2], dt_s,
+                                do_coef[2], first))  # observer (45)
     bt = (e_pq[0] * bpq[0, 0] + e_pq[1] * bpq[1, 0], e_pq[0] * bpq[0, 1] + e_pq[1] * bpq[1, 1])
     v_ab = (-f3[0] - p.k_ab_ps[0] * e3[0] - nn[4] - dhat_ab[0] + x3d_dot[0]
             - gap[0] * bt[0] / p.blf_weight,
@@ -346,31 +416,25 @@ def ppc_member(t_rel_s, dt_s, first, xin, ref, bnd, p, centres, z, u, d):
     bai = p.nom_b_ab_inv
     cyc = (v_ab[0] * bai[0, 0] + v_ab[1] * bai[0, 1], v_ab[0] * bai[1, 0] + v_ab[1] * bai[1, 1])
 
-    # what the next update integrates: the rates at this instant (inputs as sent, held)
-    bab = p.nom_b_ab
-    f_nom = (-p.nom_g_mps2 + g_v * d_col + nn[0],
-             p.nom_n_col * d_col + p.nom_n_ped * d_ped + nn[1],
-             x3[0] * bpq[0, 0] + x3[1] * bpq[0, 1] + nn[2],
-             x3[0] * bpq[1, 0] + x3[1] * bpq[1, 1] + nn[3],
-             f3[0] + (cyc[0] * bab[0, 0] + cyc[1] * bab[0, 1]) + nn[4],
-             f3[1] + (cyc[0] * bab[1, 0] + cyc[1] * bab[1, 1]) + nn[5])
+    # the start of the observers' next step: this sample's states and f_nom under this command
+    f0 = (-p.nom_g_mps2 + g_v * d_col + nn[0],
+          p.nom_n_col * d_col + p.nom_n_ped * d_ped + nn[1],
+          f_pq[0], f_pq[1],
+          f3[0] + (cyc[0] * bab[0, 0] + cyc[1] * bab[0, 1]) + nn[4],
+          f3[1] + (cyc[0] * bab[1, 0] + cyc[1] * bab[1, 1]) + nn[5])
     x_obs = (z_vr[0], z_vr[1], pq[0], pq[1], x3[0], x3[1])
-    do_gain = (p.do_gain_vr_ps, p.do_gain_pq_ps, p.do_gain_ab_ps)
     for i in range(6):
-        z[o_xir + i] = do_rate_kernel(xi[i], x_obs[i], f_nom[i], do_gain[i // 2])
-    errs = (e_vr[0], e_vr[1], e_pq[0], e_pq[1], p.blf_weight * nu[0], p.blf_weight * nu[1])
-    nn_gain = (p.nn_gain_vr, p.nn_gain_pq, p.nn_gain_ab)
-    nn_sigma = (p.nn_sigma_vr, p.nn_sigma_pq, p.nn_sigma_ab)
+        z[o_x0 + i], z[o_f0 + i] = x_obs[i], f0[i]
     for k in range(3):
         norm2 = 0.0
         for j in range(n):
             for m in range(2):
                 norm2 += w[k, j, m] * w[k, j, m]
-                w_rate[k, j, m] = sigma_modification_kernel(w[k, j, m], s[k, j], errs[2 * k + m],
-                                                            nn_gain[k], nn_sigma[k])
         d[D_NN_NORM + k] = np.sqrt(norm2)
 
     u[0], u[1], u[2], u[3] = cyc[0], cyc[1], d_col, d_ped
+    for i in range(4):
+        u_last[i] = u[i]
     d[D_PPF_CLIP] = ppf_clipped
     d[D_VEL_D] = x2d[0]
     d[D_E_VEL] = e2[0]
@@ -385,6 +449,8 @@ def ppc_member(t_rel_s, dt_s, first, xin, ref, bnd, p, centres, z, u, d):
         d[D_DHAT + i] = dhat_vr[i]
         d[D_DHAT + 2 + i] = dhat_pq[i]
         d[D_DHAT + 4 + i] = dhat_ab[i]
+    for i in range(6):
+        d[D_NN + i] = nn[i]
     d[D_BLF_CLIP] = blf_clipped
 
 
@@ -513,7 +579,7 @@ class PpcNnController(CompiledFlappingController):
         """W = 0, zero observer estimates (xi(0) = -Lambda x(0)); filters start at the first
         update's inputs."""
         g = self.gains
-        _, _, o_xi, _, _, _, _, _, size = state_layout(g.nn_nodes)
+        _, _, o_xi, _, _, _, _, _, _, _, size = state_layout(g.nn_nodes)
         z = np.zeros(xin.shape[:-1] + (size,))
         xi = z[..., o_xi:o_xi + 6]
         xi[..., 0] = -g.do_gain_vr_ps * -xin[..., X_VEL + 2]  # v (z up)

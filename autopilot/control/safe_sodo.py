@@ -34,8 +34,8 @@ What it implements, in the order of one update:
 * SODO-1/2/3, observers (31), (51), (65) with the tracking-error term of Remark 6 (e2, e4, e5;
   spec section 7); their nominal dynamics use the measured state and the controller's own last
   command as the applied input (the controller cannot see the actuator positions; in the cave
-  scenario they differ while the main-rotor thrust slews up in the first ~0.3 s and during the
-  brief cyclic spikes at SPA slope kinks, where the plant's +-2.5 clip and per-substep slew act).
+  scenario they differ while the main-rotor thrust slews up in the first 0.08 s and for a few
+  periods after the SPA's case switches, where the command outruns the plant's slew limit).
 
 Variants (spec section 11) are options of the same class, chosen by ``SafeSodoGains``:
 ``protection="none"`` (no SPA: x_s = x_d for P, Omega, alpha), ``use_sodo=False`` (observers run,
@@ -43,14 +43,26 @@ their estimates are not used), ``protection="rbp"`` (reactionary boundary protec
 buffer, RECONSTRUCTED stand-in for the paper's refs [29], [30]) and zero look-ahead (``nopred``).
 See ``SafeSodoGains.no_spa`` etc. and ``VARIANTS``.
 
-Discretisation (implementation choice): dt comes from successive ``t_s`` (clipped to
+Discretisation (OURS, implementation choices): dt comes from successive ``t_s`` (clipped to
 [1e-4, 0.05] s; the first update after a reset integrates nothing); the controller runs at its
-caller's rate with the commands held in between; the DSC filters and the force lag use the
-blocks' exact exponential step (derivative = the step's mean slope), the SODOs the blocks'
-explicit Euler step, each advanced from the previous sample to the current one before the
-current laws are evaluated. At the 250 Hz of the cave scenario this reproduces the spec's
-reference simulation (controller inside RK4) to about 3 digits on every position figure; the
-cyclic spikes at SPA slope kinks, and the SODO-2/3 errors during them, are rate dependent.
+caller's rate with the commands held in between. The DSC filters and the force lag use the
+blocks' exact exponential step (derivative = the step's mean slope). The SODOs are stepped with
+``blocks.discretise``'s exact discretisation: in the estimates' coordinates each SODO is linear,
+driven by the lumped disturbance ``dx/dt - f_nom``, which is integrated exactly with that driving
+term held at its step mean, formed from the two ends of the elapsed period: ``(x_k - x_{k-1}) /
+dt`` (exact) minus the trapezoid mean of f_nom at the last sample and here, both under the
+command held over the period, and the error term at the mean of its two end values. Each SODO
+is advanced just before its estimate is used, once this sample's tracking error of its loop is
+known (SODO-1 after e2, SODO-2 after e4, SODO-3 after e5). Why: explicit Euler with the last
+sample's rates, used before, biased the estimates by about (dt/2) d f_nom/dt, which the cyclic
+spikes at the SPA's case switches made large: at the cave's 250 Hz rms errors of 0.39 / 6.9 /
+14.2 % (d1/d2/d3) against the spec's 0.25 / 0.27 / 0.16 % (section 12, controller inside RK4);
+this step gives 0.25 / 0.28 / 0.16 % (worst channel of each observer), and the estimates stay
+inside the spec's 5 % band through every case switch. What remains above the continuous
+observers' own lag (d2_r: 0.28 % against 0.09 % with ideal actuators) is the plant's main-rotor
+slew limit (OURS), which the command outruns for a few periods after a case switch at 250 Hz
+while the observers take the command as applied. The position figures reproduce the spec's
+reference simulation to about 3 digits; the cyclic spikes at SPA slope kinks are rate dependent.
 
 Frames: the paper's are already NED / FRD with ZYX Euler angles (spec section 1); nothing is
 converted. Batch-aware: state and reference arrays may carry leading batch axes; the bounds may
@@ -75,7 +87,8 @@ from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, 
 from .base import ActuatorCmd, Diag, Reference, VehicleState
 from .nominal import SixDofNominalModel, rotor_torque_kernel
 from .blocks.filters import filter_step_kernel
-from .blocks.observer import sodo_estimates_kernel, sodo_rates_kernel
+from .blocks.observer import (sodo_coefficients_kernel, sodo_estimates_kernel,
+                              sodo_step_kernel)
 from .blocks.safety import CASE_LOWER, CASE_NORMAL, CASE_UPPER, rbp_kernel, spa_kernel
 
 POS_CHANNELS = ("pos_n_m", "pos_e_m", "pos_d_m")
@@ -286,12 +299,14 @@ def dsc_filter(z, off, x_in, gain_per_s, dt_s, first, lam_dot):
     return lam
 
 
-# -- per-member state vector: SODO states zeta1, zeta2 (8 each: [vel (3), omega (3), alpha (2)])
-# and their rates at the last update, the force lag [T_mr, T_tr, a, b], the last thrusts, and the
-# DSC filters lambda_P (3), lambda_V (3), lambda_Omega (3), lambda_omega (3), lambda_alpha (2), and
-# scratch for their derivatives (14), so that an update allocates nothing.
-S_Z1, S_Z2, S_R1, S_R2, S_LAG, S_THRUST = 0, 8, 16, 24, 32, 36
-S_LAM_P, S_LAM_V, S_LAM_E, S_LAM_W, S_LAM_A, S_LAM_DOT, N_STATE = 38, 41, 44, 47, 50, 52, 66
+# -- per-member state vector: SODO states zeta1, zeta2 (8 each: [vel (3), omega (3), alpha (2)]),
+# the observed states, nominal dynamics (under the command sent) and tracking errors at the last
+# update (where the next SODO step starts, 8 each), the force lag [T_mr, T_tr, a, b], the last
+# command [T_mr, T_tr, T_a, T_b], and the DSC filters lambda_P (3), lambda_V (3), lambda_Omega (3),
+# lambda_omega (3), lambda_alpha (2), and scratch for their derivatives (14), so that an update
+# allocates nothing.
+S_Z1, S_Z2, S_X0, S_F0, S_E0, S_LAG, S_U = 0, 8, 16, 24, 32, 40, 44
+S_LAM_P, S_LAM_V, S_LAM_E, S_LAM_W, S_LAM_A, S_LAM_DOT, N_STATE = 48, 51, 54, 57, 60, 62, 76
 _OBS_X = (X_VEL, X_VEL + 1, X_VEL + 2, X_OMEGA, X_OMEGA + 1, X_OMEGA + 2, X_FLAP, X_FLAP + 1)
 
 DIAG = cp.DiagLayout([
@@ -322,6 +337,53 @@ D_MOMENT_D, D_MARGIN = _D["moment_d_frd_nm"], _D["margin_pos_n_m"]  # margins: 8
 
 
 @register_jitable
+def observer_nominal(p, xin, t_mr, t_tr, u_a, u_b):
+    """The SODOs' nominal dynamics f_nom (spec section 7; SODO-1 ``g e3 + R F / m``, SODO-2
+    ``J^-1 (M - omega x J omega)``, SODO-3 ``F_alpha + G_alpha u_alpha``) at the measured state
+    ``xin`` under the input (T_mr, T_tr, T_a, T_b): the 8-tuple [vel (3), omega (3), alpha (2)]."""
+    eul = xin[X_EUL:X_EUL + 3]
+    sphi, sth, spsi = np.sin(eul[0]), np.sin(eul[1]), np.sin(eul[2])
+    cphi, cth, cpsi = np.cos(eul[0]), np.cos(eul[1]), np.cos(eul[2])
+    p_r, q_r, r_r = xin[X_OMEGA], xin[X_OMEGA + 1], xin[X_OMEGA + 2]
+    a, b = xin[X_FLAP], xin[X_FLAP + 1]
+    j_kgm2 = p.inertia_kgm2
+    sa, ca, sb, cb = np.sin(a), np.cos(a), np.sin(b), np.cos(b)
+    f_b = rotate(sphi, cphi, sth, cth, spsi, cpsi, -t_mr * sa, t_mr * sb - t_tr,
+                 -t_mr * ca * cb)
+    inv_m = 1.0 / p.mass_kg
+    torque = rotor_torque_kernel(t_mr, p.c_q_m_per_sqrtn, p.d_q_nm)
+    moment = (p.k_beta_nm_per_rad * b + p.h_mr_m * t_mr * sb - p.h_tr_m * t_tr,
+              p.k_beta_nm_per_rad * a + p.h_mr_m * t_mr * sa,
+              p.l_tr_m * t_tr - torque)
+    jw = (j_kgm2[0] * p_r, j_kgm2[1] * q_r, j_kgm2[2] * r_r)
+    gyro = (q_r * jw[2] - r_r * jw[1], r_r * jw[0] - p_r * jw[2],
+            p_r * jw[1] - q_r * jw[0])  # omega x J omega
+    return (f_b[0] * inv_m, f_b[1] * inv_m, f_b[2] * inv_m + p.g_mps2,
+            (moment[0] - gyro[0]) / j_kgm2[0], (moment[1] - gyro[1]) / j_kgm2[1],
+            (moment[2] - gyro[2]) / j_kgm2[2],
+            -q_r - a / p.tau_a_s + p.a_lon_rad / p.tau_a_s * u_a,
+            -p_r - b / p.tau_b_s + p.b_lat_rad / p.tau_b_s * u_b)
+
+
+@register_jitable
+def sodo_group(p, z, d, xin, first, dt_s, f1, err, c0, n, kappa1, kappa2, coef):
+    """Advance the SODO channels c0..c0+n-1 (one observer) from the last sample to this one
+    (``observer.sodo_step_kernel``) and write their estimates into ``d``. The step reads the
+    observed states and f_nom at the last sample (stored) and here (``f1``, under the last
+    command), and the loop's tracking error as the mean of the last sample's and this one's
+    (``err``, computed just before the estimate is used). The first update only estimates."""
+    for j in range(n):
+        i = c0 + j
+        x1 = xin[_OBS_X[i]]
+        if not first:
+            z[S_Z1 + i], z[S_Z2 + i] = sodo_step_kernel(
+                z[S_Z1 + i], z[S_Z2 + i], z[S_X0 + i], z[S_F0 + i], x1, f1[i],
+                0.5 * (z[S_E0 + i] + err[j]), kappa1, kappa2, dt_s, coef)
+        d[D_DHAT + i], d[D_DHAT_DOT + i] = sodo_estimates_kernel(z[S_Z1 + i], z[S_Z2 + i], x1,
+                                                                 kappa1, kappa2)
+
+
+@register_jitable
 def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     """One update of one helicopter (the module docstring's order).
 
@@ -337,20 +399,18 @@ def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     use_sodo = p.use_sodo != 0.0
     kappa1 = (p.kappa11_ps, p.kappa21_ps, p.kappa31_ps)
     kappa2 = (p.kappa12_ps2, p.kappa22_ps2, p.kappa32_ps2)
-    if not first:  # advance the SODOs and the force lag from the previous sample to this one
-        for i in range(8):
-            z[S_Z1 + i] = z[S_Z1 + i] + dt_s * z[S_R1 + i]
-            z[S_Z2 + i] = z[S_Z2 + i] + dt_s * z[S_R2 + i]
-        lag_in = (z[S_THRUST], z[S_THRUST + 1], xin[X_FLAP], xin[X_FLAP + 1])
+    # the SODOs' steps from the last sample to this one (blocks.discretise): f_nom here under the
+    # command held over the elapsed period ends the trapezoid that f_nom at the last sample began
+    f1 = observer_nominal(p, xin, z[S_U], z[S_U + 1], z[S_U + 2], z[S_U + 3])
+    coef = (sodo_coefficients_kernel(kappa1[0], kappa2[0], dt_s),
+            sodo_coefficients_kernel(kappa1[1], kappa2[1], dt_s),
+            sodo_coefficients_kernel(kappa1[2], kappa2[2], dt_s))
+    if not first:  # the force lag's step
+        lag_in = (z[S_U], z[S_U + 1], xin[X_FLAP], xin[X_FLAP + 1])
         for i in range(4):
             z[S_LAG + i], _ = filter_step_kernel(z[S_LAG + i], lag_in[i], 1.0 / p.force_lag_s,
                                                  dt_s)
-    dh = d[D_DHAT:D_DHAT + 8]  # [dhat1 (3), dhat2 (3), dhat3 (2)]
-    dh_dot = d[D_DHAT_DOT:D_DHAT_DOT + 8]
-    for i in range(8):
-        o = (0 if i < 3 else 1) if i < 6 else 2
-        dh[i], dh_dot[i] = sodo_estimates_kernel(z[S_Z1 + i], z[S_Z2 + i], xin[_OBS_X[i]],
-                                                 kappa1[o], kappa2[o])
+    dh = d[D_DHAT:D_DHAT + 8]  # [dhat1 (3), dhat2 (3), dhat3 (2)], each written before its use
 
     pos = xin[X_POS:X_POS + 3]
     vel = xin[X_VEL:X_VEL + 3]
@@ -383,6 +443,8 @@ def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     sigma_d = d[D_SIGMA_D:D_SIGMA_D + 3]
     for i in range(3):
         e2[i] = vel[i] - lam_v[i]
+    sodo_group(p, z, d, xin, first, dt_s, f1, e2, 0, 3, kappa1[0], kappa2[0], coef[0])
+    for i in range(3):
         sigma_d[i] = lam_v_dot[i] - p.k2_ps[i] * e2[i] - e1[i]
         if use_sodo:
             sigma_d[i] = sigma_d[i] - dh[i]
@@ -433,6 +495,7 @@ def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     lam_w = dsc_filter(z, S_LAM_W, omega_d, p.k_lambda4_ps, dt_s, first, lam_w_dot)
     for i in range(3):
         e4[i] = omega[i] - lam_w[i]
+    sodo_group(p, z, d, xin, first, dt_s, f1, e4, 3, 3, kappa1[1], kappa2[1], coef[1])
     tth = sth / cth
     ht_e3 = (e3[0], sphi * tth * e3[0] + cphi * e3[1] + sphi / cth * e3[2],
              cphi * tth * e3[0] - sphi * e3[1] + cphi / cth * e3[2])
@@ -460,6 +523,7 @@ def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     lam_a_dot = lam_dot[12:14]
     lam_a = dsc_filter(z, S_LAM_A, flap_s, p.k_lambda5_ps, dt_s, first, lam_a_dot)
     e5[0], e5[1] = alpha[0] - lam_a[0], alpha[1] - lam_a[1]
+    sodo_group(p, z, d, xin, first, dt_s, f1, e5, 6, 2, kappa1[2], kappa2[2], coef[2])
     f_alpha = (-q_r - a / p.tau_a_s, -p_r - b / p.tau_b_s)
     g_alpha = (p.a_lon_rad / p.tau_a_s, p.b_lat_rad / p.tau_b_s)
     cross = (k_f * e4[1] / j_kgm2[1], k_f * e4[0] / j_kgm2[0])
@@ -472,25 +536,14 @@ def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
             v_alpha = v_alpha - p.gamma_c * cross[i]
         u[2 + i] = v_alpha / g_alpha[i]  # u_alpha
 
-    # the observers' nominal dynamics under this command: the rates for the step to the next
-    # sample, with the command as the applied input
-    sa, ca, sb, cb = np.sin(a), np.cos(a), np.sin(b), np.cos(b)
-    f_b = rotate(sphi, cphi, sth, cth, spsi, cpsi, -t_mr * sa, t_mr * sb - t_tr,
-                 -t_mr * ca * cb)
-    inv_m = 1.0 / mass_kg
-    moment = (p.k_beta_nm_per_rad * b + p.h_mr_m * t_mr * sb - p.h_tr_m * t_tr,
-              p.k_beta_nm_per_rad * a + p.h_mr_m * t_mr * sa,
-              p.l_tr_m * t_tr - torque)
-    f_nom = (f_b[0] * inv_m, f_b[1] * inv_m, f_b[2] * inv_m + g_mps2,
-             (moment[0] - gyro[0]) / j_kgm2[0], (moment[1] - gyro[1]) / j_kgm2[1],
-             (moment[2] - gyro[2]) / j_kgm2[2],
-             f_alpha[0] + g_alpha[0] * u[2], f_alpha[1] + g_alpha[1] * u[3])
+    # the start of the observers' next step: this sample's state, error and nominal dynamics
+    # under this command
+    f0 = observer_nominal(p, xin, t_mr, t_tr, u[2], u[3])
     errs = (e2[0], e2[1], e2[2], e4[0], e4[1], e4[2], e5[0], e5[1])
     for i in range(8):
-        o = (0 if i < 3 else 1) if i < 6 else 2
-        z[S_R1 + i], z[S_R2 + i] = sodo_rates_kernel(z[S_Z1 + i], z[S_Z2 + i], xin[_OBS_X[i]],
-                                                     f_nom[i], errs[i], kappa1[o], kappa2[o])
-    z[S_THRUST], z[S_THRUST + 1] = t_mr, t_tr
+        z[S_X0 + i], z[S_F0 + i], z[S_E0 + i] = xin[_OBS_X[i]], f0[i], errs[i]
+    for i in range(4):
+        z[S_U + i] = u[i]
 
     # the remaining diagnostics: filter outputs, thrusts, constraint margins
     for i in range(14):

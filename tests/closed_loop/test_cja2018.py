@@ -22,6 +22,7 @@ from autopilot.control.nominal import FlappingNominalModel
 from autopilot.control.ppc_nn import PpcNnController, PpcNnGains
 from sitl_plant.closed_loop import ExitStatus, RunResult, run_closed_loop
 from sitl_plant.disturbances import make_profile
+from sitl_plant.models import flapping_attitude as fa
 from sitl_plant.models.flapping_attitude import FlappingAttitudeParams
 from sitl_plant.plant import Plant
 from sitl_plant.scenario import load_scenario
@@ -174,6 +175,68 @@ def test_proposed_errors_converge(proposed):
     # AND the error for t >= 3 s is small in every channel (spec: 0.028 m, 0.019, 0.062, 0.009)
     late = np.max(np.abs(tracking_errors(proposed)[proposed.t_s >= 3.0]), axis=0)
     assert np.all(late < np.array([0.06, 0.04, 0.09, 0.02])), dict(zip(CHANNELS, late))
+
+
+# -- disturbance observers (35), (36), (45) -----------------------------------------------------
+DO_CHANNELS = ("v", "r", "p", "q", "a", "b")  # observer order: [v (up), r], [p, q], [a, b]
+DO_GAINS_PS = (10.0, 10.0, 10.0, 10.0, 20.0, 20.0)  # Lambda_Vr, Lambda_pq, Lambda_ab (spec 4.5)
+
+
+def lumped_term(res: RunResult) -> np.ndarray:
+    """What the DOs estimate, delta = d + Delta - W^T S (spec 4.2), per observer channel (K, 6):
+    the true plant's rates minus the nominal model's (the controller's nominal copy equals the
+    plant defaults, a test above checks it), minus the networks' outputs."""
+    sc = load_scenario(SCENARIO)
+    x, u, d = res.x.T, res.u_applied.T, res.dist.T
+    true = fa.rates(0.0, x, u, d, sc.model.kernel_params(sc.params, sc.uncertainty))
+    nominal = fa.rates(0.0, x, u, np.zeros_like(d), sc.model.kernel_params(sc.params, None))
+    s = fa.State
+    diff = {k: true[k] - nominal[k] for k in (s.VEL_D_MPS, s.R_RADPS, s.P_RADPS, s.Q_RADPS,
+                                               s.FLAP_A_RAD, s.FLAP_B_RAD)}
+    lumped = np.stack([fa.flip_vertical(diff[s.VEL_D_MPS]), diff[s.R_RADPS], diff[s.P_RADPS],
+                       diff[s.Q_RADPS], diff[s.FLAP_A_RAD], diff[s.FLAP_B_RAD]], -1)
+    nn = np.concatenate([res.diag[k] for k in ("nn_vr_mps2_radps2", "nn_pq_radps2",
+                                               "nn_ab_radps")], -1)
+    return lumped - nn
+
+
+def continuous_observer(delta: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """The continuous-time DO d(d_hat)/dt = Lambda (delta - d_hat), d_hat(0) = 0, driven by the
+    sampled delta taken as linear between samples (integrated exactly; the reference the spec's
+    RK4 simulation approximates)."""
+    out = np.zeros_like(delta)
+    dt = np.diff(t_s)
+    for i, lam in enumerate(DO_GAINS_PS):
+        phi = np.exp(-lam * dt)
+        g0 = (1.0 - phi) / lam
+        g1 = (dt - g0) / (lam * dt)  # (1/T) int_0^T exp(-lam s) (T - s) ds
+        for k in range(len(dt)):
+            out[k + 1, i] = phi[k] * out[k, i] + lam * (g0[k] * delta[k, i]
+                                                       + g1[k] * (delta[k + 1, i] - delta[k, i]))
+    return out
+
+
+def test_the_disturbance_observers_follow_the_continuous_time_observers(proposed):
+    # GIVEN the nominal run at the scenario's 1 kHz, the lumped term each DO estimates and the
+    # continuous-time DOs' estimate of it (the spec gives no observer figures: its reference
+    # integrates the observers inside RK4 at 2e-4 s, so the continuous observer is the figure)
+    delta = lumped_term(proposed)
+    d_hat = np.concatenate([proposed.diag[k] for k in ("dhat_vr_mps2_radps2", "dhat_pq_radps2",
+                                                       "dhat_ab_radps")], -1)
+    ideal = continuous_observer(delta, proposed.t_s)
+    band = 0.05 * np.max(np.abs(delta), axis=0)
+    # THEN each sampled estimate stays inside 5 % of its lumped term's peak around the
+    # continuous one for the whole run (measured at worst 0.44 of it, a, where the cyclic
+    # spikes reach the plant's slew limit within a period; explicit Euler: 3.9x, p)
+    dev = np.max(np.abs(d_hat - ideal), axis=0)
+    assert np.all(dev <= band), dict(zip(DO_CHANNELS, dev / band))
+    # AND the sampling adds at most 2 % to the continuous observers' own rms error (which is
+    # 12-52 % of the lumped term's rms here: first-order DOs with Lambda = 10, 20 /s lag the fast
+    # state-dependent uncertainty, at any step)
+    rms = lambda a: np.sqrt(np.mean(a ** 2, axis=0))  # noqa: E731
+    sampled, continuous = rms(d_hat - delta), rms(ideal - delta)
+    assert np.all(sampled <= 1.02 * continuous), dict(zip(DO_CHANNELS, sampled / continuous))
+    assert np.all(continuous > 0.05 * rms(delta))  # the figure is not trivially small
 
 
 # -- baseline ---------------------------------------------------------------------------------

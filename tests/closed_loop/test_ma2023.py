@@ -116,28 +116,92 @@ def test_the_spa_acts_before_the_ceiling_and_the_floor(proposed):
     assert 17.9 < t_ceiling < 18.5 and 48.2 < t_floor < 48.8
 
 
-def test_the_sodo_estimates_converge_to_the_true_disturbances(proposed):
-    # GIVEN the true disturbances of the run and the three SODO estimates
+# SODO accuracy, spec section 12 (proposed, t >= 5 s): the error enters 5 % of the disturbance
+# peak after 0.48 s (d1), 0.40 s (d2), 0.20 s (d3); rms error / rms value 0.25, 0.27, 0.16 %
+SODO_GROUPS = {  # observer -> (disturbance channels, estimate diagnostic, kappa1 [1/s])
+    "d1": (slice(Disturbance.D1_N_MPS2, Disturbance.D1_D_MPS2 + 1), "dhat1_ned_mps2", 12.0),
+    "d2": (slice(Disturbance.D2_P_RADPS2, Disturbance.D2_R_RADPS2 + 1), "dhat2_frd_radps2", 20.0),
+    "d3": (slice(Disturbance.D3_A_RADPS, Disturbance.D3_B_RADPS + 1), "dhat3_radps", 40.0),
+}
+SPEC_SODO_SETTLE_S = {"d1": 0.48, "d2": 0.40, "d3": 0.20}
+SPEC_SODO_RMS_PCT = {"d1": 0.25, "d2": 0.27, "d3": 0.16}
+SODO_START_TRANSIENT_S = 0.25  # the observers' own convergence from their zero initial estimate
+
+
+def _sodo_errors(res, group):
+    """(|d_hat - d| per sample (K,), the 5 % band, the error per channel (K, n), d (K, n))."""
+    chans, name, _ = SODO_GROUPS[group]
+    d = res.dist[:, chans]
+    err = res.diag[name] - d
+    return np.linalg.norm(err, axis=1), 0.05 * np.max(np.linalg.norm(d, axis=1)), err, d
+
+
+def _start_undershoot_bound(res, group):
+    """|d~(t)| bound of the continuous SODO's free response from its zero initial estimate,
+    d~(0) = d(0), d~_dot(0) = d_dot(0): with the double pole -w (kappa1 = 2 w, kappa2 = w^2),
+    d~(t) = exp(-w t) ((1 - w t) d~(0) + t d~_dot(0)); past its zero crossing |d~| <=
+    exp(-2) |d~(0)| + |d~_dot(0)| / (e w)."""
+    chans, _, kappa1 = SODO_GROUPS[group]
+    w = 0.5 * kappa1
+    d0 = res.dist[0, chans]
+    d0_dot = (res.dist[1, chans] - res.dist[0, chans]) / (res.t_s[1] - res.t_s[0])
+    return float(np.linalg.norm(np.exp(-2.0) * np.abs(d0) + np.abs(d0_dot) / (np.e * w)))
+
+
+def _case_switch_times(res):
+    cases = np.concatenate([res.diag["spa_case_pos"], res.diag["spa_case_euler"],
+                            res.diag["spa_case_flap"]], axis=1)
+    return res.t_s[1:][np.any(np.diff(cases, axis=0) != 0, axis=1)]
+
+
+@pytest.mark.parametrize("group", list(SODO_GROUPS))
+def test_each_sodo_estimate_stays_inside_the_5_percent_band_once_it_has_entered(proposed, group):
+    # GIVEN the 250 Hz run, whose SPA switches case ~20 times after the start (each switch a
+    # slope kink and a brief cyclic spike, where the Euler-stepped observers left the band 23
+    # times with peaks of 15-46x it)
+    switches = _case_switch_times(proposed)
+    assert np.sum(switches > 5.0) >= 15, switches
+    err, band, _, _ = _sodo_errors(proposed, group)
+    t = proposed.t_s
+    first = int(np.argmax(err <= band))
+    outside = np.nonzero(err[first:] > band)[0] + first
+    # THEN once inside the band the estimate never leaves it again after the observer's own
+    # start transient: not at any case switch
+    assert len(outside) == 0 or t[outside[-1]] < SODO_START_TRANSIENT_S, t[outside]
+    # AND from 1 s on, case switches included, it stays within half the band (measured peaks
+    # 0.13 / 0.29 / 0.18 of it, all within 0.3 s after a switch; 0.06-0.08 elsewhere)
+    assert np.max(err[t >= 1.0]) <= 0.5 * band
+    # AND a leave during the start transient is the continuous observer's undershoot past its
+    # zero crossing (d3: enters at 0.04 s, undershoots to 1.97x the band, back at 0.18 s), within
+    # the free response's bound (0.99 of it here; 20 % allowed for the forced part: the
+    # disturbance's own change and the error term over those 0.2 s)
+    if len(outside):
+        assert np.max(err[outside]) <= 1.2 * _start_undershoot_bound(proposed, group)
+    # AND it has settled as fast as the spec's (0.48, 0.40, 0.20 s; ours 0.47, 0.40, 0.18 s)
+    settled_s = t[outside[-1] + 1] if len(outside) else t[first]
+    assert settled_s <= 1.1 * SPEC_SODO_SETTLE_S[group], settled_s
+
+
+@pytest.mark.parametrize("group", list(SODO_GROUPS))
+def test_each_sodo_estimate_is_as_accurate_as_the_spec_reference(proposed, group):
+    # GIVEN the three SODO estimates after the initial transient (t >= 5 s)
     late = proposed.t_s >= AFTER_TRANSIENT_S
-    dist = proposed.dist[late]
-    d1 = dist[:, Disturbance.D1_N_MPS2:Disturbance.D1_D_MPS2 + 1]
-    d2 = dist[:, Disturbance.D2_P_RADPS2:Disturbance.D2_R_RADPS2 + 1]
-    d3 = dist[:, Disturbance.D3_A_RADPS:Disturbance.D3_B_RADPS + 1]
-    rms = lambda a: np.sqrt(np.mean(a ** 2, axis=0))  # noqa: E731
-    err1 = proposed.diag["dhat1_ned_mps2"][late] - d1
-    err2 = proposed.diag["dhat2_frd_radps2"][late] - d2
-    err3 = proposed.diag["dhat3_radps"][late] - d3
-    # THEN after the transient d1 is estimated to a fraction of a percent (spec rms 0.25 %)
-    assert np.all(rms(err1) < 0.02 * rms(d1)), rms(err1) / rms(d1)
-    # d2 and d3 as well, except during the brief input spikes at the SPA slope kinks, where
-    # the sampled observer sees the within-period change of the flapping (0.2 s episodes,
-    # ~3 % of the time): the median error is below 1 %, nine samples in ten below 5 %
-    for err, d in ((err2, d2), (err3, d3)):
-        assert np.all(np.median(np.abs(err), axis=0) < 0.01 * rms(d))
-        assert np.all(np.percentile(np.abs(err), 90, axis=0) < 0.05 * rms(d))
-    # and the derivative estimate of d1 is coarser but right (spec 11-13 % rms error)
+    _, _, err, d = _sodo_errors(proposed, group)
+    rms = lambda a: np.sqrt(np.mean(a[late] ** 2, axis=0))  # noqa: E731
+    pct = 100.0 * rms(err) / rms(d)
+    # THEN every channel's rms error / rms value is within 2x the spec's figure for its
+    # observer (spec 0.25 / 0.27 / 0.16 %; ours at worst 0.25 / 0.28 / 0.16 %; the Euler step
+    # gave 0.39 / 6.9 / 14.2 %)
+    assert np.all(pct <= 2.0 * SPEC_SODO_RMS_PCT[group]), pct
+
+
+def test_the_sodo_derivative_estimate_is_coarser_but_right(proposed):
+    # GIVEN the estimate of d1_dot (spec: 11-13 % rms error, limited by the observer bandwidth
+    # and the e-coupling)
+    late = proposed.t_s >= AFTER_TRANSIENT_S
     d1_dot = np.gradient(proposed.dist[:, :3], proposed.t_s, axis=0)[late]
     err1_dot = proposed.diag["dhat1_dot_ned_mps3"][late] - d1_dot
+    rms = lambda a: np.sqrt(np.mean(a ** 2, axis=0))  # noqa: E731
     assert np.all(rms(err1_dot) < 0.25 * rms(d1_dot))
 
 

@@ -20,9 +20,25 @@ and Remark 6 (an error term e in the observer); spec ``paper-ma2023-spa-sodo.md`
        poles s^2 + kappa1 s + kappa2; with a constant e the steady d_dot_hat is d_dot - e.
 
 Gains are diagonal: a scalar or an array broadcastable to (..., n), applied elementwise.
-The classes step with explicit Euler (implementation choice; keep dt * Lambda < 1 and
-dt * kappa1 < 1). Calling order in a control tick: ``estimate(x)`` -> control law ->
-``step(dt_s, x, f_nom(x, u_applied)[, e])``, which advances the internal state from t to t + dt.
+
+Discretisation (OURS, ``blocks.discretise``): in the estimates' own coordinates both observers
+are linear systems driven by the lumped disturbance ``m = dx/dt - f_nom``::
+
+    d(d_hat)/dt = -Lambda d_hat + Lambda m                                  (DO)
+    d/dt [d_hat; d_dot_hat] = [[-kappa1, 1], [-kappa2, 0]] [d_hat; d_dot_hat]
+                              + [kappa1 m + e; kappa2 m]                     (SODO)
+
+and a step from one sample to the next integrates them exactly with m held at its step mean
+``(x1 - x0) / T - (f_nom0 + f_nom1) / 2`` (``step_mean_disturbance_kernel``) and e at the value
+the caller gives (the compiled 2023 controller gives the step mean of its tracking error). f_nom0
+and f_nom1 are the nominal dynamics at the two ends of the step *under the input applied over
+it*: at the start, with the command just sent; at the end, at the new measured state, with the
+same command. Exact for a constant (or step-averaged) disturbance at any Lambda T, kappa T; for a
+smooth disturbance the error is second order in T.
+
+Calling order in a control tick at t1: ``step(dt_s, x0, f_nom0, x1, f_nom1[, e])`` (advances the
+state from the last sample t0 to t1) -> ``estimate(x1)`` -> control law -> f_nom at x1 under the
+new command, the next step's f_nom0.
 """
 
 from __future__ import annotations
@@ -31,6 +47,8 @@ import numpy as np
 from numba.extending import register_jitable
 
 from autopilot.control.blocks import _validate
+from autopilot.control.blocks.discretise import (zoh1_coefficients, zoh2_coefficients,
+                                                 zoh2_coefficients_kernel, zoh2_step_kernel)
 
 
 # The math, once: unchecked kernels on scalars or arrays (jit-callable from compiled controllers);
@@ -59,6 +77,49 @@ def sodo_rates_kernel(zeta1, zeta2, x, f_nom, error, kappa1, kappa2):
     d_hat, d_dot_hat = sodo_estimates_kernel(zeta1, zeta2, x, kappa1, kappa2)
     innovation = f_nom + d_hat
     return -kappa1 * innovation + d_dot_hat + error, -kappa2 * innovation
+
+
+@register_jitable
+def step_mean_disturbance_kernel(x0, f0, x1, f1, dt_s):
+    """The lumped disturbance ``dx/dt - f_nom`` averaged over a step from the samples at its two
+    ends: ``(x1 - x0) / dt - (f0 + f1) / 2`` (exact for x, the trapezoid rule for f_nom)."""
+    return (x1 - x0) / dt_s - 0.5 * (f0 + f1)
+
+
+@register_jitable
+def do_step_kernel(xi, x0, f0, x1, f1, gain, dt_s, coef):
+    """xi at the end of a step (module docstring, "Discretisation"): the estimate's dynamics
+    ``d(d_hat)/dt = Lambda (m - d_hat)`` integrated exactly with m held at its step mean;
+    ``coef`` = ``zoh1_coefficients_kernel(gain, dt_s)``."""
+    m = step_mean_disturbance_kernel(x0, f0, x1, f1, dt_s)
+    d_hat = coef[0] * do_estimate_kernel(xi, x0, gain) + coef[1] * gain * m
+    return d_hat - gain * x1
+
+
+@register_jitable
+def sodo_coefficients_kernel(kappa1, kappa2, dt_s):
+    """``blocks.discretise`` coefficients of the SODO's estimate dynamics, ``A = [[-kappa1, 1],
+    [-kappa2, 0]]``, over ``dt_s``."""
+    return zoh2_coefficients_kernel(-kappa1, 1.0, -kappa2, 0.0, dt_s)
+
+
+@register_jitable
+def sodo_step_kernel(zeta1, zeta2, x0, f0, x1, f1, error, kappa1, kappa2, dt_s, coef):
+    """(zeta1, zeta2) at the end of a step (module docstring, "Discretisation"): the estimates'
+    dynamics ``d/dt (d_hat, d_dot_hat) = A (d_hat, d_dot_hat) + (kappa1 m + e, kappa2 m)``
+    integrated exactly with m held at its step mean and e at ``error``; ``coef`` =
+    ``sodo_coefficients_kernel(kappa1, kappa2, dt_s)``."""
+    m = step_mean_disturbance_kernel(x0, f0, x1, f1, dt_s)
+    y1, y2 = sodo_estimates_kernel(zeta1, zeta2, x0, kappa1, kappa2)
+    y1, y2 = zoh2_step_kernel(y1, y2, kappa1 * m + error, kappa2 * m, coef[0], coef[1])
+    return y1 - kappa1 * x1, y2 - kappa2 * x1
+
+
+def sodo_coefficients(kappa1, kappa2, dt_s: float):
+    """:func:`sodo_coefficients_kernel` elementwise over gain arrays: (Phi, Gamma0), each of shape
+    ``(4,) + broadcast shape`` (``blocks.discretise.zoh2_coefficients``)."""
+    kappa1, kappa2 = np.asarray(kappa1, dtype=float), np.asarray(kappa2, dtype=float)
+    return zoh2_coefficients(-kappa1, 1.0, -kappa2, 0.0, dt_s)
 
 
 def do_estimate(xi, x, gain):
@@ -147,8 +208,30 @@ def sodo_rates(zeta1, zeta2, x, f_nom, error, kappa1, kappa2):
                              np.asarray(error, dtype=float), kappa1, kappa2)
 
 
+def _coefficient_cache(compute):
+    """Memoise the step coefficients per dt (a control loop's dt rarely changes)."""
+    cache: dict = {}
+
+    def get(dt_s: float):
+        if dt_s not in cache:
+            if len(cache) > 8:
+                cache.clear()
+            cache[dt_s] = compute(dt_s)
+        return cache[dt_s]
+    return get
+
+
+def _step_inputs(dt_s, shape, x0, f_nom0, x1, f_nom1):
+    """Checked step arguments: dt_s > 0, the samples finite, x0 and x1 of the state's shape
+    (f_nom may broadcast to it; the result's shape is checked after the step)."""
+    dt_s = float(_validate.positive("dt_s", dt_s))
+    x0 = _validate.same_shape("x0", _validate.finite("x0", x0), shape)
+    x1 = _validate.same_shape("x1", _validate.finite("x1", x1), shape)
+    return dt_s, x0, _validate.finite("f_nom0", f_nom0), x1, _validate.finite("f_nom1", f_nom1)
+
+
 class DisturbanceObserver:
-    """First-order nonlinear disturbance observer, explicit Euler.
+    """First-order nonlinear disturbance observer, stepped exactly (module docstring).
 
     Parameters
     ----------
@@ -159,6 +242,7 @@ class DisturbanceObserver:
     def __init__(self, gain):
         self.gain = _validate.positive("gain", gain)
         self._xi: np.ndarray | None = None
+        self._coef = _coefficient_cache(lambda dt_s: zoh1_coefficients(self.gain, dt_s))
 
     @property
     def xi(self) -> np.ndarray:
@@ -177,17 +261,17 @@ class DisturbanceObserver:
         x = _validate.same_shape("x", _validate.finite("x", x), xi.shape)
         return do_estimate(xi, x, self.gain)
 
-    def step(self, dt_s: float, x, f_nom) -> None:
-        """Advance xi over [t, t + dt_s] with explicit Euler.
+    def step(self, dt_s: float, x0, f_nom0, x1, f_nom1) -> None:
+        """Advance xi from the sample t0 to the sample t1 = t0 + dt_s.
 
         Parameters
         ----------
         dt_s : float
             Step [s]; finite and > 0.
-        x : array_like, shape (..., n)
-            Measured state at t.
-        f_nom : array_like, shape (..., n)
-            Nominal dynamics at t with the input applied over the step.
+        x0, x1 : array_like, shape (..., n)
+            Measured state at t0 and at t1.
+        f_nom0, f_nom1 : array_like, shape (..., n)
+            Nominal dynamics at x0 and at x1, both with the input applied over the step.
 
         Raises
         ------
@@ -196,12 +280,10 @@ class DisturbanceObserver:
         RuntimeError
             Before :meth:`reset`.
         """
-        dt_s = float(_validate.positive("dt_s", dt_s))
         xi = self._state()
-        x = _validate.same_shape("x", _validate.finite("x", x), xi.shape)
-        f_nom = _validate.finite("f_nom", f_nom)
-        rate = _validate.same_shape("xi rate", do_rate(xi, x, f_nom, self.gain), xi.shape)
-        self._xi = xi + dt_s * rate
+        dt_s, x0, f0, x1, f1 = _step_inputs(dt_s, xi.shape, x0, f_nom0, x1, f_nom1)
+        xi_new = do_step_kernel(xi, x0, f0, x1, f1, self.gain, dt_s, self._coef(dt_s))
+        self._xi = _validate.same_shape("xi", np.asarray(xi_new, dtype=float), xi.shape)
 
     def _state(self) -> np.ndarray:
         if self._xi is None:
@@ -210,7 +292,8 @@ class DisturbanceObserver:
 
 
 class SecondOrderDisturbanceObserver:
-    """Second-order disturbance observer (SODO) with the tracking-error term, explicit Euler.
+    """Second-order disturbance observer (SODO) with the tracking-error term, stepped exactly
+    (module docstring).
 
     Parameters
     ----------
@@ -225,6 +308,8 @@ class SecondOrderDisturbanceObserver:
         self.kappa1 = _validate.positive("kappa1", kappa1)
         self.kappa2 = _validate.positive("kappa2", kappa2)
         self._zeta: tuple[np.ndarray, np.ndarray] | None = None
+        self._coef = _coefficient_cache(
+            lambda dt_s: sodo_coefficients(self.kappa1, self.kappa2, dt_s))
 
     @property
     def zeta(self) -> tuple[np.ndarray, np.ndarray]:
@@ -245,19 +330,20 @@ class SecondOrderDisturbanceObserver:
         x = _validate.same_shape("x", _validate.finite("x", x), z1.shape)
         return sodo_estimates(z1, z2, x, self.kappa1, self.kappa2)
 
-    def step(self, dt_s: float, x, f_nom, error=0.0) -> None:
-        """Advance (zeta1, zeta2) over [t, t + dt_s] with explicit Euler.
+    def step(self, dt_s: float, x0, f_nom0, x1, f_nom1, error=0.0) -> None:
+        """Advance (zeta1, zeta2) from the sample t0 to the sample t1 = t0 + dt_s.
 
         Parameters
         ----------
         dt_s : float
             Step [s]; finite and > 0.
-        x : array_like, shape (..., n)
-            Measured state at t.
-        f_nom : array_like, shape (..., n)
-            Nominal dynamics at t with the input applied over the step.
+        x0, x1 : array_like, shape (..., n)
+            Measured state at t0 and at t1.
+        f_nom0, f_nom1 : array_like, shape (..., n)
+            Nominal dynamics at x0 and at x1, both with the input applied over the step.
         error : array_like, broadcastable to (..., n)
-            Tracking error e of the loop at t (Remark 6 term); default 0.
+            Tracking error e of the loop over the step (Remark 6 term), e.g. the mean of its
+            values at t0 and t1; default 0.
 
         Raises
         ------
@@ -266,14 +352,13 @@ class SecondOrderDisturbanceObserver:
         RuntimeError
             Before :meth:`reset`.
         """
-        dt_s = float(_validate.positive("dt_s", dt_s))
         z1, z2 = self._state()
-        x = _validate.same_shape("x", _validate.finite("x", x), z1.shape)
-        f_nom = _validate.finite("f_nom", f_nom)
+        dt_s, x0, f0, x1, f1 = _step_inputs(dt_s, z1.shape, x0, f_nom0, x1, f_nom1)
         error = _validate.finite("error", error)
-        r1, r2 = sodo_rates(z1, z2, x, f_nom, error, self.kappa1, self.kappa2)
-        self._zeta = (z1 + dt_s * _validate.same_shape("zeta1 rate", r1, z1.shape),
-                      z2 + dt_s * _validate.same_shape("zeta2 rate", r2, z2.shape))
+        z1n, z2n = sodo_step_kernel(z1, z2, x0, f0, x1, f1, error, self.kappa1, self.kappa2,
+                                    dt_s, self._coef(dt_s))
+        self._zeta = (_validate.same_shape("zeta1", np.asarray(z1n, dtype=float), z1.shape),
+                      _validate.same_shape("zeta2", np.asarray(z2n, dtype=float), z2.shape))
 
     def _state(self) -> tuple[np.ndarray, np.ndarray]:
         if self._zeta is None:

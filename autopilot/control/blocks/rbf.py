@@ -9,14 +9,18 @@ reconstructed in ``spec/paper-cja2018-flapping-ppc.md`` Sections 4.2-4.4.
   RECONSTRUCTED (typical of the group's papers).
 * ``dW/dt = Gamma (S e^T - sigma W)``: FOUND (sigma-modification, Eqs. 33-34, 44); ``e`` is the
   loop error (e_Vr, e_pq) or, in the BLF loop, ``nu`` of :mod:`barrier`.
-* Explicit Euler in :class:`AdaptiveRbf`: implementation choice (stable for dt Gamma sigma < 2,
-  and weights stay inside the bound max(|W0|, max|e|/sigma) for dt Gamma sigma <= 1).
+* Discretisation (OURS, ``blocks.discretise``): one step from a sample to the next integrates the
+  leakage ``-Gamma sigma W`` exactly and holds the drive ``Gamma S e^T`` at its trapezoid mean over
+  the step (its values at the two samples), ``sigma_modification_step_kernel``; the compiled 2018
+  controller and :class:`AdaptiveRbf` both use it. Stable for any dt, and the weights stay
+  inside max(|W0|, max|S e| / sigma) (a convex combination of W and S e / sigma each step).
 
 Shapes: inputs Z (..., q), basis S (..., N), weights W (..., N, m), errors and outputs (..., m).
 A diagonal Gamma is the array ``gamma[:, None]`` (shape (N, 1)); a scalar is Gamma = gain I.
 
 Compiled controllers call the jit-callable kernels: ``rbf_node_kernel`` and
-``sigma_modification_kernel`` are the elementwise math the public functions use too;
+``sigma_modification_step_kernel`` are the elementwise math the public functions and
+:class:`AdaptiveRbf` use too (``sigma_modification_kernel`` is the law's continuous-time rate);
 ``rbf_basis_into`` and ``rbf_output_into`` are the loop forms (one member, into given buffers) of
 the squared distance and of ``W^T S``, which the numpy functions write as einsum (a unit test
 compares both to 1e-12).
@@ -28,6 +32,7 @@ import numpy as np
 from numba.extending import register_jitable
 
 from autopilot.control.blocks import _validate
+from autopilot.control.blocks.discretise import zoh1_coefficients
 
 
 @register_jitable
@@ -40,6 +45,15 @@ def rbf_node_kernel(dist2, width):
 def sigma_modification_kernel(weights, basis, error, gain, sigma):
     """``Gamma (S_j e_m - sigma W_jm)``, elementwise, unchecked; scalars or broadcast arrays."""
     return gain * (basis * error - sigma * weights)
+
+
+@register_jitable
+def sigma_modification_step_kernel(weights, drive0, drive1, gain, coef):
+    """W at the end of a step of ``dW/dt = Gamma (S e^T - sigma W)``: the leakage integrated
+    exactly and the drive ``S e^T`` held at its step mean, the average of its values ``drive0``
+    at the start and ``drive1`` at the end (``blocks.discretise``); ``coef`` =
+    ``zoh1_coefficients_kernel(Gamma sigma, dt_s)``. Elementwise, unchecked."""
+    return coef[0] * weights + coef[1] * gain * (0.5 * (drive0 + drive1))
 
 
 @register_jitable
@@ -162,7 +176,8 @@ def sigma_modification_rate(weights, basis, error, gain, sigma):
 
 
 class AdaptiveRbf:
-    """RBF network with weights adapted by the sigma-modification law (explicit Euler).
+    """RBF network with weights adapted by the sigma-modification law, stepped exactly in the
+    leakage (module docstring).
 
     Parameters
     ----------
@@ -216,26 +231,32 @@ class AdaptiveRbf:
         """Network output ``W^T S(z)``, shape (..., m), for z of shape (..., q)."""
         return rbf_output(self._weights, self.basis(z))
 
-    def step(self, dt_s: float, z, error) -> None:
-        """Advance the weights by one explicit Euler step of the sigma-modification law.
+    def step(self, dt_s: float, z0, error0, z1, error1) -> None:
+        """Advance the weights from the sample t0 to the sample t1 = t0 + dt_s.
 
         Parameters
         ----------
         dt_s : float
             Step [s]; finite and > 0.
-        z : array_like, shape ``batch_shape + (q,)``
-            Network input at the start of the step.
-        error : array_like, shape ``batch_shape + (m,)``
-            Adaptation error at the start of the step.
+        z0, z1 : array_like, shape ``batch_shape + (q,)``
+            Network input at t0 and at t1.
+        error0, error1 : array_like, shape ``batch_shape + (m,)``
+            Adaptation error at t0 and at t1.
 
         Raises
         ------
         ValueError
-            On a non-finite or non-positive ``dt_s``, non-finite ``z`` or ``error``, or shapes
+            On a non-finite or non-positive ``dt_s``, non-finite inputs or errors, or shapes
             that would change the weight shape.
         """
         dt_s = float(_validate.positive("dt_s", dt_s))
-        z = _validate.finite("z", z)
-        error = _validate.finite("error", error)
-        rate = sigma_modification_rate(self._weights, self.basis(z), error, self.gain, self.sigma)
-        self._weights = self._weights + dt_s * _validate.same_shape("W rate", rate, self._shape)
+        drives = []
+        for zn, en, z, e in (("z0", "error0", z0, error0), ("z1", "error1", z1, error1)):
+            basis = self.basis(_validate.finite(zn, z))
+            e = _validate.finite(en, e)
+            drives.append(basis[..., :, None] * e[..., None, :])  # S e^T
+        phi, gamma0 = zoh1_coefficients(np.broadcast_to(self.gain * self.sigma, self._shape[-2:]),
+                                        dt_s)
+        w = sigma_modification_step_kernel(self._weights, drives[0], drives[1], self.gain,
+                                           (phi, gamma0))
+        self._weights = _validate.same_shape("W", np.asarray(w, dtype=float), self._shape)

@@ -1,7 +1,12 @@
-"""Unit tests of the first-order DO (cja2018 §4.2) and the SODO with error term (ma2023 §7)."""
+"""Unit tests of the first-order DO (cja2018 §4.2) and the SODO with error term (ma2023 §7),
+and of their discretisation (``blocks.discretise``: exact in the gains, the lumped disturbance
+held at its step mean)."""
+
+import functools
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from autopilot.control.blocks.observer import (
     DisturbanceObserver,
@@ -19,7 +24,8 @@ def _run(observer, d_amp, d_omega, d_bias, t_end_s, error=None):
     """Close a known plant dx/dt = u + d(t), d = bias + amp sin(omega t), around an observer.
 
     The plant is integrated exactly over each step (u held, d integrated analytically); the
-    observer sees f_nom = u. Returns times and the estimates taken at each sample.
+    observer sees f_nom = u at both ends of the step. Returns times and the estimates taken at
+    each sample.
     """
     n = np.size(d_amp)
     x, t = np.full(n, 0.3), 0.0
@@ -30,22 +36,45 @@ def _run(observer, d_amp, d_omega, d_bias, t_end_s, error=None):
         ts.append(t)
         est.append(estimate)
         u = -2.0 * x + np.cos(0.7 * t)                                   # any known input
-        if error is None:
-            observer.step(DT_S, x, u)
-        else:
-            observer.step(DT_S, x, u, error)
         d_int = d_bias * DT_S + d_amp / d_omega * (np.cos(d_omega * t)
                                                    - np.cos(d_omega * (t + DT_S)))
-        x, t = x + DT_S * u + d_int, t + DT_S
+        x_next = x + DT_S * u + d_int
+        if error is None:
+            observer.step(DT_S, x, u, x_next, u)
+        else:
+            observer.step(DT_S, x, u, x_next, u, error)
+        x, t = x_next, t + DT_S
     return np.array(ts), est
+
+
+def _zoh(a, dt_s):
+    """(Phi, Gamma0) of dy/dt = A y + g by scipy's expm of the augmented matrix (independent of
+    ``blocks.discretise``)."""
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    return _zoh_cached(a.tobytes(), a.shape[0], float(dt_s))
+
+
+@functools.lru_cache(maxsize=64)
+def _zoh_cached(a_bytes, n, dt_s):
+    a = np.frombuffer(a_bytes).reshape(n, n)
+    n = a.shape[0]
+    big = np.zeros((2 * n, 2 * n))
+    big[:n, :n], big[:n, n:] = a * dt_s, np.eye(n) * dt_s
+    e = scipy.linalg.expm(big)
+    return e[:n, :n], e[:n, n:]
+
+
+def _sodo_matrix(k1, k2):
+    return np.array([[-k1, 1.0], [-k2, 0.0]])
 
 
 def _sampled_error_amplitudes(a, b, omega):
     """Steady-state amplitudes of (estimate - truth) at the samples, per unit sinusoid amplitude.
 
-    Independent frequency-domain model of an explicit-Euler observer on the exactly integrated
-    plant: the estimate vector X obeys X_{k+1} = a X_k + b D_k, where D_k is the step average of
-    d; the truths at t_k are d and d_dot (phasors 1 and j omega).
+    Independent frequency-domain model of the sampled observer on the exactly integrated plant
+    (f_nom = u held, so the step mean of dx/dt - f_nom is the step average D_k of d): the
+    estimate vector X obeys X_{k+1} = a X_k + b D_k with a = Phi, b = Gamma0 B; the truths at
+    t_k are d and d_dot (phasors 1 and j omega).
     """
     z = np.exp(1j * omega * DT_S)
     step_average = (z - 1) / (1j * omega * DT_S)
@@ -77,8 +106,8 @@ def test_first_order_do_tracks_a_sinusoid_with_the_predicted_lag_error(gain, ome
     err = np.abs(d_hat - d)[after].max()
     # THEN the error amplitude is that of the sampled observer, close to the continuous
     # d~ = s / (s + Lambda) d, and small
-    a, b = np.array([[1 - gain * DT_S]]), [gain * DT_S]
-    sampled = 0.5 * _sampled_error_amplitudes(a, b, omega)[0]
+    phi, gamma0 = _zoh([[-gain]], DT_S)
+    sampled = 0.5 * _sampled_error_amplitudes(phi, gamma0 @ [gain], omega)[0]
     assert err == pytest.approx(sampled, rel=0.01)
     assert err == pytest.approx(0.5 * omega / np.hypot(omega, gain), rel=0.05)
     assert err < 0.1
@@ -108,8 +137,8 @@ def test_sodo_estimates_a_sinusoid_and_its_derivative():
     err_dd = np.abs(d_dot_hat - amp * omega * np.cos(omega * t))[after].max()
     # THEN both errors have the amplitudes of the sampled observer, near the continuous ones
     # (d~ = s^2 / P d, d~_dot = (s^2 + kappa1 s) / P s d, P = s^2 + kappa1 s + kappa2), and small
-    a = np.array([[1 - k1 * DT_S, DT_S], [-k2 * DT_S, 1.0]])
-    sampled = amp * _sampled_error_amplitudes(a, [k1 * DT_S, k2 * DT_S], omega)
+    phi, gamma0 = _zoh(_sodo_matrix(k1, k2), DT_S)
+    sampled = amp * _sampled_error_amplitudes(phi, gamma0 @ [k1, k2], omega)
     assert err_d == pytest.approx(sampled[0], rel=0.01)
     assert err_dd == pytest.approx(sampled[1], rel=0.01)
     poly = abs(complex(k2 - omega**2, k1 * omega))
@@ -148,6 +177,88 @@ def test_estimate_error_dynamics_match_the_design():
     np.testing.assert_allclose(r2 + k2 * x_dot, k2 * (d - d_hat), rtol=1e-12, atol=1e-12)
 
 
+# -- discretisation: a stiff loop whose nominal dynamics change fast within a period ----------
+STIFF_A_PS, D_BIAS, D_AMP, D_OMEGA = 50.0, 0.3, 0.5, 2.0
+
+
+def _forced_step(a, y0, t_s, dt_s, b):
+    """Exact y(t + dt) of dy/dt = A y + b d(s), d = D_BIAS + D_AMP sin(D_OMEGA s) (complex
+    phasor form with scipy's expm; independent of the code under test)."""
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    phi, gamma0 = _zoh(a, dt_s)
+    forced = _forced_response(a.tobytes(), len(a), dt_s) @ b
+    return phi @ y0 + gamma0 @ b * D_BIAS + D_AMP * np.imag(np.exp(1j * D_OMEGA * t_s) * forced)
+
+
+@functools.lru_cache(maxsize=64)
+def _forced_response(a_bytes, n, dt_s):
+    """int_0^T exp(A (T - s)) exp(j w s) ds = (j w I - A)^-1 (exp(j w T) I - exp(A T))."""
+    a = np.frombuffer(a_bytes).reshape(n, n)
+    w = 1j * D_OMEGA
+    return np.linalg.solve(w * np.eye(n) - a, np.exp(w * dt_s) * np.eye(n) - _zoh(a, dt_s)[0])
+
+
+def _deviation_from_continuous(make, a_obs, b_obs, dt_s, t_end_s=1.5):
+    """Max |d_hat - d_hat_continuous| over t >= 0.5 s on the loop dx/dt = -50 x + u + d(t),
+    u a +-3 square wave (period 0.2 s) held per step, f_nom = -50 x + u seen at both ends of
+    each step. The plant and the continuous-time observer (dy/dt = A y + B d: dx/dt - f_nom is
+    exactly d) are integrated exactly."""
+    obs = make()
+    x, y, t = np.array([0.3]), np.zeros(len(b_obs)), 0.0
+    obs.reset(x)
+    worst = 0.0
+    for _ in range(int(round(t_end_s / dt_s))):
+        est = obs.estimate(x)
+        d_hat = (est[0] if isinstance(est, tuple) else est)[0]
+        if t >= 0.5:
+            worst = max(worst, abs(d_hat - y[0]))
+        u = 3.0 * (-1.0) ** np.floor(t / 0.1)
+        x1 = _forced_step([[-STIFF_A_PS]], x, t, dt_s, np.array([1.0])) + \
+            u * _zoh([[-STIFF_A_PS]], dt_s)[1][0]
+        y = _forced_step(a_obs, y, t, dt_s, b_obs)
+        obs.step(dt_s, x, -STIFF_A_PS * x + u, x1, -STIFF_A_PS * x1 + u)
+        x, t = x1, t + dt_s
+    return worst
+
+
+@pytest.mark.parametrize("make, a_obs, b_obs", [
+    (lambda: DisturbanceObserver(20.0), [[-20.0]], np.array([20.0])),
+    (lambda: SecondOrderDisturbanceObserver(40.0, 400.0), _sodo_matrix(40.0, 400.0),
+     np.array([40.0, 400.0])),
+], ids=["do", "sodo"])
+def test_the_sampled_observer_follows_the_continuous_one_to_second_order(make, a_obs, b_obs):
+    # GIVEN a loop whose nominal dynamics move fast within a control period (pole -50, input
+    # steps) and an observer sampled at 250, 500 and 1000 Hz
+    devs = [_deviation_from_continuous(make, a_obs, b_obs, dt) for dt in (4e-3, 2e-3, 1e-3)]
+    # THEN at 250 Hz its estimate stays within 2 % of the disturbance amplitude of the
+    # continuous-time observer's (measured 0.7 % DO, 1.4 % SODO; explicit Euler with the start
+    # values: 23 % and 46 %), and the deviation falls 4x per halving of the step (Euler: 2x)
+    assert devs[0] < 0.02 * D_AMP, devs
+    assert devs[0] / devs[1] > 3.5 and devs[1] / devs[2] > 3.5, devs
+
+
+def test_a_constant_disturbance_is_estimated_exactly_at_any_gain_times_step():
+    # GIVEN gains far beyond explicit Euler's stability limit for the step (Lambda dt = 5,
+    # kappa1 dt = 8), a constant disturbance 0.4 and a constant error term 0.1
+    for obs, error in ((DisturbanceObserver(50.0), ()),
+                       (SecondOrderDisturbanceObserver(80.0, 1600.0), (0.1,))):
+        x = np.array([0.2])
+        obs.reset(x)
+        # WHEN stepped 20 times at dt = 0.1 s on dx/dt = u + d with u held
+        for k in range(20):
+            u = np.cos(0.3 * k)
+            x1 = x + 0.1 * (u + 0.4)
+            obs.step(0.1, x, u, x1, u, *error)
+            x = x1
+        # THEN the estimates equal d (and d_dot_hat = -e) to rounding: no overshoot, no blow-up
+        est = obs.estimate(x)
+        if error:
+            np.testing.assert_allclose(est[0], 0.4, rtol=1e-12)
+            np.testing.assert_allclose(est[1], -0.1, rtol=1e-10)
+        else:
+            np.testing.assert_allclose(est, 0.4, rtol=1e-12)
+
+
 @pytest.mark.parametrize("make", [
     lambda: DisturbanceObserver(np.array([10.0, 20.0])),
     lambda: SecondOrderDisturbanceObserver(np.array([12.0, 40.0]), np.array([36.0, 400.0])),
@@ -161,9 +272,12 @@ def test_batch_equals_individual_observers(make):
     for i, obs in enumerate(singles):
         obs.reset(x0[i])
     # WHEN all are stepped with the same random signals
+    x = x0
     for _ in range(30):
-        x, f_nom, e = rng.normal(size=(3, 4, 2))
-        args = (x, f_nom, e) if isinstance(batch, SecondOrderDisturbanceObserver) else (x, f_nom)
+        f_nom0, x1, f_nom1, e = rng.normal(size=(4, 4, 2))
+        args = (x, f_nom0, x1, f_nom1)
+        args += (e,) if isinstance(batch, SecondOrderDisturbanceObserver) else ()
+        x = x1
         batch.step(DT_S, *args)
         for i, obs in enumerate(singles):
             obs.step(DT_S, *(a[i] for a in args))
@@ -188,26 +302,32 @@ OBSERVERS = [lambda: DisturbanceObserver(10.0), lambda: SecondOrderDisturbanceOb
     (DT_S, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),                   # not the shape given at reset
     (DT_S, [0.0, 0.0], [[0.0, 0.0], [0.0, 0.0]]),              # would turn the state into a batch
 ])
-def test_step_refuses_bad_inputs_and_keeps_its_state(make, dt_s, x, f_nom):
+@pytest.mark.parametrize("end", ["start", "end"])
+def test_step_refuses_bad_inputs_and_keeps_its_state(make, dt_s, x, f_nom, end):
+    # GIVEN a reset observer WHEN stepped with a bad sample at either end of the step
     obs = make()
-    obs.reset(np.array([0.1, -0.2]))
-    before = np.asarray(obs.estimate(np.array([0.1, -0.2])))
+    good = np.array([0.1, -0.2])
+    obs.reset(good)
+    before = np.asarray(obs.estimate(good))
+    bad = (np.array(x), np.array(f_nom))
+    samples = bad + (good, np.zeros(2)) if end == "start" else (good, np.zeros(2)) + bad
+    # THEN ValueError, and the state is unchanged
     with pytest.raises(ValueError):
-        obs.step(dt_s, np.array(x), np.array(f_nom))
-    np.testing.assert_array_equal(np.asarray(obs.estimate(np.array([0.1, -0.2]))), before)
+        obs.step(dt_s, *samples)
+    np.testing.assert_array_equal(np.asarray(obs.estimate(good)), before)
 
 
 def test_sodo_refuses_a_non_finite_error():
     obs = SecondOrderDisturbanceObserver(12.0, 36.0)
     obs.reset(np.zeros(2))
     with pytest.raises(ValueError):
-        obs.step(DT_S, np.zeros(2), np.zeros(2), np.array([np.nan, 0.0]))
+        obs.step(DT_S, np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2), np.array([np.nan, 0.0]))
 
 
 @pytest.mark.parametrize("make", OBSERVERS)
 def test_use_before_reset_is_an_error(make):
     with pytest.raises(RuntimeError):
-        make().step(DT_S, np.zeros(2), np.zeros(2))
+        make().step(DT_S, np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2))
 
 
 @pytest.mark.parametrize("make", [lambda: DisturbanceObserver(0.0),

@@ -1,4 +1,5 @@
-"""Unit tests of the Gaussian RBF network and the sigma-modification law (cja2018 §4.4)."""
+"""Unit tests of the Gaussian RBF network and the sigma-modification law (cja2018 §4.4), stepped
+with the leakage exact and the drive at its trapezoid mean (``blocks.discretise``)."""
 
 import warnings
 
@@ -82,25 +83,30 @@ def test_adaptation_reduces_the_error_it_is_driven_by():
     net = AdaptiveRbf(2, 2, gain=5.0, sigma=0.01)
     z, y = np.array([0.3, -0.4]), np.array([1.5, -0.7])
     s2 = float(net.basis(z) @ net.basis(z))
-    # WHEN adapted for 6 s at dt = 2 ms
+    # WHEN adapted for 6 s at dt = 2 ms, the error at each sample taken before the step to it
+    e_prev = y - net.output(z)
     for _ in range(3000):
-        net.step(2e-3, z, y - net.output(z))
+        e = y - net.output(z)
+        net.step(2e-3, z, e_prev, z, e)
+        e_prev = e
     # THEN the output reaches the sigma-biased equilibrium y |S|^2 / (sigma + |S|^2)
     np.testing.assert_allclose(net.output(z), y * s2 / (0.01 + s2), rtol=1e-6)
 
 
 def test_weights_stay_bounded_under_a_bounded_error():
-    # GIVEN random inputs and errors with |e| <= 0.8, gain 2, sigma 2, dt Gamma sigma < 1
+    # GIVEN random inputs and errors with |e| <= 0.8, gain 2, sigma 2
     rng = np.random.default_rng(5)
     net = AdaptiveRbf(3, 2, gain=2.0, sigma=2.0)
     e_max, peak = 0.8, 0.0
+    z0, e0 = np.zeros(3), np.zeros(2)
     # WHEN adapted for 8 s, the second half with a constant worst-case error at one centre
     for k in range(4000):
         if k < 2000:
             z, e = rng.uniform(-3, 3, 3), rng.uniform(-e_max, e_max, 2)
         else:
             z, e = np.zeros(3), np.full(2, e_max)
-        net.step(2e-3, z, e)
+        net.step(2e-3, z0, e0, z, e)
+        z0, e0 = z, e
         peak = max(peak, np.abs(net.weights).max())
     # THEN every weight stays within e_max / sigma, and the bound is nearly reached (not trivial)
     assert peak <= e_max / 2.0 + 1e-12
@@ -116,17 +122,33 @@ def test_weights_decay_with_zero_error():
     norms = []
     # WHEN adapted with zero error for 5 s
     for _ in range(5000):
-        net.step(1e-3, rng.normal(size=2), np.zeros(3))
+        net.step(1e-3, rng.normal(size=2), np.zeros(3), rng.normal(size=2), np.zeros(3))
         norms.append(np.linalg.norm(net.weights))
-    # THEN the norm decreases every step, like the Euler solution of dW/dt = -Gamma sigma W
+    # THEN the norm decreases every step, as the exact solution W0 exp(-Gamma sigma t)
     assert np.all(np.diff(norms) < 0)
-    np.testing.assert_allclose(net.weights, w0 * (1 - 1e-3) ** 5000, rtol=1e-10)
-    assert norms[-1] < np.exp(-4.9) * np.linalg.norm(w0)
+    np.testing.assert_allclose(net.weights, w0 * np.exp(-2.0 * 0.5 * 5.0), rtol=1e-10)
+
+
+@pytest.mark.parametrize("dt_s", [1e-3, 0.05, 1.0])
+def test_a_constant_drive_is_integrated_exactly_at_any_step(dt_s):
+    # GIVEN weights W0 and a constant input and error, gain 2, sigma 2.5 (Gamma sigma dt up to 5,
+    # beyond explicit Euler's stability limit of 2)
+    net = AdaptiveRbf(2, 2, gain=2.0, sigma=2.5)
+    w0 = np.full((11, 2), 0.3)
+    net.reset(w0)
+    z, e = np.array([0.4, -0.1]), np.array([0.5, -0.2])
+    # WHEN stepped to t = 2 s
+    for _ in range(int(round(2.0 / dt_s))):
+        net.step(dt_s, z, e, z, e)
+    # THEN W(t) = W_inf + (W0 - W_inf) exp(-Gamma sigma t), W_inf = S e^T / sigma, at every dt
+    w_inf = np.outer(net.basis(z), e) / 2.5
+    np.testing.assert_allclose(net.weights, w_inf + (w0 - w_inf) * np.exp(-5.0 * 2.0),
+                               rtol=1e-9, atol=1e-12)
 
 
 def test_reset_returns_to_zero_weights():
     net = AdaptiveRbf(2, 2, gain=1.0, sigma=0.1)
-    net.step(0.01, np.ones(2), np.ones(2))
+    net.step(0.01, np.ones(2), np.ones(2), np.ones(2), np.ones(2))
     assert np.abs(net.weights).max() > 0
     net.reset()
     assert np.array_equal(net.weights, np.zeros((11, 2)))
@@ -137,12 +159,14 @@ def test_batch_equals_individual_networks():
     rng = np.random.default_rng(8)
     batch = AdaptiveRbf(4, 2, gain=0.5, sigma=0.5, batch_shape=(3,))
     singles = [AdaptiveRbf(4, 2, gain=0.5, sigma=0.5) for _ in range(3)]
+    z0, e0 = rng.normal(size=(3, 4)), rng.normal(size=(3, 2))
     for _ in range(50):
         z, e = rng.normal(size=(3, 4)), rng.normal(size=(3, 2))
         # WHEN both adapt
-        batch.step(2e-3, z, e)
+        batch.step(2e-3, z0, e0, z, e)
         for i, net in enumerate(singles):
-            net.step(2e-3, z[i], e[i])
+            net.step(2e-3, z0[i], e0[i], z[i], e[i])
+        z0, e0 = z, e
     # THEN weights and outputs agree member by member
     z = rng.normal(size=(3, 4))
     for i, net in enumerate(singles):
@@ -158,10 +182,12 @@ def test_batch_equals_individual_networks():
     (np.nan, [0.0, 0.0], [0.0, 0.0]),
     (1e-3, [[0.0, 0.0], [1.0, 1.0]], [0.0, 0.0]),      # would turn one network into a batch
 ])
-def test_step_refuses_bad_inputs(dt_s, z, e):
+@pytest.mark.parametrize("end", ["start", "end"])
+def test_step_refuses_bad_inputs(dt_s, z, e, end):
     net = AdaptiveRbf(2, 2, gain=1.0, sigma=0.1)
+    bad, good = (np.array(z), np.array(e)), (np.zeros(2), np.ones(2))
     with pytest.raises(ValueError):
-        net.step(dt_s, np.array(z), np.array(e))
+        net.step(dt_s, *(bad + good if end == "start" else good + bad))
     assert np.array_equal(net.weights, np.zeros((11, 2)))
 
 
