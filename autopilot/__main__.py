@@ -12,7 +12,8 @@ scenario with the loader every process shares (``autopilot.mavlink.scenario_file
 ``--control-rate-hz`` says otherwise), its ``[constraints]`` (time-varying bounds every
 reference then carries, e.g. the 2023 paper's cave) and, for the altitude/attitude model, its
 ``[reference]`` attitude channels. ``--airborne-start`` (the launcher sets it for a scenario
-that starts in flight, as the 2023 paper's does) arms at the first state and holds there.
+that starts in flight, as both papers' do) arms at the first state, in flight whatever the
+height, and holds there (or flies the mode a ground station set before that state).
 Parameters persist in ``--params-file`` (default: ``$HELI_SITL_STATE`` or
 ``~/.local/state/heli-sitl``, one file per instance). SIGINT/SIGTERM stop it cleanly.
 """
@@ -127,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="the plant paces its steps in real time at X (default: lockstep): "
                          "the loop's overruns count against the wall period, and the loop "
                          "does not poll for the next state")
+    ap.add_argument("--no-port-table", action="store_true",
+                    help="do not print the port table (heli-sitl prints one for all instances)")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
@@ -163,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"autopilot: {exc}", file=sys.stderr)
         return 2
     compile_s = warm_up(model, vehicle.controller_name)
-    print(ports.table(), flush=True)
+    if not args.no_port_table:
+        print(ports.table(), flush=True)
     print(f"autopilot: {model}, controller {vehicle.controller_name} at "
           f"{store.get_int('CTL_RATE_HZ')} Hz (ready in {compile_s:.1f} s), identity "
           f"{args.identity}, parameters in {params_path}"
@@ -188,7 +192,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         node.close()
         print(f"autopilot: {node.stats.summary()}; HIL {node.hil.counters}; signing rejected "
-              f"{node.signing_rejected}", flush=True)
+              f"{node.signing_rejected}; ticks that waited for the reference stream "
+              f"{node.reference_waits}", flush=True)
     return 0
 
 

@@ -9,6 +9,10 @@ It wires the sans-I/O pieces together:
 * two GCS-facing links (``udp.py``): the GCS link (18570+N -> 14550) and the API link
   (14580+N -> 14540+N), each with its own parameter, command and mission machines and stream
   scheduler (``protocol/*``) over one shared parameter store and mission stores;
+* a streamed reference (HELI_REFERENCE, ``guidance/reference_stream.py``) that the vehicle
+  flies but that has no sample for a state's instant yet holds that state's tick and its
+  answer until the sample comes (or REFERENCE_WAIT_S of wall time passed): the plant waits for
+  the answer, so the stream is part of the lockstep;
 * HEARTBEAT at 1 Hz of wall time on both GCS links (never behind the control loop: the loop
   waits in ``select`` with a timeout that ends at the next heartbeat), telemetry streams on
   simulated time (so a lockstep flight's telemetry is the same at any speed), STATUSTEXT for the
@@ -65,6 +69,8 @@ LOCKSTEP_SPIN_S = 0.002  # after an answer, poll this long for the next state be
 FAILSAFE_EVERY_S = 0.01  # wall time between failsafe evaluations (and at once on a change)
 WARN_EVERY_S = 1.0  # the same refusal STATUSTEXT at most this often (a NaN setpoint stream)
 FLOAT32_MAX = 3.4e38  # HIL_ACTUATOR_CONTROLS carries float32
+REFERENCE_WAIT_S = 3.0  # wall time a tick waits for a streamed reference sample (HELI_REFERENCE)
+# before the stream counts as lost (a ground station that stopped without its END sample)
 
 
 @dataclass
@@ -188,6 +194,9 @@ class AutopilotNode:
         self._gcs_heartbeat_s: float | None = None  # wall time of the last GCS heartbeat
         self.tick_errors = 0
         self._warned_s: dict[str, float] = {}
+        # a state whose tick waits for the streamed reference (HELI_REFERENCE), and since when
+        self._awaiting: tuple[HilFrame, float] | None = None
+        self.reference_waits = 0  # ticks that waited for the stream
 
     # ------------------------------------------------------------------ wiring
     def _make_link(self, name: str, udp: UdpLink) -> GcsLink:
@@ -372,6 +381,8 @@ class AutopilotNode:
         self.stats.period_us = period_us
         due = (self._last_tick_t_us is None or frame.restarted
                or frame.t_us - self._last_tick_t_us >= period_us)
+        if due and self._reference_pending(now_s, frame):
+            return  # answered once the ground station's sample for this instant is in
         t0, cpu0 = time.perf_counter(), time.thread_time()
         if due:
             self._last_tick_t_us = frame.t_us
@@ -396,6 +407,26 @@ class AutopilotNode:
                               period_us * 1e-6 / (self.opt.speedup or 1.0),
                               time.thread_time() - cpu0)
             self._after_tick(frame)
+
+    def _reference_pending(self, now_s: float, frame: HilFrame) -> bool:
+        """Whether the tick of ``frame`` waits for the streamed reference (the vehicle flies a
+        HELI_REFERENCE stream that has no sample for its instant yet): the state is kept and
+        ticked from ``serve_once`` once a sample covers it, so the plant, which waits for the
+        answer, steps on the same reference as the in-process loop whenever the ground station
+        is scheduled. After REFERENCE_WAIT_S of wall time the stream counts as lost."""
+        if not self.vehicle.awaits_reference(frame.t_us):
+            self._awaiting = None
+            return False
+        if self._awaiting is None or self._awaiting[0].t_us != frame.t_us:
+            self._awaiting = (frame, now_s)
+            self.reference_waits += 1
+            return True
+        waited = now_s - self._awaiting[1]
+        if waited < REFERENCE_WAIT_S:
+            return True
+        self._awaiting = None
+        self.vehicle.reference_stream_lost(frame.t_us, waited)
+        return False
 
     def _after_tick(self, frame: HilFrame) -> None:
         """What follows a tick once its answer is on the way: events, loop statistics, the
@@ -527,6 +558,13 @@ class AutopilotNode:
                     [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate], msg.thrust)
                 if result != d.MAV_RESULT_ACCEPTED:
                     self._warn_limited("attitude", reason)
+        elif kind == "HELI_REFERENCE":
+            if msg.target_system in (0, self.sysid):
+                result, reason = self.vehicle.offboard_reference(
+                    msg.time_usec, msg.pos_ned, msg.vel_ned, msg.acc_ned, msg.euler,
+                    msg.euler_rate, msg.euler_acc, bool(msg.flags & d.HELI_REFERENCE_FLAGS_END))
+                if result != d.MAV_RESULT_ACCEPTED:
+                    self._warn_limited("reference", reason)
         elif kind == "PING":
             reply = telemetry.ping_reply(msg)
             if reply is not None:
@@ -637,6 +675,12 @@ class AutopilotNode:
             except Exception:  # noqa: BLE001
                 self.stats.handler_errors += 1
                 log.exception("error in the %s link's handling", link.name)
+        if self._awaiting is not None:  # a tick waiting for the streamed reference
+            try:
+                self._on_state(now, self._awaiting[0])
+            except Exception:  # noqa: BLE001
+                self.stats.handler_errors += 1
+                log.exception("error in a tick that waited for the reference stream")
         if not self.opt.wait_gcs or self.links[1].heard_gcs:
             self.hil.on_tick(now)  # (the kick-off, and resends after silence)
         try:

@@ -25,11 +25,20 @@ Conventions and choices (OURS):
   Why: the controllers' disturbance observers see the commanded input as the applied one; a
   step from idle to hover thrust, which the actuators slew over ~0.2 s, winds them up (safe_sodo
   diverges from a zero-thrust start). Commands during run-up are accepted and take effect after.
-* Ground contact (as PX4 freezes its integrators while "maybe landed"): while armed, the
-  vehicle within ``GROUND_CONTACT_M`` of the home height and not climbing, and the reference
-  also at the ground (before a takeoff starts; after touchdown, where LAND's reference keeps
-  going down), the controller is reset at every tick, so its observers and integrators do not
-  wind up against the ground reaction. ``ground_resets`` counts them. Known limit: safe_sodo
+* Landed (as ArduPilot's land_complete and PX4's land detector): an armed vehicle on the
+  ground stays there in every mode that does not ask to climb (the rules are
+  ``guidance/land_detector.py``: armed on the ground, or touched down, until a target above
+  the ground). While landed it sends the ground idle command (``ground_idle_command``: the
+  run-up's end point, thrust well below the weight, so no gust lifts it), its reference is the
+  vehicle's own position at rest and the controller is reset every tick (its observers and
+  integrators do not wind up against the ground; the update still runs, for its internals
+  and its failure check). A climb request starts the controller and the shaper from the
+  vehicle at rest, as the end of the run-up does. MAVLink's landed state reads ON_GROUND.
+* Ground contact (as PX4 freezes its integrators while "maybe landed"): while armed and not
+  yet landed, the vehicle within ``GROUND_CONTACT_M`` of the home height and not climbing, and
+  the reference also at the ground (the first instants of a takeoff; touchdown, where LAND's
+  reference keeps going down until it detects the landing), the controller is reset at every
+  tick. ``ground_resets`` counts these resets and the landed ones. Known limit: safe_sodo
   still loses attitude at lift-off in gusts (see the report / the xfail test).
 * Controller failure: an exception, or a non-finite or mis-shaped command, never escapes
   ``tick``. It is counted and reported; the last good command is sent for this tick, the
@@ -40,6 +49,12 @@ Conventions and choices (OURS):
   disarmed) and the count ``bad_states`` grows.
 * Bounds: when the scenario gives a ``Trajectory`` with bounds, every reference, whatever mode
   made it, carries ``bounds.bounds_at(t_s)`` so the safety protection shapes it.
+* Streamed reference (HELI_REFERENCE, ``offboard_reference``; ``guidance/reference_stream.py``):
+  OFFBOARD and ALT_ATT fly a sample of the tick's instant as it is, past the shaper (which
+  takes its state, so leaving the stream is smooth); ``awaits_reference`` tells the node to
+  hold a tick whose sample has not come. An airborne start arms in flight whatever its height
+  and in the mode set before its first state (how ``heli-gcs fly-scenario`` starts a scenario
+  in OFFBOARD at t = 0).
 * The altitude/attitude model (``flapping_attitude``) has no horizontal position: the modes
   that need one (the mode table's ``needs_position``) are refused with DENIED and a reason.
 
@@ -51,6 +66,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import replace
 from typing import Any, Mapping
 
 import numpy as np
@@ -61,6 +77,7 @@ from autopilot.control.registry import make_controller
 from autopilot.failsafe import constraint_breach
 from autopilot.guidance import mission as msn
 from autopilot.guidance.geofence import Fence, FenceError
+from autopilot.guidance.land_detector import GROUND_CONTACT_M, LandDetector
 from autopilot.mavlink.modes import ROW, Mode
 from autopilot.guidance.modes import (
     PT_VX_IGNORE,
@@ -83,6 +100,7 @@ from autopilot.guidance.modes import (
     make_mode,
 )
 from autopilot.guidance.reference import Trajectory
+from autopilot.guidance.reference_stream import sample_from_fields
 from autopilot.guidance.setpoint_filter import SetpointShaper, ShaperLimits
 from autopilot.mavlink.frames import euler_from_quat_wxyz
 from autopilot.params import TABLE as PARAM_TABLE
@@ -103,7 +121,6 @@ GROUND_TOL_M = 1.0
 SETPOINT_SPEED_MAX_MPS = 50.0  # an offboard velocity beyond this is refused, not clipped
 GROUND_SPEED_TOL_MPS = 0.5
 AIRBORNE_M = 0.5  # above home height: in the air (landed-state report)
-GROUND_CONTACT_M = 0.05
 RUNUP_FRACTION = 0.8  # run-up ends at this fraction of hover trim: firmly on the ground
 
 _POSITIVE = ("LND_SPEED", "NAV_ACC_RAD", "COM_OF_LOSS_T", "MPC_XY_CRUISE",
@@ -174,6 +191,13 @@ def trim_command(model_name: str) -> ActuatorCmd:
     return ActuatorCmd(u, names)
 
 
+def ground_idle_command(model_name: str) -> ActuatorCmd:
+    """The landed output (and the run-up's end point): the hover trim times
+    ``RUNUP_FRACTION``, rotor turning, thrust below the weight, cyclic centred."""
+    trim = trim_command(model_name)
+    return ActuatorCmd(trim.u * RUNUP_FRACTION, trim.names)
+
+
 class Vehicle:
     """The vehicle core (see the module docstring).
 
@@ -186,8 +210,10 @@ class Vehicle:
     bounds : the scenario's trajectory whose bounds every reference carries, or None
     attitude_reference : a trajectory whose roll/pitch/yaw channels ALT_ATT tracks (the
         paper's attitude references), or None
-    airborne_start : the scenario starts in flight (the papers' set-ups): arm, forced, at the
-        first valid state and hold there, as if the flight had been going on
+    airborne_start : the scenario starts in flight (the papers' set-ups): arm, forced and in
+        flight whatever the height, at the first valid state and hold there (or fly the mode
+        set before that state: OFFBOARD on a streamed reference), as if the flight had been
+        going on
     """
 
     def __init__(self, model_name: str, controller_name: str, params: Mapping[str, Any] | None,
@@ -233,6 +259,7 @@ class Vehicle:
         self.bad_states = 0
         self._runup_end_s: float | None = None  # set while the rotor runs up
         self.ground_resets = 0
+        self.land_detector = LandDetector()
         self._armed_at_s = 0.0
         self._airborne_start = airborne_start
 
@@ -275,7 +302,8 @@ class Vehicle:
                            reference=ref, stopping_point_ned_m=self.shaper.stopping_point_ned_m(),
                            has_position=self.has_position, emit=self._emit,
                            reached=self._reached.append,
-                           attitude_reference=self.attitude_reference)
+                           attitude_reference=self.attitude_reference,
+                           landed=self.armed and self.land_detector.landed)
 
     def _enter(self, mode: Mode, obj: FlightMode | None = None, announce: bool = True) -> None:
         """Switch modes (on_exit / on_enter when armed; just record when disarmed)."""
@@ -315,7 +343,7 @@ class Vehicle:
         if self._airborne_start:
             self._airborne_start = False
             self._emit(SEV_INFO, "Airborne scenario start: arming in flight")
-            self.arm(force=True)
+            self.arm(force=True, in_flight=True)
         if not self.armed:
             self.reference = None
             return idle_command(self.model_name)
@@ -343,19 +371,30 @@ class Vehicle:
                 out = self._mode_obj.on_step(self._context())
             except Exception:  # noqa: BLE001
                 return self._last_cmd
-        ref = self.shaper.step(dt_s, out.target, bounds, state.pos_ned_m)
-        if out.attitude is not None:
+        landed = self.land_detector.update(t_s, state, float(self.home_ned_m[2]), out.target,
+                                           touchdown=out.landed)
+        if landed:  # at rest where it stands: the reference too, and no climb from it
+            self.shaper.reset(state.pos_ned_m, float(state.euler_rad[2]))
+            ref = self.shaper.reference(bounds)
+        elif out.reference is not None:  # streamed (HELI_REFERENCE): flown as it is
+            ref = replace(out.reference, bounds=bounds)
+            self.shaper.sync(ref)  # leaving the stream continues from it
+        else:
+            ref = self.shaper.step(dt_s, out.target, bounds, state.pos_ned_m)
+        if out.attitude is not None and not landed:
             euler, rate, acc = (np.asarray(a, dtype=float) for a in out.attitude)
             ref = Reference(ref.pos_ned_m, ref.vel_ned_mps, ref.acc_ned_mps2, euler, rate, acc,
                             bounds)
         self.reference = ref
-        if self._ground_contact(state, ref):
+        if landed or self._ground_contact(state, ref):
             try:
                 self.controller.reset(t_s, state)
                 self.ground_resets += 1
             except Exception:  # noqa: BLE001 - reported by the update below if it persists
                 pass
         cmd = self._run_controller(t_s, state, ref)
+        if landed and self.armed:
+            cmd = self._last_cmd = ground_idle_command(self.model_name)
         if out.disarm:
             self._do_disarm("landed")
             return idle_command(self.model_name)
@@ -443,6 +482,8 @@ class Vehicle:
             return ON_GROUND
         if self.mode is Mode.TAKEOFF:
             return LANDED_TAKEOFF
+        if self.land_detector.landed:
+            return ON_GROUND
         if self.mode is Mode.LAND:
             return LANDED_LANDING if self._airborne() else ON_GROUND
         return IN_AIR if self._airborne() else ON_GROUND
@@ -508,7 +549,10 @@ class Vehicle:
                 out.append(f"cannot arm in mode {self.mode.value}: {problem}")
         return out
 
-    def arm(self, force: bool = False) -> tuple[int, str]:
+    def arm(self, force: bool = False, in_flight: bool = False) -> tuple[int, str]:
+        """Arm (``force``: despite the pre-arm checks); ``in_flight``: the vehicle is flying
+        whatever its height (an airborne scenario start, e.g. the 2018 paper's at z = 0):
+        no run-up, not landed, home on the ground below."""
         if self.armed:
             return ACCEPTED, "already armed"
         if self.state is None or not self.state.is_finite():
@@ -521,11 +565,12 @@ class Vehicle:
         except Exception as exc:  # noqa: BLE001
             return self._refuse(FAILED, f"Arming failed: controller reset: {exc}")
         pos = np.array(self.state.pos_ned_m, dtype=float)
-        in_air = -pos[2] > GROUND_TOL_M
+        in_air = in_flight or -pos[2] > GROUND_TOL_M
         # home is where the vehicle arms; armed in the air (forced), the ground below it
         self.home_ned_m = np.array([pos[0], pos[1], 0.0]) if in_air else pos
         self.armed = True
         self._armed_at_s = self.t_s
+        self.land_detector.reset(landed=not in_air)
         runup_s = self.params["H_RSC_RUNUP_TIME"]
         # a forced arm in the air skips the run-up (the rotor is evidently turning)
         self._runup_end_s = self.t_s + runup_s if runup_s > 0 and not in_air else None
@@ -585,6 +630,12 @@ class Vehicle:
         if self.armed and mode is self.mode:
             return ACCEPTED, ""
         obj = obj or make_mode(mode)
+        if self.state is None and self._airborne_start:
+            # an airborne start arms at its first state, in the mode chosen before it (checked
+            # then, as a forced arm checks it: HOLD / ALT_ATT if it cannot be entered)
+            self.mode, self._mode_obj = mode, obj
+            self._emit(SEV_INFO, f"Mode {mode.value} at the airborne start")
+            return ACCEPTED, ""
         problem = self._mode_problem(mode, obj)
         if problem is None and mode in (Mode.TAKEOFF, Mode.LAND, Mode.RTL) and not self.armed:
             problem = "not armed"
@@ -743,6 +794,41 @@ class Vehicle:
         self.setpoints.position = PositionSetpoint(float(t_s), pos, vel, yaw, yaw_rate)
         self.offboard_lost = False
         return ACCEPTED, ""
+
+    def offboard_reference(self, t_us: int, pos_ned_m, vel_ned_mps, acc_ned_mps2, euler_rad,
+                           euler_rate_radps, euler_acc_radps2, end: bool = False
+                           ) -> tuple[int, str]:
+        """A HELI_REFERENCE sample for control instant ``t_us`` (``reference_stream.py``):
+        flown as it is in OFFBOARD and ALT_ATT. Refused (DENIED, no STATUSTEXT: samples stream
+        at the control rate) when not finite or out of range; a repeated one is ignored."""
+        try:
+            sample = sample_from_fields(t_us, pos_ned_m, vel_ned_mps, acc_ned_mps2, euler_rad,
+                                        euler_rate_radps, euler_acc_radps2, end)
+        except ValueError as exc:
+            return DENIED, f"reference refused: {exc}"
+        pos, vel = list(pos_ned_m), list(vel_ned_mps)
+        if max(map(abs, pos)) > msn.MAX_RANGE_M or max(map(abs, vel)) > SETPOINT_SPEED_MAX_MPS:
+            return DENIED, (f"reference refused: position beyond {msn.MAX_RANGE_M:g} m or "
+                            f"velocity beyond {SETPOINT_SPEED_MAX_MPS:g} m/s")
+        if not self.has_position and (pos[0] != 0.0 or pos[1] != 0.0):
+            return DENIED, (f"reference refused: the {self.model_name} model has no horizontal "
+                            f"position")
+        self.setpoints.stream.push(sample)
+        return ACCEPTED, ""
+
+    def awaits_reference(self, t_us: int) -> bool:
+        """Whether the tick of ``t_us`` waits for the reference stream: armed (or arming at an
+        airborne start), in a mode that flies it, and the stream running without a sample for
+        ``t_us`` yet (the node holds its answer to the plant meanwhile)."""
+        return ((self.armed or self._airborne_start) and self.mode in (Mode.OFFBOARD, Mode.ALT_ATT)
+                and self.setpoints.stream.waiting_for(t_us))
+
+    def reference_stream_lost(self, t_us: int, waited_s: float) -> None:
+        """The node waited ``waited_s`` of wall time for the sample of ``t_us`` in vain: the
+        stream is lost (the modes fall back as when setpoints stop)."""
+        self.setpoints.stream.lose()
+        self._emit(SEV_WARNING, f"reference stream lost: no sample for t = {t_us * 1e-6:.3f} s "
+                                f"within {waited_s:.1f} s of wall time")
 
     def offboard_attitude_target(self, t_s: float, type_mask: int, q_wxyz,
                                  body_rate_frd_radps=None, thrust: float = math.nan

@@ -12,8 +12,12 @@
     fence upload FILE | download FILE | clear
     land | rtl                  and wait until landed and disarmed
     watch [--duration S]        a live status line
-    record [--save F.rrd] [--spawn] [--connect URL] [--duration S]   telemetry into Rerun
-    fly-scenario NAME           stream a scenario's reference as offboard setpoints
+    record [--save F.rrd] [--spawn] [--connect URL] [--web] [--duration S]   telemetry into
+                                Rerun: a file, a viewer, or (--web) a browser tab
+    fly-scenario NAME           a scenario's reference: from t = 0, recorded at the control
+                                rate (SITL with --lockstep --wait-gcs), or joining
+    dialect [--install | --uninstall]   the HELI_* messages for pymavlink and MAVProxy: status,
+                                or generate heli_sitl into pymavlink (no vehicle needed)
 
 Connection: by default instance N's API link (``-I N``, default 0), sending first to the
 autopilot (``udpout:127.0.0.1:14580+N``), so several commands and other tools can run at once;
@@ -47,7 +51,8 @@ from . import missions
 from .client import (CommandRefused, GcsError, MissionError, ParamError, Vehicle,
                      VehicleTimeout, join_statustext, parse_mode)
 from .link import LinkError, instance_url
-from .scenario_flight import fly, load_reference
+from .scenario_flight import LEAD_S, clock_started, fly, load_reference, run_experiment
+from .scenario_record import RECORDED_MESSAGES, save_recording
 
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_TIMEOUT, EXIT_LINK, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 _LANDED = {0: "unknown", 1: "on ground", 2: "in air", 3: "taking off", 4: "landing"}
@@ -82,7 +87,10 @@ class Progress:
 def _vehicle(args) -> Vehicle:
     url = args.url or instance_url(args.instance, "api", "udpout")
     key = load_key(args.signing_key_file) if args.signing_key_file else None
-    return Vehicle.connect(url, sysid=args.sysid, timeout_s=args.timeout, signing_key=key)
+    # fly-scenario connects quietly: a SITL waiting for its ground station (--wait-gcs) keeps
+    # its clock at 0 until the experiment is set up (scenario_flight.run_experiment)
+    return Vehicle.connect(url, sysid=args.sysid, timeout_s=args.timeout, signing_key=key,
+                           quiet=getattr(args, "quiet_connect", False))
 
 
 def _say(*parts) -> None:
@@ -319,11 +327,19 @@ def cmd_watch(v: Vehicle, args) -> int:
 
 def cmd_record(v: Vehicle, args) -> int:
     """Every vehicle heard on the link into one recording (one subtree per system id)."""
-    from .rerun_bridge import RerunBridge, open_recording  # rerun loads in ~0.5 s: only here
-    if not (args.save or args.spawn or args.connect):
-        raise ValueError("record: give --save FILE.rrd, --spawn or --connect URL")
+    from .rerun_bridge import RerunBridge, WebViewer, open_recording  # rerun loads in ~0.5 s
+    if not (args.save or args.spawn or args.connect or args.web):
+        raise ValueError("record: give --save FILE.rrd, --spawn, --connect URL or --web")
+    web = (WebViewer(web_port=args.web_port, grpc_port=args.grpc_port, host=args.web_host)
+           if args.web else None)
     rec = open_recording(save=Path(args.save) if args.save else None, spawn=args.spawn,
-                         connect=args.connect, sysids=[v.sysid])
+                         connect=args.connect, web=web, sysids=[v.sysid])
+    if web is not None:
+        _say(f"Rerun web viewer: {web.url}")
+        if web.origins() == []:
+            _say(f"  (from another machine: ssh -L {web.web_port}:localhost:{web.web_port} "
+                 f"-L {web.grpc_port}:localhost:{web.grpc_port} THIS_HOST, then open the "
+                 f"URL; or --web-host THIS_HOST)")
     bridge = RerunBridge(rec, sysids=[v.sysid])
     counts: collections.Counter = collections.Counter()
     try:
@@ -368,14 +384,67 @@ def _show_mission(v: Vehicle, bridge) -> None:
 
 def cmd_fly_scenario(v: Vehicle, args) -> int:
     ref = load_reference(args.name)
-    result = fly(v, ref, duration_s=args.duration, rate_hz=args.rate, clock=args.clock,
-                 progress=Progress(f"{ref.name}", " s"))
-    unit = "m" if ref.horizontal else "rad"
-    _say(f"flew {ref.name} for {result.flown_s:.1f} s ({result.clock} clock): tracking error max "
-         f"{result.max_error:.3f} {unit}, rms {result.rms_error:.3f} {unit}"
-         + ("" if result.min_margin is None else
-            f", smallest constraint margin {result.min_margin:.3f}"))
+    progress = Progress(f"{ref.name}", " s")
+    if not clock_started(v) and args.clock in ("auto", "scenario"):
+        messages = args.messages.split(",") if args.messages else RECORDED_MESSAGES
+        result = run_experiment(v, ref, duration_s=args.duration, lead_s=args.lead,
+                                messages=messages, progress=progress)
+        how = (f"from t = 0 (the scenario's clock, reference and bounds together), "
+               f"{result.instants} control periods at {1e6 / result.period_us:g} Hz recorded"
+               + (f", MISSING {result.missing}" if result.missing else "")
+               + f"; {result.realtime_factor:.2f}x real time")
+    else:
+        if args.record:
+            raise ValueError("--record needs the experiment: start the SITL with --lockstep "
+                             "--wait-gcs, then fly-scenario (its clock is running already)")
+        result = fly(v, ref, duration_s=args.duration, rate_hz=args.rate, clock=args.clock,
+                     progress=progress)
+        how = (f"joined at t = {result.t0_s:.2f} s ({result.clock} clock), "
+               f"{result.instants} telemetry instants")
+    _say(f"flew {ref.name} for {result.flown_s:.3f} s {how}")
+    for line in result.report.lines():
+        _say(line)
+    if args.record:
+        meta = {"scenario": ref.name, "clock": result.clock, "missing": result.missing,
+                "wall_s": result.wall_s, "report": result.report.as_dict()}
+        _say(f"wrote {save_recording(args.record, result.arrays, result.period_us, meta)}")
+    if args.json:
+        _say(json.dumps({"scenario": ref.name, "clock": result.clock,
+                         "flown_s": result.flown_s, "period_us": result.period_us,
+                         "instants": result.instants, "missing": result.missing,
+                         "realtime_factor": result.realtime_factor,
+                         **result.report.as_dict()}))
     return EXIT_OK
+
+
+def cmd_dialect(_v, args) -> int:
+    """The project dialect for other tools (``codec.install_for_pymavlink``): no vehicle."""
+    from autopilot.mavlink import codec
+    where = codec.pymavlink_dialect_dir()
+    names = codec.message_names()
+    if args.uninstall:
+        removed = codec.uninstall_for_pymavlink()
+        _say(f"removed {', '.join(map(str, removed))}" if removed
+             else f"{codec.PYMAVLINK_NAME} was not installed in {where}")
+        return EXIT_OK
+    if args.install:
+        try:
+            module = codec.install_for_pymavlink()
+        except OSError as exc:
+            print(f"heli-gcs: cannot write the dialect into {where}: {exc} (install it as the "
+                  f"owner of that pymavlink, or use pymavlink from a virtual environment)",
+                  file=sys.stderr)
+            return EXIT_REFUSED
+        _say(f"installed {module} ({len(names)} messages: "
+             f"{', '.join(f'{n} {i}' for i, n in sorted(names.items()))})")
+    status = codec.pymavlink_dialect_status()
+    _say(f"dialect {codec.PYMAVLINK_NAME}: {status} in {where}"
+         + ("" if status == "current" else " (heli-gcs dialect --install)"))
+    if status == "current":
+        _say(f"  pymavlink: MAVLINK20=1, mavutil.mavlink_connection(URL, "
+             f"dialect=\"{codec.PYMAVLINK_NAME}\")")
+        _say(f"  MAVProxy:  mavproxy.py --master URL --dialect {codec.PYMAVLINK_NAME}")
+    return EXIT_OK if status == "current" or not args.check else EXIT_REFUSED
 
 
 # ---------------------------------------------------------------------- parser
@@ -465,25 +534,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save", help="write an .rrd file")
     p.add_argument("--spawn", action="store_true", help="spawn a Rerun viewer")
     p.add_argument("--connect", help="a running viewer's gRPC URL")
+    p.add_argument("--web", action="store_true", help="serve the live recording to a browser: "
+                   "Rerun's web viewer over HTTP (the URL is printed), for a remote or "
+                   "headless machine")
+    p.add_argument("--web-port", type=int, default=9090, help="HTTP port of the web viewer "
+                   "(default 9090)")
+    p.add_argument("--grpc-port", type=int, default=9876, help="port of the recording's gRPC "
+                   "server (default 9876)")
+    p.add_argument("--web-host", default="localhost", help="the name a browser reaches this "
+                   "machine by, in the printed URL (default localhost: this machine, or an SSH "
+                   "tunnel of both ports)")
     p.add_argument("--duration", type=float, help="wall seconds (default: until Ctrl-C)")
     p.add_argument("--sim-duration", type=float, help="simulated seconds")
     p.set_defaults(func=cmd_record)
 
-    p = sub.add_parser("fly-scenario", help="fly a scenario's reference as offboard setpoints")
+    p = sub.add_parser("fly-scenario", help="fly a scenario's reference: from t = 0 on a SITL "
+                       "started with --lockstep --wait-gcs (recorded at the control rate), "
+                       "else joining as offboard setpoints")
     p.add_argument("name", help="scenario name (e.g. ma2023_cave) or TOML file")
     p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
-    p.add_argument("--rate", type=float, default=50.0, help="setpoint rate [Hz] (wall)")
+    p.add_argument("--record", metavar="FILE.npz", help="write the recording (every control "
+                   "period, from MAVLink only) for python -m sitl_plant.figures --via-sitl")
+    p.add_argument("--json", action="store_true", help="also print the report as one JSON "
+                   "object")
+    p.add_argument("--messages", metavar="NAME,...", help="experiment: the messages streamed "
+                   "at the control rate and recorded (default: "
+                   + ",".join(RECORDED_MESSAGES) + ")")
+    p.add_argument("--lead", type=float, default=LEAD_S, help="experiment: seconds of "
+                   f"reference streamed ahead of the vehicle (default {LEAD_S:g})")
+    p.add_argument("--rate", type=float, default=50.0, help="joining: setpoint rate [Hz] "
+                   "(wall)")
     p.add_argument("--clock", choices=("auto", "flight", "scenario"), default="auto",
-                   help="reference time from the first setpoint (flight) or the vehicle's "
-                        "time since boot, the scenario's bounds' clock (scenario); auto: "
-                        "scenario when the vehicle reports position bounds")
-    p.set_defaults(func=cmd_fly_scenario)
+                   help="joining a running vehicle: reference time from the first setpoint "
+                        "(flight) or the vehicle's time since boot, the scenario's bounds' "
+                        "clock (scenario); auto: scenario when the vehicle reports position "
+                        "bounds")
+    p.set_defaults(func=cmd_fly_scenario, quiet_connect=True)
+
+    p = sub.add_parser("dialect", help="the HELI_* messages for pymavlink and MAVProxy: show "
+                       "whether installed, or --install")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--install", action="store_true", help="generate the dialect (pymavlink's "
+                   "generator) into pymavlink's dialect directory as heli_sitl")
+    g.add_argument("--uninstall", action="store_true", help="remove it")
+    g.add_argument("--check", action="store_true", help="exit 1 unless the installed dialect "
+                   "is this version's")
+    p.set_defaults(func=cmd_dialect, offline=True)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if getattr(args, "offline", False):  # a command that talks to no vehicle
+            return args.func(None, args)
         with _vehicle(args) as vehicle:
             return args.func(vehicle, args)
     except (CommandRefused, ParamError, MissionError) as exc:

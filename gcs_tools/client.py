@@ -25,6 +25,7 @@ define them.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -43,6 +44,7 @@ from .missions import MissionItem, item_from_wire, items_to_wire
 ARM_FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: override the checks
 STALL_S = 10.0  # wall seconds without any message from the vehicle before a wait gives up
 CLOCK_WAIT_S = 2.0  # how long connect waits for the vehicle's first time stamp
+QUIET_CLOCK_WAIT_S = 1.0  # ... on a quiet link (a running vehicle streams at 20 Hz at once)
 CLOCK_HORIZON_S = 0.5  # how far ahead of the vehicle's last time stamp sim_time_now_s predicts
 _MODE_ALIASES = {  # names users of other stacks type, to our modes
     "LOITER": Mode.HOLD, "POSHOLD": Mode.HOLD, "BRAKE": Mode.HOLD, "POSCTL": Mode.HOLD,
@@ -150,7 +152,9 @@ class Vehicle:
                 **link_options) -> "Vehicle":
         """Open a link on ``url``, wait for an autopilot's heartbeat (``sysid``'s, or the
         first heard) and return its Vehicle, which closes the link when closed.
-        ``link_options`` go to ``Link``: e.g. ``signing_key=autopilot.mavlink.signing
+        ``link_options`` go to ``Link``: e.g. ``quiet=True`` (PING, not HEARTBEAT, until
+        ``link.start_heartbeat()``: a SITL started with ``--wait-gcs`` keeps its clock at 0),
+        ``signing_key=autopilot.mavlink.signing
         .load_key(path)`` signs everything sent (a vehicle with MAV_SIGN_REQ 1 needs it)."""
         link = Link(url, **link_options)
         try:
@@ -159,10 +163,12 @@ class Vehicle:
             vehicle._note(heartbeat)
             # and, briefly, its clock (sim_time_s is meaningful once a time-stamped message
             # came; an autopilot whose plant is not running yet sends none, and is still there)
-            try:
+            try:  # (a quiet link's script asks for less: the clock of a SITL that waits
+                # for its ground station does not start before the script says so)
                 vehicle.wait_message(None, lambda m: getattr(m, "time_boot_ms", None)
                                      is not None, what="the first time-stamped message",
-                                     timeout_s=CLOCK_WAIT_S)
+                                     timeout_s=QUIET_CLOCK_WAIT_S if link.quiet
+                                     else CLOCK_WAIT_S)
             except VehicleTimeout:
                 pass
             return vehicle
@@ -280,6 +286,19 @@ class Vehicle:
                 raise VehicleTimeout(f"no HOME_POSITION from system {self.sysid} within "
                                      f"{timeout_s:g} s")
         return Home(h.latitude * 1e-7, h.longitude * 1e-7, h.altitude * 1e-3, (h.x, h.y, h.z))
+
+    @contextlib.contextmanager
+    def untracked(self, types: Iterable[str]):
+        """Leave ``types`` out of the vehicle's state tracking (``latest``, the clock) inside
+        the block: a script that records a stream at the control rate itself spares the
+        tracker thread a wake-up per message."""
+        sub = self._state_sub
+        before = sub.exclude
+        sub.exclude = before | frozenset(types)
+        try:
+            yield
+        finally:
+            sub.exclude = before
 
     def subscribe(self, types: Iterable[str] | str | None = None, maxlen: int = 100_000):
         """A ``gcs_tools.link.Subscription`` of this vehicle's messages."""

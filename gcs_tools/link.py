@@ -12,7 +12,10 @@ URLs (mavutil's spelling, so pymavlink users need nothing new):
 
 ``instance_url(n)`` applies the instance rule (``autopilot.mavlink.ports``). The link sends a
 GCS HEARTBEAT at 1 Hz of wall time (MAVLink's rule for a GCS; link-loss failsafes watch it), so a
-``udpout`` link is heard at once.
+``udpout`` link is heard at once. A ``quiet`` link sends a PING instead until
+``start_heartbeat()``: the autopilot answers it (it is a peer) but hears no ground station yet,
+so a SITL started with ``--wait-gcs`` keeps its clock at 0 while the script sets up (what
+``heli-gcs fly-scenario`` does before it starts a scenario at t = 0).
 """
 
 from __future__ import annotations
@@ -86,9 +89,11 @@ class Subscription:
         self._ready = threading.Condition()
         self.dropped = 0
         self.closed = False
+        self.exclude: frozenset[str] = frozenset()  # types left out (of an all-types one)
 
     def wants(self, msg) -> bool:
-        return ((self.types is None or msg.get_type() in self.types)
+        kind = msg.get_type()
+        return ((self.types is None or kind in self.types) and kind not in self.exclude
                 and (self.sysid is None or msg.get_srcSystem() == self.sysid))
 
     def _put(self, msg) -> None:
@@ -135,7 +140,7 @@ class Link:
 
     def __init__(self, url: str, *, source_system: int = GCS_SYSID,
                  source_component: int = GCS_COMPID, heartbeat: bool = True,
-                 signing_key: bytes | None = None):
+                 quiet: bool = False, signing_key: bytes | None = None):
         self.endpoint = Endpoint.parse(url)
         self.url = url
         self.closed = False
@@ -168,10 +173,14 @@ class Link:
                                         daemon=True)
         self._reader.start()
         self._heartbeat = None
+        self.quiet = bool(quiet)  # PING instead of HEARTBEAT until start_heartbeat()
         if heartbeat:
-            self._heartbeat = threading.Thread(target=self._heartbeat_loop,
-                                               name=f"mavlink-hb {url}", daemon=True)
-            self._heartbeat.start()
+            self._start_heartbeat_thread()
+
+    def _start_heartbeat_thread(self) -> None:
+        self._heartbeat = threading.Thread(target=self._heartbeat_loop,
+                                           name=f"mavlink-hb {self.url}", daemon=True)
+        self._heartbeat.start()
 
     # ------------------------------------------------------------------ sending
     @property
@@ -199,10 +208,23 @@ class Link:
             targets.add(self._remote)
         return sorted(targets)
 
+    def _gcs_heartbeat(self):
+        return self._codec_tx.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0,
+                                               d.MAV_STATE_ACTIVE)
+
+    def start_heartbeat(self) -> None:
+        """End a ``quiet`` start: a HEARTBEAT now, then at 1 Hz."""
+        self.quiet = False
+        self.send(self._gcs_heartbeat())
+        if self._heartbeat is None:
+            self._start_heartbeat_thread()
+
     def _heartbeat_loop(self) -> None:
         while not self.closed:
-            self.send(self._codec_tx.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID,
-                                                      0, 0, d.MAV_STATE_ACTIVE))
+            if self.quiet:  # heard, but not yet a ground station (see the module docstring)
+                self.send(self._codec_tx.ping_encode(0, 0, 0, 0))
+            else:
+                self.send(self._gcs_heartbeat())
             for _ in range(10):
                 if self.closed:
                     return

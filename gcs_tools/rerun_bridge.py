@@ -1,11 +1,13 @@
 """Decoded MAVLink telemetry into an explicit Rerun recording (``heli-gcs record``, and importable).
 
 ``open_recording(...)`` makes a ``rr.RecordingStream`` with the sinks asked for (an ``.rrd`` file
-with the blueprint inside, a spawned viewer, a viewer at a gRPC URL). ``RerunBridge(rec)`` takes
-one decoded pymavlink message at a time (``handle``), from any number of vehicles told apart by
-system id, and logs it under ``vehicle<sysid>/...`` (entity paths in ``rerun_layout``) on the
-``sim_time`` timeline: a message's ``time_boot_ms`` (or ``time_usec``, the dialect's messages),
-else the latest sim time seen from that vehicle.
+with the blueprint inside, a spawned viewer, a viewer at a gRPC URL, or ``web=WebViewer()``:
+Rerun's own gRPC server holding the live recording plus the web viewer shipped in rerun-sdk
+served over HTTP, for a browser on this or another machine; ``WebViewer.url`` is the page).
+``RerunBridge(rec)`` takes one decoded pymavlink message at a time (``handle``), from any number
+of vehicles told apart by system id, and logs it under ``vehicle<sysid>/...`` (entity paths in
+``rerun_layout``) on the ``sim_time`` timeline: a message's ``time_boot_ms`` (or ``time_usec``,
+the dialect's messages), else the latest sim time seen from that vehicle.
 
 High-rate rows are buffered per entity and sent with ``send_columns``; the buffers are sent and
 the recording flushed every ``flush_interval_s`` of wall time (or when they grow large), so a
@@ -21,11 +23,13 @@ from __future__ import annotations
 
 import math
 import re
+import socket
 import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
+from urllib.parse import quote
 
 import numpy as np
 import rerun as rr
@@ -35,6 +39,7 @@ from autopilot.mavlink.frames import euler_from_quat_wxyz
 from autopilot.mavlink.modes import mode_from_custom
 
 from . import rerun_layout as lay
+from .link import LinkError
 from .rerun_layout import ATTITUDE_AXES, FLAP_AXES, POSITION_AXES
 
 TIMELINE = "sim_time"
@@ -49,18 +54,69 @@ _LEVELS = [rr.TextLogLevel.CRITICAL] * 3 + [rr.TextLogLevel.ERROR, rr.TextLogLev
 _NAME_RE = re.compile(r"[^A-Za-z0-9_]")
 
 
+@dataclass(frozen=True)
+class WebViewer:
+    """Rerun in a browser (rerun-sdk 0.41: ``rr.GrpcServerSink`` and ``rr.serve_web_viewer``):
+    the recording is served live by a gRPC server on ``bind_ip:grpc_port`` (it keeps what was
+    logged, up to ``memory_limit``, for viewers that connect late), and the web viewer's page
+    over HTTP on ``web_port`` (all interfaces: rerun-sdk offers no other). ``host`` is the name
+    a browser reaches this machine by (``localhost`` through an SSH tunnel of both ports);
+    another name is also allowed as a CORS origin by the gRPC server."""
+
+    web_port: int = 9090
+    grpc_port: int = 9876
+    host: str = "localhost"
+    bind_ip: str = "0.0.0.0"
+    memory_limit: str = "25%"
+
+    @property
+    def grpc_url(self) -> str:
+        return f"rerun+http://{self.host}:{self.grpc_port}/proxy"
+
+    @property
+    def url(self) -> str:
+        """The page to open: the web viewer, connecting to the recording's gRPC server."""
+        return f"http://{self.host}:{self.web_port}/?url={quote(self.grpc_url, safe='')}"
+
+    def origins(self) -> list[str]:
+        """Extra CORS origins for the gRPC server (Rerun allows localhost already)."""
+        local = self.host in ("localhost", "127.0.0.1", "::1")
+        return [] if local else [f"http://{self.host}:{self.web_port}"]
+
+    def check_ports(self) -> None:
+        """LinkError naming the port when either is taken (the gRPC sink itself would only log
+        it and drop every message)."""
+        for port, what, ip in ((self.grpc_port, "gRPC server (--grpc-port)", self.bind_ip),
+                               (self.web_port, "web viewer (--web-port)", "0.0.0.0")):
+            if not 0 < port < 65536:
+                raise ValueError(f"the Rerun {what} port must be 1..65535, got {port}")
+            probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            try:
+                probe.bind((ip, port))
+            except OSError as exc:
+                raise LinkError(f"TCP port {port} for the Rerun {what} is in use ({exc}): "
+                                f"another viewer or heli-gcs record --web? pick another "
+                                f"port") from exc
+            finally:
+                probe.close()
+
+
 def open_recording(*, save: Path | str | None = None, spawn: bool = False,
-                   connect: str | None = None, application_id: str = "heli_sitl",
-                   recording_id: str | None = None,
+                   connect: str | None = None, web: WebViewer | None = None,
+                   application_id: str = "heli_sitl", recording_id: str | None = None,
                    sysids: Iterable[int] = ()) -> rr.RecordingStream:
     """A new recording (never the global one) streaming to: the file ``save`` (parents
-    created), a viewer spawned here (``spawn``), and/or the viewer at the gRPC URL ``connect``
-    (e.g. ``rerun+http://127.0.0.1:9876/proxy``). The default blueprint covers ``sysids``; the
-    bridge sends a new one when another vehicle appears. The file is written in place, not
-    atomically: a live recording must be readable up to the moment the process dies."""
-    if save is None and not spawn and connect is None:
-        raise ValueError("open_recording needs a sink: save=<file.rrd>, spawn=True or "
-                         "connect=<rerun+http://host:port/proxy>")
+    created), a viewer spawned here (``spawn``), the viewer at the gRPC URL ``connect``
+    (e.g. ``rerun+http://127.0.0.1:9876/proxy``), and/or a browser (``web``, see
+    ``WebViewer``: the page is ``web.url``, served until this process ends). The default
+    blueprint covers ``sysids``; the bridge sends a new one when another vehicle appears. The
+    file is written in place, not atomically: a live recording must be readable up to the
+    moment the process dies."""
+    if save is None and not spawn and connect is None and web is None:
+        raise ValueError("open_recording needs a sink: save=<file.rrd>, spawn=True, "
+                         "connect=<rerun+http://host:port/proxy> or web=WebViewer()")
+    if web is not None:
+        web.check_ports()
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
     sinks = []
     if save is not None:
@@ -72,8 +128,20 @@ def open_recording(*, save: Path | str | None = None, spawn: bool = False,
         sinks.append(rr.GrpcSink())
     if connect is not None:
         sinks.append(rr.GrpcSink(connect))
+    if web is not None:
+        sinks.append(rr.GrpcServerSink(bind_ip=web.bind_ip, port=web.grpc_port,
+                                       server_memory_limit=web.memory_limit,
+                                       cors_allow_origin=web.origins() or None))
     sysids = list(sysids)
     rec.set_sinks(*sinks, default_blueprint=lay.blueprint(sysids) if sysids else None)
+    if web is not None:
+        try:
+            rr.serve_web_viewer(web_port=web.web_port, open_browser=False,
+                                connect_to=web.grpc_url)
+        except RuntimeError as exc:
+            rec.disconnect()
+            raise LinkError(f"the Rerun web viewer could not be served on port "
+                            f"{web.web_port}: {exc}") from exc
     return rec
 
 

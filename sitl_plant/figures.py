@@ -2,19 +2,31 @@
 controller and its comparisons, then write one PNG per figure, a Rerun recording of the runs and
 a table of the measured figures.
 
-    python -m sitl_plant.figures --paper 2018|2023|all --out DIR [--horizon-s S]
+    python -m sitl_plant.figures --paper 2018|2023|all --out DIR [--horizon-s S] [--via-sitl]
 
 Writes ``DIR/<paper>/figNN_*.png``, ``DIR/<paper>/<paper>.rrd`` and ``DIR/<paper>/table.txt``
 (also ``table.json``). PNGs need matplotlib (``pip install -e ".[figures]"``). The figure
 numbers are the papers' (2018: Figs. 2-15; 2023: Figs. 3-14); their contents follow the papers'
 captions, the numbers in the table the specs' sections 7 (2018) and 12 (2023).
+
+``--via-sitl`` also flies every run through lockstep MAVLink SITL processes (``via_sitl.py``:
+``heli-sitl --lockstep --wait-gcs`` and ``heli-gcs fly-scenario --record``, the scenario from
+t = 0, recorded from MAVLink at the control rate), computes the same table from the
+recordings with the same functions, and writes it beside the in-process one:
+``DIR/<paper>/table_sitl.json`` ({run: {figure: {"in_process", "via_sitl", "difference",
+"tolerance", "within"}}}) and ``table_sitl.txt`` (in-process, via SITL and difference columns
+per run); the recordings go to ``DIR/<paper>/via_sitl/<run>.npz``. ``claim_tolerance`` says how
+closely each figure must agree (``tests/sitl/test_via_sitl.py`` checks it).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import re
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -49,6 +61,8 @@ class Paper:
     figures: Callable[[dict[str, RunResult]], dict[str, tuple[str, list]]]
     table: Callable[[dict[str, RunResult]], dict[str, dict[str, float]]]
     notes: str = ""
+    recorded: tuple[str, ...] | None = None  # via the SITL: the messages the table reads
+    # (heli-gcs fly-scenario --messages; None: all it can record)
 
 
 def _panel_figure(path: Path, title: str, panels: list[tuple]) -> None:
@@ -280,7 +294,9 @@ def _table_2023(runs: dict[str, RunResult]) -> dict[str, dict[str, float]]:
 
 PAPERS = {
     "2018": Paper("cja2018_flapping", {"proposed": "ppc_nn", "backstepping": "backstepping"},
-                  _figures_2018, _table_2018),
+                  _figures_2018, _table_2018,
+                  recorded=("ATTITUDE", "LOCAL_POSITION_NED", "HELI_ROTOR_STATE",
+                            "HELI_PPF_STATE", "HELI_SAFETY_STATE")),
     "2023": Paper("ma2023_cave", {"proposed": "safe_sodo", "no_spa": "safe_sodo_nospa",
                                   "no_sodo": "safe_sodo_nosodo", "rbp": "safe_sodo_rbp"},
                   _figures_2023, _table_2023),
@@ -288,12 +304,15 @@ PAPERS = {
 
 
 def run_paper(paper: str, horizon_s: float | None = None,
-              progress_for: Callable[[str], Callable[[float], None] | None] = lambda _: None
-              ) -> dict[str, RunResult]:
-    """Run every comparison of ``paper`` on its scenario (shortened to ``horizon_s``)."""
+              progress_for: Callable[[str], Callable[[float], None] | None] = lambda _: None,
+              only: tuple[str, ...] | None = None) -> dict[str, RunResult]:
+    """Run every comparison of ``paper`` (or the runs named in ``only``) on its scenario
+    (shortened to ``horizon_s``)."""
     spec = PAPERS[paper]
     runs = {}
     for run, controller in spec.runs.items():
+        if only is not None and run not in only:
+            continue
         sc = load_scenario(spec.scenario)
         res = run_closed_loop(sc.make_plant(), make_controller(controller, sc.model.name),
                               sc.trajectory, horizon_s or sc.duration_s, sc.control_period_us,
@@ -318,10 +337,12 @@ def format_table(table: dict[str, dict[str, float]]) -> str:
 
 
 def write_paper(paper: str, out_dir: Path, horizon_s: float | None = None,
-                progress_for=lambda _: None) -> dict[str, Path]:
-    """Run ``paper`` and write its PNGs, ``.rrd`` and table under ``out_dir/<paper>``."""
+                progress_for=lambda _: None, runs: dict[str, RunResult] | None = None
+                ) -> dict[str, Path]:
+    """Run ``paper`` (or take its ``runs``) and write its PNGs, ``.rrd`` and table under
+    ``out_dir/<paper>``."""
     spec = PAPERS[paper]
-    runs = run_paper(paper, horizon_s, progress_for)
+    runs = runs if runs is not None else run_paper(paper, horizon_s, progress_for)
     folder = Path(out_dir) / paper
     folder.mkdir(parents=True, exist_ok=True)
     written = {}
@@ -340,18 +361,137 @@ def write_paper(paper: str, out_dir: Path, horizon_s: float | None = None,
     return written
 
 
+# ------------------------------------------------------------------------------ via the SITL
+CLAIM_TOLERANCES = (
+    # (figure-name pattern, tolerance, what it is); "PERIOD": one control period, the recording's
+    # telemetry period (every period is recorded); "REL": a fraction of the in-process value
+    (r"^(violated_s_|time_above_bound_).*|.*_settling_s$", "PERIOD",
+     "durations: within one telemetry period"),
+    (r"^max_ratio_", 0.01, "error/bound ratios"),
+    (r"^min_margin_.*_m$", 0.01, "position margins [m]"),
+    (r"^min_margin_.*_rad$", 0.002, "angle and flapping margins [rad]"),
+    (r"^max_abs_.*_rad$", 0.005, "flapping peaks and flapping errors [rad]"),
+    (r"^peak_abs_.*_rad$", 0.005, "input peaks [rad]"),
+    (r"^rms_last2s_z$", 0.002, "rms height error [m]"),
+    (r"^rms_last2s_", 0.002, "rms angle errors [rad]"),
+    (r"^(rms|max_abs)_.*_m(_late|_case3_late_m)$", 0.01, "position errors [m]"),
+    (r"^sodo_rms_err_pct_", 0.05, "observer rms errors [percentage points]"),
+    (r"^(min|max)_(t_mr_n|t_tr_n)$", "REL0.01", "thrust extremes [N]: 1 %"),
+    (r"^(min|max)_cyc_", 0.05, "cyclic extremes [normalised]"),
+)
+"""How closely a figure flown through the SITL must agree with the in-process one: the
+issue's tolerances for margins, ratios, flapping peaks and durations; the others chosen by
+their unit. The SITL's one departure from the in-process loop is the HIL state's float32 on
+the wire (the streamed reference is double): measured over the full runs, margins, ratios,
+peaks and observer errors agree to 1e-6 .. 1e-3 of their unit and durations exactly; the
+input extremes, brief spikes at the SPA case switches, move most (cyclic up to 0.023,
+thrust up to 0.011 N over the cave's 80 s)."""
+
+
+def claim_tolerance(key: str, period_s: float, in_process: float) -> tuple[float, str]:
+    """The tolerance of figure ``key`` (CLAIM_TOLERANCES) and what it is; KeyError if none."""
+    for pattern, tol, what in CLAIM_TOLERANCES:
+        if re.match(pattern, key):
+            if tol == "PERIOD":
+                return period_s * (1 + 1e-9), what
+            if isinstance(tol, str):  # "REL<fraction>"
+                return float(tol[3:]) * abs(in_process), what
+            return float(tol), what
+    raise KeyError(f"no tolerance for the figure {key!r}: add one to CLAIM_TOLERANCES")
+
+
+def compare_tables(in_process: dict, via_sitl: dict, period_s: float) -> dict:
+    """Per run and figure: both values, their difference, its tolerance, whether within."""
+    out = {}
+    for run, row in in_process.items():
+        out[run] = {}
+        for key, a in row.items():
+            b = via_sitl.get(run, {}).get(key, math.nan)
+            tol, _ = claim_tolerance(key, period_s, a)
+            diff = b - a
+            within = bool(abs(diff) <= tol) or (math.isnan(a) and math.isnan(b))
+            out[run][key] = {"in_process": a, "via_sitl": b, "difference": diff,
+                             "tolerance": tol, "within": within}
+    return out
+
+
+def format_comparison(cmp: dict) -> str:
+    """Rows: figures; per run: in-process, via SITL, difference (``!`` beyond tolerance)."""
+    runs = list(cmp)
+    keys = list(dict.fromkeys(k for row in cmp.values() for k in row))
+    width = max(len(k) for k in keys)
+    head = f"{'':{width}s}  " + "  ".join(f"{r + ' in-proc':>14s} {'SITL':>12s} {'diff':>10s}"
+                                          for r in runs)
+    lines = [head]
+    for k in keys:
+        cells = []
+        for r in runs:
+            c = cmp[r].get(k)
+            if c is None:
+                cells.append(f"{'-':>14s} {'-':>12s} {'-':>10s}")
+            else:
+                flag = " " if c["within"] else "!"
+                cells.append(f"{c['in_process']:14.4f} {c['via_sitl']:12.4f} "
+                             f"{c['difference']:+9.1e}{flag}")
+        lines.append(f"{k:{width}s}  " + "  ".join(cells))
+    return "\n".join(lines)
+
+
+def write_paper_via_sitl(paper: str, out_dir: Path, horizon_s: float | None = None,
+                         in_process: dict[str, RunResult] | None = None,
+                         instance: int | None = None, say=print) -> dict:
+    """Fly every run of ``paper`` through the SITL (``via_sitl.run_paper_via_sitl``) and write
+    ``table_sitl.json`` / ``table_sitl.txt`` beside the in-process table (see the module
+    docstring); returns the comparison. ``in_process``: the runs already made (else run)."""
+    from .via_sitl import run_paper_via_sitl
+
+    spec = PAPERS[paper]
+    folder = Path(out_dir) / paper
+    folder.mkdir(parents=True, exist_ok=True)
+    in_process = in_process or run_paper(paper, horizon_s)
+    sitl = run_paper_via_sitl(spec.scenario, spec.runs, folder, horizon_s, instance,
+                              messages=spec.recorded, say=say)
+    period_s = load_scenario(spec.scenario).control_period_us * 1e-6
+    cmp = compare_tables(spec.table(in_process), spec.table(sitl), period_s)
+    header = (f"paper {paper}, scenario {spec.scenario}, horizon "
+              f"{sitl['proposed'].t_s[-1] + period_s:.3f} s, in-process vs through the "
+              f"lockstep MAVLink SITL (recorded from MAVLink every {period_s * 1e3:g} ms); "
+              f"! = beyond the tolerance (figures.CLAIM_TOLERANCES)")
+    (folder / "table_sitl.txt").write_text(header + "\n\n" + format_comparison(cmp) + "\n")
+    (folder / "table_sitl.json").write_text(json.dumps(cmp, indent=2))
+    return cmp
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sitl_plant.figures", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--paper", choices=[*PAPERS, "all"], default="all")
     ap.add_argument("--out", default="figures", help="output directory (default: figures)")
     ap.add_argument("--horizon-s", type=float, help="shorten every run (default: the scenario's)")
+    ap.add_argument("--via-sitl", action="store_true", help="also fly every run through "
+                    "lockstep SITL processes and write table_sitl.json/.txt beside the table")
+    ap.add_argument("--instance", type=int, help="--via-sitl: the SITL instance (default: the "
+                    "first free one from 40)")
     args = ap.parse_args(argv)
+    failed = 0
     for paper in (list(PAPERS) if args.paper == "all" else [args.paper]):
-        written = write_paper(paper, Path(args.out), args.horizon_s, make_progress)
+        runs = run_paper(paper, args.horizon_s, make_progress)
+        written = write_paper(paper, Path(args.out), args.horizon_s, runs=runs)
         print((written["table"]).read_text())
         print(f"wrote {len(written) - 2} figures, {written['rrd']} and {written['table']}")
-    return 0
+        if args.via_sitl:
+            t0 = time.monotonic()
+            cmp = write_paper_via_sitl(paper, Path(args.out), args.horizon_s, runs,
+                                       args.instance)
+            folder = Path(args.out) / paper
+            print((folder / "table_sitl.txt").read_text())
+            beyond = [f"{r}.{k}" for r, row in cmp.items() for k, c in row.items()
+                      if not c["within"]]
+            failed += len(beyond)
+            print(f"wrote {folder / 'table_sitl.json'} ({time.monotonic() - t0:.1f} s wall"
+                  + (f"; BEYOND TOLERANCE: {', '.join(beyond)}" if beyond else
+                     "; every figure within its tolerance") + ")")
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -19,6 +19,9 @@ never inside a model's equations, which stay the papers'. The rule, in NED:
   rotor drag torque would otherwise spin it slowly on the ground).
 * **Lift-off.** As soon as the thrust exceeds the weight, the hold is released and the model
   flies from the state it integrated.
+* **Start.** A scenario that starts on the ground starts at rest (levelled, held); one that
+  starts in flight (``Scenario.starts_in_flight``) starts from its initial state as it is,
+  airborne, whatever its height: the ground acts from its first step on.
 
 Ground friction is infinite (no sliding while at rest) and there is no bounce: a touchdown is
 a perfectly inelastic contact.
@@ -139,9 +142,16 @@ class GroundContact:
         x[self._held] = self._rest_pose
         return x, event
 
-    def start(self, x0: np.ndarray, u_applied: np.ndarray) -> np.ndarray:
+    def start(self, x0: np.ndarray, u_applied: np.ndarray, in_flight: bool = False
+              ) -> np.ndarray:
         """Settle the initial state: a run starting on the ground (at or below it, with the
-        rotor unable to lift) starts at rest, without a touchdown event."""
+        rotor unable to lift) starts at rest, without a touchdown event. A run that starts
+        ``in_flight`` (the scenario says so, ``Scenario.starts_in_flight``) is airborne
+        whatever its height, and its state is kept as it is (the 2018 paper's starts at the
+        ground plane's height, flying, rolled 0.1 rad): contact applies from its first step."""
+        if in_flight:
+            self.airborne = True
+            return x0
         if x0[self._d] < self.ground_d_m:
             self.airborne = x0[self._d] < self.ground_d_m - self.hop_m
             return x0

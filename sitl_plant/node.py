@@ -135,11 +135,12 @@ class PlantNode:
         model, opts = self.sc.model, self.opts
         self.plant = self.sc.make_plant()
         self.ground = GroundContact.for_start(model, self.plant.kernel_params, self.sc.x0)
-        if self.sc.x0[model.state_names.index("pos_d_m")] >= self.ground.ground_d_m:
+        in_flight = self.sc.starts_in_flight  # the in-process loop's start, exactly
+        if not in_flight:
             # on the ground the rotor starts at rest: no thrust until the autopilot spools up
             lim = self.plant.limits
             self.plant.reset(self.sc.x0, np.clip(np.zeros(model.n_input), lim.lo, lim.hi))
-        self.plant.x = self.ground.start(self.plant.x, self.plant.u_applied)
+        self.plant.x = self.ground.start(self.plant.x, self.plant.u_applied, in_flight)
         self._warm_up()
         self.u_hold = self.plant.u_applied.copy()
         self.tx = make_codec(self.ports.sysid, PLANT_COMPID)

@@ -41,8 +41,12 @@ PRESETS = {"flapping_attitude": {}, "six_dof": SIX_DOF_PRESETS}
 DEFAULT_CONTROLLER = "hover"
 """The in-process loop's controller for a scenario whose file names none."""
 
-__all__ = ["DEFAULT_CONTROLLER", "PRESETS", "SCENARIO_DIR", "Scenario", "ScenarioError",
-           "load_scenario", "scenario_from_data", "scenario_names"]
+AIRBORNE_START_M = 0.5
+"""A scenario that does not say how it starts (``[scenario] start``) starts in flight when its
+initial height is more than this above home's ground plane (down 0), else on the ground."""
+
+__all__ = ["AIRBORNE_START_M", "DEFAULT_CONTROLLER", "PRESETS", "SCENARIO_DIR", "Scenario",
+           "ScenarioError", "load_scenario", "scenario_from_data", "scenario_names"]
 
 
 @dataclass(frozen=True)
@@ -65,10 +69,23 @@ class Scenario:
     plant_dt_us: int
     seed: int
     controller: str
+    start: str | None = None  # the file's [scenario] start, or None (derived)
 
     @property
     def control_rate_hz(self) -> float:
         return 1e6 / self.control_period_us
+
+    @property
+    def starts_in_flight(self) -> bool:
+        """Whether the run begins flying: the rotor at the initial inputs (the hover trim),
+        the autopilot armed at its first state, nothing levelled or held by the ground; else
+        it begins at rest on the ground, rotor stopped. What the file says (``start``), else
+        more than AIRBORNE_START_M above down 0. The in-process loop always flies from
+        ``x0``; a SITL plant and autopilot start a scenario in flight exactly there too
+        (the 2018 paper's starts in flight at z = 0, so its file says so)."""
+        if self.start is not None:
+            return self.start == "in_flight"
+        return float(self.x0[self.model.state_names.index("pos_d_m")]) < -AIRBORNE_START_M
 
     def kernel_params(self):
         return self.model.kernel_params(self.params, self.uncertainty)
@@ -197,7 +214,7 @@ def _build(common: ScenarioFile, seed_override: int | None) -> Scenario:
                     limits=limits, disturbance=disturbance, trajectory=trajectory,
                     duration_s=common.duration_s, control_period_us=common.control_period_us,
                     plant_dt_us=common.plant_dt_us, seed=seed,
-                    controller=common.controller or DEFAULT_CONTROLLER)
+                    controller=common.controller or DEFAULT_CONTROLLER, start=common.start)
 
 
 def scenario_names() -> list[str]:

@@ -4,7 +4,9 @@ Each mode has ``on_enter(ctx)``, ``on_step(ctx) -> ModeOutput`` and ``on_exit(ct
 is narrow: time, state, home, a parameter view, the mission sequencer, the offboard setpoints,
 the shaper's current reference and an ``emit(severity, text)`` for STATUSTEXT. A mode returns a
 ``Target`` for the shaper (the usual case) and may override the attitude references (ALT_ATT),
-ask for another mode (``switch_to``), or ask to disarm (LAND after touchdown).
+ask for another mode (``switch_to``), report a touchdown (``landed``) or ask to disarm (LAND
+after touchdown). Whether a landed vehicle leaves the ground is the land detector's rule
+(``land_detector.py``): a mode asks to climb by its target's height.
 
 Behaviour (numbers are parameters, declared with defaults in ``autopilot/params.py``):
 
@@ -13,11 +15,16 @@ Behaviour (numbers are parameters, declared with defaults in ``autopilot/params.
 * TAKEOFF: climb vertically to MIS_TAKEOFF_ALT above home (or the commanded altitude); within
   TAKEOFF_TOL_M of it: "Takeoff complete", then HOLD (ALT_ATT for a model without horizontal
   position).
-* LAND: descend at LND_SPEED above the entry point; touchdown when the vertical speed stays
-  below LAND_VZ_TOL_MPS, the vehicle descends no further than LAND_STILL_M, within
-  LAND_NEAR_GROUND_M of the home height, for COM_DISARM_LAND seconds: "Landed", disarm
-  (a negative COM_DISARM_LAND: "Landed" after 1 s, and it stays armed on the ground).
-* RTL: climb (never descend) to RTL_RETURN_ALT above home, fly home at cruise speed, then LAND.
+* LAND (as ArduPilot's and PX4's): brake and hold the horizontal point where the landing
+  began (the vehicle's position when LAND was accepted; RTL's home, a mission's NAV_LAND
+  point) at the entry height until the vehicle is within LAND_ALIGN_M of it and slower than
+  LAND_ALIGN_MPS horizontally (at most LAND_ALIGN_TIMEOUT_S), then descend on it at
+  LND_SPEED; touchdown when the vertical speed stays below LAND_VZ_TOL_MPS, the vehicle
+  descends no further than LAND_STILL_M, within LAND_NEAR_GROUND_M of the home height, for
+  COM_DISARM_LAND seconds: "Landed", disarm (a negative COM_DISARM_LAND: "Landed" after 1 s,
+  and it stays armed on the ground, landed).
+* RTL: climb (never descend) to RTL_RETURN_ALT above home, fly home at cruise speed, then LAND
+  on home. Entered on the ground (landed), it stays there (PX4's "already landed").
 * MISSION: the sequencer (``mission.MissionSequencer``): acceptance radius NAV_ACC_RAD, hold
   and loiter times, speed changes; each item reached is reported; at the end HOLD, LAND or RTL
   as the last item says.
@@ -26,6 +33,11 @@ Behaviour (numbers are parameters, declared with defaults in ``autopilot/params.
   refused before any fresh setpoint. As ArduCopter's GUIDED (``Offboard(guided=True)``, the
   ArduPilot identity) it may be entered without setpoints and holds, staying in the mode, while
   none are fresh.
+* Streamed reference (HELI_REFERENCE, ``reference_stream.py``): in OFFBOARD, and in ALT_ATT,
+  a stream that covers the control instant comes first and is flown as it is, unshaped (the
+  experiment a ground station runs on the vehicle's clock, ``heli-gcs fly-scenario``); it
+  counts as a fresh setpoint for entering OFFBOARD. When it ends OFFBOARD falls back to HOLD
+  as when setpoints stop, ALT_ATT holds the last sample's height.
 * ALT_ATT: altitude hold (MIS_TAKEOFF_ALT when entered on the ground, else where entered; an
   attitude setpoint's thrust moves it like PX4's ALTCTL stick) plus roll/pitch/yaw references
   from a fresh SET_ATTITUDE_TARGET or else the scenario's attitude reference (time counted from
@@ -35,7 +47,7 @@ Behaviour (numbers are parameters, declared with defaults in ``autopilot/params.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
 import numpy as np
@@ -44,6 +56,7 @@ from autopilot.control.base import Reference, VehicleState
 from autopilot.guidance.mission import MissionSequencer
 from autopilot.mavlink.modes import Mode
 from autopilot.guidance.reference import Trajectory
+from autopilot.guidance.reference_stream import ReferenceStream
 from autopilot.guidance.setpoint_filter import Target
 
 # MAV_SEVERITY values
@@ -54,6 +67,9 @@ LAND_VZ_TOL_MPS = 0.25       # touchdown: vertical speed below this
 LAND_STILL_M = 0.15          # ... and no further descent than this over the window
 LAND_NEAR_GROUND_M = 1.0     # ... within this height of home
 RTL_HOME_TOL_M = 1.0         # RTL: over home within this horizontal distance
+LAND_ALIGN_M = 0.5           # LAND descends once within this of its point ...
+LAND_ALIGN_MPS = 0.3         # ... and slower than this horizontally ...
+LAND_ALIGN_TIMEOUT_S = 20.0  # ... or after this long braking (in strong wind)
 
 
 class ParamView(Protocol):
@@ -92,6 +108,7 @@ class SetpointSource:
 
     position: PositionSetpoint | None = None
     attitude: AttitudeSetpoint | None = None
+    stream: ReferenceStream = field(default_factory=ReferenceStream)  # HELI_REFERENCE
 
     def fresh_position(self, t_s: float, timeout_s: float) -> PositionSetpoint | None:
         sp = self.position
@@ -118,6 +135,7 @@ class ModeContext:
     emit: Callable[[int, str], None]
     reached: Callable[[int], None]       # report a mission item reached
     attitude_reference: Trajectory | None = None
+    landed: bool = False                 # the land detector's flag (armed, on the ground)
 
 
 @dataclass
@@ -125,6 +143,8 @@ class ModeOutput:
     target: Target
     attitude: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # euler, rate, acc
     switch_to: "Mode | FlightMode | None" = None  # a Mode, or a mode object to enter
+    reference: Reference | None = None  # a streamed reference, flown as it is (no shaping)
+    landed: bool = False  # the mode detected a touchdown (LAND)
     disarm: bool = False
 
 
@@ -147,6 +167,17 @@ class FlightMode:
 
 def _yaw(ctx: ModeContext) -> float:
     return float(ctx.reference.euler_rad[2])
+
+
+def _streamed(ctx: ModeContext) -> ModeOutput | None:
+    """The streamed reference of this control instant (``reference_stream.py``) as a mode's
+    output (its target, for the land detector and the shaper's stopping point, the reference
+    itself), or None when no stream covers it."""
+    ref = ctx.setpoints.stream.reference_at(round(ctx.t_s * 1e6))
+    if ref is None:
+        return None
+    return ModeOutput(Target(ref.pos_ned_m, vel_ned_mps=ref.vel_ned_mps,
+                             yaw_rad=float(ref.euler_rad[2])), reference=ref)
 
 
 class Hold(FlightMode):
@@ -199,20 +230,42 @@ class Takeoff(FlightMode):
 
 
 class Land(FlightMode):
-    """Descend at LND_SPEED, detect touchdown, disarm."""
+    """Brake, hold the landing point, descend on it at LND_SPEED, detect touchdown, disarm.
+
+    ``pos_ne_m``: the horizontal point to land on (default: where the vehicle is at entry)."""
 
     kind = Mode.LAND
 
+    def __init__(self, pos_ne_m=None):
+        self._point = None if pos_ne_m is None else np.array(pos_ne_m, dtype=float).reshape(2)
+
     def on_enter(self, ctx):
-        sp = ctx.stopping_point_ned_m
-        self.pos_ned_m = np.array([sp[0], sp[1], math.nan])  # vertical: velocity-controlled
+        here = ctx.state.pos_ned_m
+        point = (np.array(here[:2], dtype=float) if self._point is None or not ctx.has_position
+                 else self._point)
+        # braking: hold the point at the height the reference can stop at
+        self.hold_ned_m = np.array([point[0], point[1], ctx.stopping_point_ned_m[2]])
+        self.pos_ned_m = np.array([point[0], point[1], math.nan])  # vertical: velocity-controlled
         self.yaw_rad = _yaw(ctx)
+        self.descending = ctx.landed or not ctx.has_position
+        self._t_enter_s = ctx.t_s
         self._still_since_s: float | None = None
         self._still_down_m = 0.0
         self.landed = False
-        ctx.emit(SEV_INFO, "Landing")
+        ctx.emit(SEV_INFO, f"Landing at N {point[0]:.2f} E {point[1]:.2f}" if ctx.has_position
+                 else "Landing")
+
+    def _aligned(self, ctx) -> bool:
+        pos, vel = ctx.state.pos_ned_m, ctx.state.vel_ned_mps
+        return (math.hypot(pos[0] - self.pos_ned_m[0], pos[1] - self.pos_ned_m[1]) < LAND_ALIGN_M
+                and math.hypot(vel[0], vel[1]) < LAND_ALIGN_MPS)
 
     def on_step(self, ctx):
+        if not self.descending:
+            if self._aligned(ctx) or ctx.t_s - self._t_enter_s >= LAND_ALIGN_TIMEOUT_S:
+                self.descending = True
+            else:
+                return ModeOutput(Target(self.hold_ned_m, yaw_rad=self.yaw_rad))
         speed = ctx.params["LND_SPEED"]
         out = ModeOutput(Target(self.pos_ned_m, vel_ned_mps=np.array([0.0, 0.0, speed]),
                                 yaw_rad=self.yaw_rad, descent_mps=speed))
@@ -228,6 +281,7 @@ class Land(FlightMode):
                 if not self.landed:
                     self.landed = True
                     ctx.emit(SEV_INFO, "Landed")
+                out.landed = True
                 out.disarm = disarm_s >= 0  # negative COM_DISARM_LAND: stay armed on the ground
         else:
             self._still_since_s = None
@@ -235,21 +289,31 @@ class Land(FlightMode):
 
 
 class ReturnToLaunch(FlightMode):
-    """Climb to RTL_RETURN_ALT (never descend), fly home at cruise speed, then LAND."""
+    """Climb to RTL_RETURN_ALT (never descend), fly home at cruise speed, then LAND on home;
+    entered on the ground (landed), stay there."""
 
     kind = Mode.RTL
 
     def on_enter(self, ctx):
         sp = ctx.stopping_point_ned_m
+        self.yaw_rad = _yaw(ctx)
+        if ctx.landed:
+            self.phase = "landed"
+            here = ctx.state.pos_ned_m
+            self.climb_pos_ned_m = np.array([here[0], here[1], ctx.home_ned_m[2]])
+            self.down_m = float(ctx.home_ned_m[2])
+            ctx.emit(SEV_INFO, "RTL: already landed, staying on the ground")
+            return
         self.down_m = min(float(ctx.state.pos_ned_m[2]),
                           float(ctx.home_ned_m[2] - ctx.params["RTL_RETURN_ALT"]))
         self.climb_pos_ned_m = np.array([sp[0], sp[1], self.down_m])
         self.phase = "climb"
-        self.yaw_rad = _yaw(ctx)
         ctx.emit(SEV_INFO, f"Returning to launch at {ctx.home_ned_m[2] - self.down_m:.1f} m")
 
     def on_step(self, ctx):
         pos = ctx.state.pos_ned_m
+        if self.phase == "landed":
+            return ModeOutput(Target(self.climb_pos_ned_m, yaw_rad=self.yaw_rad))
         if self.phase == "climb":
             if abs(pos[2] - self.down_m) < TAKEOFF_TOL_M:
                 self.phase = "return"
@@ -259,7 +323,7 @@ class ReturnToLaunch(FlightMode):
         if (math.hypot(pos[0] - home[0], pos[1] - home[1]) < RTL_HOME_TOL_M
                 and math.hypot(ctx.state.vel_ned_mps[0], ctx.state.vel_ned_mps[1]) < 0.5):
             ctx.emit(SEV_INFO, "Home reached, landing")
-            out.switch_to = Mode.LAND
+            out.switch_to = Land(home[:2])
         return out
 
 
@@ -293,7 +357,9 @@ class MissionMode(FlightMode):
                                 speed_mps=None if step.leg is None else step.leg.speed_mps))
         if step.finished is not None:
             ctx.emit(SEV_INFO, f"Mission finished: {step.finished}")
-            out.switch_to = Mode[step.finished]
+            # a NAV_LAND item lands on its own point (the leg flown to it)
+            out.switch_to = (Land(self._hold[:2]) if step.finished == "LAND"
+                             else Mode[step.finished])
         return out
 
 
@@ -313,7 +379,7 @@ class Offboard(FlightMode):
         self._hold_ned_m: np.ndarray | None = None  # guided, no fresh setpoint: hold here
 
     def entry_problem(self, ctx):
-        if self.guided:
+        if self.guided or ctx.setpoints.stream.reference_at(round(ctx.t_s * 1e6)) is not None:
             return None
         if ctx.setpoints.fresh_position(ctx.t_s, ctx.params["COM_OF_LOSS_T"]) is None:
             return "no offboard setpoint received in the last COM_OF_LOSS_T seconds"
@@ -324,6 +390,10 @@ class Offboard(FlightMode):
         self._hold_ned_m = None
 
     def on_step(self, ctx):
+        streamed = _streamed(ctx)  # a HELI_REFERENCE stream comes first
+        if streamed is not None:
+            self.yaw_rad = float(streamed.reference.euler_rad[2])
+            return streamed
         sp = ctx.setpoints.fresh_position(ctx.t_s, ctx.params["COM_OF_LOSS_T"])
         if sp is None and self.guided:
             if self._hold_ned_m is None:
@@ -392,6 +462,11 @@ class AltAtt(FlightMode):
     def on_step(self, ctx):
         dt = max(ctx.t_s - self._t_last_s, 0.0)
         self._t_last_s = ctx.t_s
+        streamed = _streamed(ctx)  # a HELI_REFERENCE stream comes first; then hold its end
+        if streamed is not None:
+            self.down_m = float(streamed.reference.pos_ned_m[2])
+            self.yaw_rad = float(streamed.reference.euler_rad[2])
+            return streamed
         timeout = ctx.params["COM_OF_LOSS_T"]
         sp = ctx.setpoints.fresh_attitude(ctx.t_s, timeout)
         if sp is not None and sp.thrust is not None:

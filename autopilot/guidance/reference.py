@@ -34,7 +34,10 @@ class Trajectory:
 
     def at(self, t_s: float) -> Reference:
         """The reference and (if any) the bounds at ``t_s``."""
-        vals = np.array([s.eval(t_s) for s in self._ordered]).T  # (3, 6): value, rate, accel
+        # (3, 6): value, rate, accel; contiguous rows, as every other reference the
+        # controllers see (a strided view is another type to their compiled kernels: a
+        # compile of seconds at the first such reference, mid-flight)
+        vals = np.ascontiguousarray(np.array([s.eval(t_s) for s in self._ordered]).T)
         return Reference(pos_ned_m=vals[0, :3], vel_ned_mps=vals[1, :3],
                          acc_ned_mps2=vals[2, :3], euler_rad=vals[0, 3:],
                          euler_rate_radps=vals[1, 3:], euler_acc_radps2=vals[2, 3:],

@@ -6,6 +6,13 @@ The generated module is cached per dialect/pymavlink version under ``$HELI_SITL_
 and renamed, so two processes starting at once never see a half-written file. ``make_codec(sysid, compid)`` returns the
 generated ``MAVLink`` object (MAVLink 2) over an in-memory buffer: ``pack``/``parse_buffer``
 without any socket (the node owns the sockets).
+
+For other tools (a plain pymavlink script, MAVProxy): ``install_for_pymavlink()`` (the command
+``heli-gcs dialect --install``) runs the same generator into pymavlink's own MAVLink 2 dialect
+directory as ``heli_sitl.py``, with ``dialect.xml`` beside it as ``heli_sitl.xml``, where
+``mavutil.mavlink_connection(..., dialect="heli_sitl")`` (with ``MAVLINK20=1``) and
+``mavproxy.py --dialect heli_sitl`` find it; ``pymavlink_dialect_status()`` says whether the
+installed copy is this dialect.xml's.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ import io
 import importlib.util
 import marshal
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -28,13 +36,16 @@ from pymavlink.generator import mavgen
 DIALECT_XML = Path(__file__).with_name("dialect.xml")
 _INCLUDES = ("development.xml", "common.xml", "standard.xml", "minimal.xml")
 _MODULE_NAME = "heli_sitl_dialect"
+PYMAVLINK_NAME = "heli_sitl"
+"""The dialect's name for pymavlink's ``dialect=`` and MAVProxy's ``--dialect``, once installed."""
 
 
 def _cache_dir() -> Path:
     return Path(os.environ.get("HELI_SITL_CACHE", Path.home() / ".cache" / "heli-sitl"))
 
 
-def _generate(target: Path) -> None:
+def _generate(target: Path, name: str = "generated") -> None:
+    """pymavlink's generator on dialect.xml, into ``target`` (module ``DIALECT = name``)."""
     pymavlink_xml = Path(pymavlink.__file__).parent / "dialects" / "v20"
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -42,7 +53,7 @@ def _generate(target: Path) -> None:
             shutil.copy(pymavlink_xml / name, tmp / name)
         xml = tmp / "heli_sitl.xml"
         shutil.copy(DIALECT_XML, xml)
-        out = tmp / "generated.py"
+        out = tmp / f"{name}.py"
         opts = mavgen.Opts(str(out), wire_protocol=mavgen.mavparse.PROTOCOL_2_0,
                            language="Python3", validate=True, strict_units=False)
         log = io.StringIO()
@@ -100,6 +111,51 @@ def _load() -> ModuleType:
 dialect = _load()
 """The generated module: message classes (``dialect.MAVLink_heli_rotor_state_message``), enums
 (``dialect.MAV_CMD_NAV_TAKEOFF``), and the ``MAVLink`` codec class."""
+
+
+def pymavlink_dialect_dir() -> Path:
+    """pymavlink's MAVLink 2 dialect directory (of the pymavlink this process imports)."""
+    return Path(pymavlink.__file__).parent / "dialects" / "v20"
+
+
+def pymavlink_dialect_status(dialects_dir: Path | None = None) -> str:
+    """``"current"`` (installed from this dialect.xml), ``"stale"`` (from another version of
+    it) or ``"absent"``."""
+    d = Path(dialects_dir) if dialects_dir is not None else pymavlink_dialect_dir()
+    module, xml = d / f"{PYMAVLINK_NAME}.py", d / f"{PYMAVLINK_NAME}.xml"
+    if not (module.exists() and xml.exists()):
+        return "absent"
+    return "current" if xml.read_bytes() == DIALECT_XML.read_bytes() else "stale"
+
+
+def install_for_pymavlink(dialects_dir: Path | None = None) -> Path:
+    """Generate the dialect for pymavlink and MAVProxy (see the module docstring) into
+    ``dialects_dir`` (default ``pymavlink_dialect_dir()``); the module's path. Each file is
+    written under a temporary name and renamed. OSError (a read-only pymavlink) propagates."""
+    d = Path(dialects_dir) if dialects_dir is not None else pymavlink_dialect_dir()
+    if not d.is_dir():
+        raise FileNotFoundError(f"no pymavlink dialect directory {d}")
+    module = d / f"{PYMAVLINK_NAME}.py"
+    _generate(module, name=PYMAVLINK_NAME)
+    _write_atomic(d / f"{PYMAVLINK_NAME}.xml", DIALECT_XML.read_bytes())
+    return module
+
+
+def uninstall_for_pymavlink(dialects_dir: Path | None = None) -> list[Path]:
+    """Remove what ``install_for_pymavlink`` wrote; the paths removed."""
+    d = Path(dialects_dir) if dialects_dir is not None else pymavlink_dialect_dir()
+    removed = []
+    for path in (d / f"{PYMAVLINK_NAME}.py", d / f"{PYMAVLINK_NAME}.xml"):
+        if path.exists():
+            path.unlink()
+            removed.append(path)
+    return removed
+
+
+def message_names() -> dict[int, str]:
+    """The project dialect's own messages (those of dialect.xml), by id."""
+    own = {int(m) for m in re.findall(rb'<message id="(\d+)"', DIALECT_XML.read_bytes())}
+    return {mid: cls.msgname for mid, cls in dialect.mavlink_map.items() if mid in own}
 
 
 class _Buffer:

@@ -24,6 +24,10 @@
       <entry value="2" name="HELI_DIST_LOOP_ROTATION"><description>Angular acceleration, FRD [rad/s^2] (2023: d2; 2018: [p, q]).</description></entry>
       <entry value="3" name="HELI_DIST_LOOP_FLAPPING"><description>Flapping rate [rad/s] (d3: a, b).</description></entry>
     </enum>
+    <enum name="HELI_REFERENCE_FLAGS" bitmask="true">
+      <description>Flags of a HELI_REFERENCE sample.</description>
+      <entry value="1" name="HELI_REFERENCE_FLAGS_END"><description>The last sample of the stream: after its instant the vehicle stops waiting for samples and holds (OFFBOARD falls back to HOLD at the final reference).</description></entry>
+    </enum>
   </enums>
   <messages>
     <message id="52700" name="HELI_ROTOR_STATE">
@@ -69,6 +73,19 @@
       <field type="float" name="flap_a" units="rad">Longitudinal flapping a (disc tilted aft positive).</field>
       <field type="float" name="flap_b" units="rad">Lateral flapping b (disc tilted right positive).</field>
       <field type="float[4]" name="actuator">Applied actuator positions (after the plant's magnitude and slew limits) in the model's input order and units.</field>
+    </message>
+    <message id="52705" name="HELI_REFERENCE">
+      <description>One sample of a reference trajectory with the derivatives the controllers use, for the control instant time_usec, streamed ahead by a ground station (heli-gcs fly-scenario). OFFBOARD (and ALT_ATT, on a model without horizontal position) flies it as it is, unshaped; a control instant between samples takes the newest earlier sample extrapolated by its derivatives. Streamed ahead of the vehicle's clock, it is the same reference at every control instant as the in-process loop's; the vehicle holds its answer to the plant (every pacing mode but free running waits for it) until the stream covers its instant. Double precision: the controllers differentiate their reference, and float32 steps (15 um at 150 m) become noise in their commands.</description>
+      <field type="uint64_t" name="time_usec" units="us">The control instant this sample is for (the vehicle's simulated time since boot).</field>
+      <field type="uint8_t" name="target_system">System ID.</field>
+      <field type="uint8_t" name="target_component">Component ID.</field>
+      <field type="uint8_t" name="flags" enum="HELI_REFERENCE_FLAGS" display="bitmask">Flags.</field>
+      <field type="double[3]" name="pos_ned" units="m">Position north, east, down.</field>
+      <field type="double[3]" name="vel_ned" units="m/s">Its rate.</field>
+      <field type="double[3]" name="acc_ned" units="m/s/s">Its acceleration.</field>
+      <field type="double[3]" name="euler" units="rad">Roll, pitch, yaw (ZYX Euler angles).</field>
+      <field type="double[3]" name="euler_rate" units="rad/s">Their rates.</field>
+      <field type="double[3]" name="euler_acc" units="rad/s/s">Their accelerations.</field>
     </message>
   </messages>
 </mavlink>

@@ -4,11 +4,14 @@ Instance N (``-I N``): system id N+1; the plant serves the HIL link on UDP 4560+
 autopilot's GCS link sends from local port 18570+N to 14550 (one port for every vehicle, told
 apart by system id) and its API link (MAVSDK, scripts) from 14580+N to 14540+N. Each link
 answers whoever sent to it, so clients that listen and clients that send first both work.
+``instances(first, count)`` is the range ``heli-sitl -I first --count N`` runs, and
+``table_of`` their one port table.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 MAX_INSTANCE = 99
 
@@ -56,3 +59,32 @@ class Ports:
             f"  API link (MAVSDK, scripts) from :{self.api_local} to :{self.api_remote}"
             f"  (connect: udpin:0.0.0.0:{self.api_remote} or udpout:{self.host}:{self.api_local})",
         ])
+
+
+def instances(first: int, count: int) -> list[Ports]:
+    """The ports of ``count`` instances from ``first`` on (``heli-sitl -I first --count N``);
+    ValueError, naming the limit, when they do not all fit below ``MAX_INSTANCE``."""
+    if not (isinstance(count, int) and count >= 1):
+        raise ValueError(f"the count of instances must be an integer >= 1, got {count!r}")
+    if not (isinstance(first, int) and 0 <= first <= MAX_INSTANCE):
+        raise ValueError(f"instance must be an integer 0..{MAX_INSTANCE}, got {first!r}")
+    if first + count - 1 > MAX_INSTANCE:
+        raise ValueError(f"instances {first}..{first + count - 1} do not fit: the last instance "
+                         f"is {MAX_INSTANCE} (-I {first} allows --count up to "
+                         f"{MAX_INSTANCE - first + 1})")
+    return [Ports(n) for n in range(first, first + count)]
+
+
+def table_of(ports: Sequence[Ports]) -> str:
+    """One port table for several instances (printed by ``heli-sitl --count N``)."""
+    host = ports[0].host
+    gcs = ports[0].gcs_remote
+    rows = [f"{len(ports)} instances; a ground station on udpin:0.0.0.0:{gcs} sees every one "
+            f"(one system id each)",
+            f"  {'instance':<9}{'system id':<11}{'HIL link (plant)':<23}{'GCS link':<19}"
+            f"API link (MAVSDK, scripts)"]
+    for p in ports:
+        rows.append(f"  {p.instance:<9}{p.sysid:<11}{f'udp {host}:{p.hil}':<23}"
+                    f"{f':{p.gcs_local} -> :{p.gcs_remote}':<19}:{p.api_local} -> "
+                    f":{p.api_remote}  (connect: udpin:0.0.0.0:{p.api_remote})")
+    return "\n".join(rows)

@@ -5,7 +5,9 @@ A scenario file (format: the README's "Scenario files"; the papers' are
 ``sitl_plant/scenarios/*.toml``) holds
 
 * ``[scenario]``: name, model, ``duration_s``, ``control_rate_hz``, ``plant_rate_hz`` (the
-  plant step divides the control period), optional seed, controller, description, paper;
+  plant step divides the control period), optional seed, controller, description, paper, and
+  ``start`` (``"in_flight"`` or ``"on_ground"``; absent: from the initial height, see
+  ``sitl_plant.scenario.Scenario.starts_in_flight``);
 * ``[reference]``: the reference channels, and ``[constraints.<channel>]``: the time-varying
   bounds (signals of ``autopilot.mavlink.signals``);
 * ``[plant]`` and ``[[disturbance]]``: the true helicopter, which only the simulator reads
@@ -33,7 +35,9 @@ from .signals import SignalSum, bounds_from_spec, channels_from_spec
 
 TOP_LEVEL = ({"scenario", "plant"}, {"disturbance", "reference", "constraints"})
 SCENARIO_KEYS = ({"name", "model", "duration_s", "control_rate_hz", "plant_rate_hz"},
-                 {"description", "paper", "seed", "controller"})
+                 {"description", "paper", "seed", "controller", "start"})
+STARTS = ("in_flight", "on_ground")
+"""Values of ``[scenario] start``: the run begins flying (rotor at the trim, armed) or at rest."""
 
 
 class ScenarioError(ValueError):
@@ -54,6 +58,7 @@ class ScenarioFile:
     plant_dt_us: int
     seed: int
     controller: str | None  # None: the file names none
+    start: str | None  # "in_flight", "on_ground", or None: the file does not say
     reference: dict[str, SignalSum]
     bounds: dict[str, tuple[SignalSum, SignalSum]]
     data: dict
@@ -145,9 +150,13 @@ def _build(data: dict, src: str) -> ScenarioFile:
         raise ScenarioError(f"{w}.seed: expected a non-negative integer, got {seed!r}")
     controller = (_string(sc["controller"], f"{w}.controller") if "controller" in sc
                   else None)
+    start = _string(sc["start"], f"{w}.start") if "start" in sc else None
+    if start is not None and start not in STARTS:
+        raise ScenarioError(f"{w}.start: {start!r} is not one of {list(STARTS)}")
     reference = channels_from_spec(data.get("reference", {}), src)
     bounds = bounds_from_spec(data.get("constraints", {}), src)
     return ScenarioFile(source=src, name=name, model=model,
                         description=str(sc.get("description", "")), duration_s=duration_s,
                         control_period_us=control_us, plant_dt_us=plant_us, seed=seed,
-                        controller=controller, reference=reference, bounds=bounds, data=data)
+                        controller=controller, start=start, reference=reference,
+                        bounds=bounds, data=data)

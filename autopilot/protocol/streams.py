@@ -46,7 +46,10 @@ DEFAULT_RATES_HZ: dict[int, float] = {
 """Default rate [Hz] of every stream a link starts with (checklist item 17)."""
 
 OFF = -1  # interval_us of a stream that is off
-MAX_RATE_HZ = 250.0  # no faster than the default control loop: one message per tick
+MAX_RATE_HZ = 1000.0  # the fastest control rate a scenario runs (the 2018 paper's 1 kHz): a
+# figure that needs every control period streams at the control rate, one message per tick
+DUE_SLACK_S = 1e-7  # ticks fall on whole microseconds: a due time that rounding put a hair
+# after a tick is that tick's (at the control rate every tick is due, none skipped)
 
 
 class StreamScheduler:
@@ -122,13 +125,14 @@ class StreamScheduler:
         out = []
         for mid, period in self._period_s.items():
             nxt = self._next_s.get(mid)
-            if nxt is None or now_s >= nxt:
+            if nxt is None or now_s + DUE_SLACK_S >= nxt:
                 out.append(mid)
                 nxt = now_s + period if nxt is None else nxt + period
-                if nxt <= now_s:  # a pause of more than a period: restart, do not burst
+                if nxt <= now_s + DUE_SLACK_S:  # a pause of more than a period: restart
                     nxt = now_s + period
                 self._next_s[mid] = nxt
-        self._earliest_s = min((self._next_s[m] for m in self._period_s), default=math.inf)
+        self._earliest_s = min((self._next_s[m] for m in self._period_s),
+                               default=math.inf) - DUE_SLACK_S
         return sorted(out)
 
     def trigger(self, message_id: int) -> None:

@@ -30,10 +30,12 @@ Choices documented here:
   (every parameter is REAL32, so byte-wise and C-cast agree; exactly one bit is claimed).
   MISSION_RALLY is not claimed: rally plans are answered UNSUPPORTED. ``uid`` is stable and
   nonzero: ASCII "HELI" in the upper 32 bits, the system id in the lower.
-* Dialect diagnostics: HELI_PPF_STATE from the prescribed-performance controller's keys
-  (``autopilot/control/ppc_nn.py``: err_*, rho_*, flap_d_rad, blf_margin_rad, nn_norm_*),
+* Dialect diagnostics: HELI_PPF_STATE from the 2018 controllers' keys
+  (``autopilot/control/ppc_nn.py``: err_*, rho_*, flap_d_rad, blf_margin_rad, nn_norm_*;
+  the backstepping baseline has no rho_*: bounds NaN),
   HELI_SAFETY_STATE from the safe tracker's (``safe_sodo.py``: pos_s_ned_m, euler_s_rad,
   flap_s_rad, spa_case_*, margin_<channel>) with bounds from ``snapshot.reference.bounds``,
+  and for any controller flying with bounds (margins from the measured state),
   HELI_DIST_ESTIMATE one message per observer loop found (safe_sodo dhat1/2/3 and their
   rates; ppc_nn dhat_vr/pq/ab, laid out as the dialect's HELI_DIST_LOOP says).
   HELI_ROTOR_STATE carries the measured flapping and, when the vehicle puts the applied
@@ -82,6 +84,7 @@ CONSTRAINED_CHANNELS = ("pos_n_m", "pos_e_m", "pos_d_m", "phi_rad", "theta_rad",
 """``Bounds.names`` of the dialect's HELI_CONSTRAINED_STATE channels, in array order (the same
 names and order as ``control/safe_sodo.py`` STATE_CHANNELS)."""
 
+_CONSTRAINED_INDEX = {ch: i for i, ch in enumerate(CONSTRAINED_CHANNELS)}
 ACTUATOR_DIAG_KEY = "actuator_u"
 UINT32 = 2 ** 32
 
@@ -143,7 +146,10 @@ def _f32(v: float) -> float:
 
 
 def _f(x) -> float:
-    return _f32(float(np.asarray(x, dtype=float).reshape(-1)[0])) if np.size(x) else math.nan
+    if isinstance(x, (float, int, np.floating, np.integer)):  # the usual diagnostics value
+        return _f32(float(x))
+    a = np.asarray(x, dtype=float).reshape(-1)
+    return _f32(float(a[0])) if a.size else math.nan
 
 
 def _vec(x, n: int) -> list[float]:
@@ -364,12 +370,15 @@ _PPF_NN = ("nn_norm_vr", "nn_norm_pq", "nn_norm_ab")
 
 
 def heli_ppf_state(snap: Snapshot, ctx: TelemetryContext):
+    """The 2018 controllers' tracking errors, prescribed bounds (NaN for a controller without
+    them, the backstepping baseline), desired flapping and barrier margins."""
     g = snap.diag
-    if not all(k in g for k in _PPF_ERR + _PPF_RHO):
+    if not all(k in g for k in _PPF_ERR):
         return None
     return d.MAVLink_heli_ppf_state_message(
         time_usec=int(snap.t_us), error=[_f(g[k]) for k in _PPF_ERR],
-        bound=[_f(g[k]) for k in _PPF_RHO], flap_d=_vec(g.get("flap_d_rad", []), 2),
+        bound=[_f(g[k]) if k in g else math.nan for k in _PPF_RHO],
+        flap_d=_vec(g.get("flap_d_rad", []), 2),
         blf_margin=_vec(g.get("blf_margin_rad", []), 2),
         nn_norm=[_f(g[k]) if k in g else math.nan for k in _PPF_NN])
 
@@ -378,26 +387,44 @@ _SAFE_REF = ("pos_s_ned_m", "euler_s_rad", "flap_s_rad")
 _SPA_CASE = ("spa_case_pos", "spa_case_euler", "spa_case_flap")
 
 
+def _measured(snap: Snapshot) -> list[float]:
+    """The measured state on the HELI_CONSTRAINED_STATE channels."""
+    st = snap.state
+    return _vec(st.pos_ned_m, 3) + _vec(st.euler_rad, 3) + _vec(st.flap_rad, 2)
+
+
 def heli_safety_state(snap: Snapshot, ctx: TelemetryContext):
-    """Safe references always; bounds and margins NaN and SPA case 0 ("not protected") on the
-    channels the reference's bounds do not constrain."""
+    """The constraint state of a vehicle flying with bounds (``snapshot.reference.bounds``), or
+    of the safe tracker: bounds and margins NaN and SPA case 0 ("not protected") on the
+    channels the bounds do not constrain; safe references NaN and SPA case 0 for a controller
+    without them (the margin is then the measured state's distance to its nearer bound, as
+    the safe tracker computes its own)."""
     g = snap.diag
-    if not all(k in g for k in _SAFE_REF + _SPA_CASE):
-        return None
-    safe = _vec(g["pos_s_ned_m"], 3) + _vec(g["euler_s_rad"], 3) + _vec(g["flap_s_rad"], 2)
-    case = [_clip_int(c, 0, 255) for c in
-            _vec(g["spa_case_pos"], 3) + _vec(g["spa_case_euler"], 3) + _vec(g["spa_case_flap"], 2)]
     bounds = snap.reference.bounds if snap.reference is not None else None
-    lower, upper = [math.nan] * 8, [math.nan] * 8
-    for i, ch in enumerate(CONSTRAINED_CHANNELS):
-        if bounds is not None and ch in bounds.names:
-            j = bounds.index(ch)
-            lower[i] = float(np.asarray(bounds.lo, dtype=float).reshape(-1)[j])
-            upper[i] = float(np.asarray(bounds.hi, dtype=float).reshape(-1)[j])
-        else:
+    spa = all(k in g for k in _SAFE_REF + _SPA_CASE)
+    if not spa and (bounds is None or snap.state is None):
+        return None
+    nan = math.nan
+    safe = (_vec(g["pos_s_ned_m"], 3) + _vec(g["euler_s_rad"], 3) + _vec(g["flap_s_rad"], 2)
+            if spa else [nan] * 8)
+    case = ([_clip_int(c, 0, 255) for c in _vec(g["spa_case_pos"], 3)
+             + _vec(g["spa_case_euler"], 3) + _vec(g["spa_case_flap"], 2)] if spa else [0] * 8)
+    lower, upper = [nan] * 8, [nan] * 8
+    if bounds is not None:  # plain floats: at the control rate this runs every tick
+        los = np.asarray(bounds.lo, dtype=float).reshape(-1).tolist()
+        his = np.asarray(bounds.hi, dtype=float).reshape(-1).tolist()
+        for j, ch in enumerate(bounds.names):
+            i = _CONSTRAINED_INDEX.get(ch)
+            if i is not None:
+                lower[i], upper[i] = los[j], his[j]
+    for i in range(8):
+        if lower[i] != lower[i]:  # NaN: not constrained
             case[i] = 0
-    margin = [_f(g[f"margin_{ch}"]) if f"margin_{ch}" in g else math.nan
-              for ch in CONSTRAINED_CHANNELS]
+    if spa:
+        margin = [_f(g[f"margin_{ch}"]) if f"margin_{ch}" in g else nan
+                  for ch in CONSTRAINED_CHANNELS]
+    else:
+        margin = [min(x - lo, hi - x) for x, lo, hi in zip(_measured(snap), lower, upper)]
     return d.MAVLink_heli_safety_state_message(time_usec=int(snap.t_us), safe_ref=safe,
                                                lower=lower, upper=upper, margin=margin,
                                                spa_case=case)

@@ -5,14 +5,14 @@ Each sample's scenario (its sampled parameters, disturbances and initial state, 
 the in-process loop flies) is written as a TOML file; the SITL (``heli-sitl --lockstep``: the
 plant and autopilot processes over MAVLink) loads it on instance ``base + k`` for the k-th
 sample, all samples at once, and ``python -m gcs_tools fly-scenario`` (a separate process)
-streams the scenario's reference as offboard setpoints on the vehicle's clock. A listener on the
-GCS link reads HELI_SAFETY_STATE (the autopilot's constraint margins) and LOCAL_POSITION_NED.
+flies the scenario from t = 0 (``--wait-gcs``: its reference streamed per control instant, as
+the in-process loop's, ``gcs_tools/scenario_flight.py``). A listener on the GCS link reads
+HELI_SAFETY_STATE (the autopilot's constraint margins) and LOCAL_POSITION_NED.
 
 What is compared: per constrained channel the minimum margin and whether any bound was
 violated, and the RMS position error after the transient. They cannot agree exactly: the
-autopilot receives the reference as 50 Hz setpoints joined after start-up (it holds its initial
-state until the stream begins), telemetry is sampled at 10-50 Hz instead of every control
-period, and setpoints carry no roll/pitch reference derivatives. Tolerances: ``TOLERANCE``.
+listener's telemetry is sampled at 10-50 Hz instead of every control period (and the HIL state
+travels as float32). Tolerances: ``TOLERANCE``.
 """
 
 from __future__ import annotations

@@ -14,32 +14,42 @@ from pathlib import Path
 
 from autopilot.mavlink.ports import Ports
 
-# instances other test files use by fixed number (60-65 ground tools, 71-74 pymavlink, 75-77 and
-# 87-89 real time under load, 80-86 lockstep and edges, 90-91 two instances, 92-93 stray
-# datagrams, 94 fly-scenario cja2018_flapping, 95 the plant at a scenario's rate); 0-39 belong
+# instances other test files use by fixed number (40-41 armed on the ground, 42 LAND, 43-45
+# heli-sitl --count, 46 the dialect in other tools, 47 the web viewer, 60-65 ground tools, 71-74
+# pymavlink, 75-77 and 87-89 real time under load, 80-86 lockstep and edges, 90-91 two
+# instances, 92-93 stray datagrams, 94 fly-scenario cja2018_flapping, 95 the plant at a
+# scenario's rate, 96-98 the papers through the SITL and fly-scenario from t = 0); 0-39 belong
 # to other engineers' tests (39: the real-time benchmark)
-_TAKEN = set(range(60, 70)) | set(range(71, 78)) | set(range(80, 96))
+_TAKEN = set(range(40, 50)) | set(range(60, 70)) | set(range(71, 78)) | set(range(80, 99))
 
 
-def free_instance(preferred: int) -> int:
-    """``preferred`` if all its UDP ports can be bound right now, else the first such instance
-    in 40-99 outside the fixed ones (so a concurrent run of the same test on this machine does
-    not meet our vehicle)."""
-    for n in [preferred] + [n for n in range(40, 100) if n not in _TAKEN and n != preferred]:
-        p = Ports(n)
-        socks = []
-        try:
-            for port in (p.hil, p.gcs_local, p.api_local, p.api_remote):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("0.0.0.0" if port == p.api_remote else "127.0.0.1", port))
+def _ports_free(n: int) -> bool:
+    """Whether all of instance ``n``'s UDP ports can be bound right now."""
+    p = Ports(n)
+    socks = []
+    try:
+        for port in (p.hil, p.gcs_local, p.api_local, p.api_remote):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind(("0.0.0.0" if port == p.api_remote else "127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in socks:
+            s.close()
+
+
+def free_instance(preferred: int, count: int = 1) -> int:
+    """``preferred`` if all its UDP ports (and those of the ``count - 1`` instances after it)
+    can be bound right now, else the first such instance in 40-99 outside the fixed ones (so a
+    concurrent run of the same test on this machine does not meet our vehicle)."""
+    others = [n for n in range(40, 100 - count + 1)
+              if not any(k in _TAKEN for k in range(n, n + count)) and n != preferred]
+    for n in [preferred] + others:
+        if all(_ports_free(k) for k in range(n, n + count)):
             return n
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise AssertionError("no instance in 40-99 has all its UDP ports free")
+    raise AssertionError(f"no {count} consecutive instance(s) in 40-99 with all UDP ports free")
 
 
 @contextmanager

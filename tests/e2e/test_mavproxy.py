@@ -52,11 +52,12 @@ class MavProxy:
     """MAVProxy as a child process: commands to its stdin, its output read by a thread and
     searched with ``expect`` (every line is kept for the failure messages)."""
 
-    def __init__(self, master: str, cwd, sitl):
-        env = dict(os.environ, MAVLINK20="1", HOME=str(cwd))  # no user ~/.mavinit.scr
+    def __init__(self, master: str, cwd, sitl, extra_args=(), env=None):
+        env = dict(env or os.environ, MAVLINK20="1", HOME=str(cwd))  # no user ~/.mavinit.scr
         self.sitl = sitl
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "MAVProxy.mavproxy", f"--master={master}", "--no-state"],
+            [sys.executable, "-m", "MAVProxy.mavproxy", f"--master={master}", "--no-state",
+             *extra_args],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             bufsize=1, cwd=str(cwd), env=env)
         self.lines: list[str] = []

@@ -29,12 +29,11 @@ from pymavlink.dialects.v20 import common as c
 
 from autopilot.mavlink.frames import geodetic_from_ned
 from autopilot.mavlink.modes import Mode, custom_mode
-from sitl_plant.disturbances import Constant
-from sitl_plant.scenario import SCENARIO_DIR, load_scenario
 from sitl_plant.state_log import read_state_log
 
 from .launch import free_instance, log_tail, sitl_process
 from .sitl import sitl, upload_mission
+from .still_air import still_air_scenario
 
 HOME = (47.397742, 8.545594, 488.0)
 CAVE_S = 30.0
@@ -110,18 +109,6 @@ MISSION_NE_M = [(8.0, 0.0), (8.0, 6.0)]  # the two waypoints, north/east of home
 ALT_M = 5.0
 
 
-def _still_air_scenario(tmp_path: Path) -> Path:
-    """The SITL's default scenario without its gusts."""
-    text = (SCENARIO_DIR / "sitl_six_dof.toml").read_text()
-    still, n = re.subn(r"(?ms)^\[\[disturbance\]\].*?(?=^\[)", "", text)
-    assert n == 1
-    path = tmp_path / "sitl_still_air.toml"
-    path.write_text(still.replace('name = "sitl_six_dof"', 'name = "sitl_still_air"'))
-    dist = load_scenario(path).disturbance
-    assert isinstance(dist, Constant) and not dist.value.any()
-    return path
-
-
 def _wait(conn, predicate, what: str, wall_s: float, types=None):
     deadline = time.monotonic() + wall_s
     while time.monotonic() < deadline:
@@ -170,7 +157,6 @@ def _mission_run(name: str, preferred: int, tmp_path: Path, scenario: Path):
               "pre-arm checks passed", 120.0, "SYS_STATUS")
         items = _wpl_mission()
         assert upload_mission(conn, items, 30.0).type == c.MAV_MISSION_ACCEPTED
-        n_items = len(items)
         # AUTO, then arm: the mission starts at the arming (the rotor run-up, then takeoff)
         _command(conn, c.MAV_CMD_DO_SET_MODE, c.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                  custom_mode(Mode.MISSION, "ardupilot"))
@@ -186,12 +172,12 @@ def _mission_run(name: str, preferred: int, tmp_path: Path, scenario: Path):
               ["MISSION_ITEM_REACHED", "HEARTBEAT"])
         _, rows = read_state_log(log)
         proc_log = conn.sitl_log
-    return rows, reached, n_items, proc_log
+    return rows, reached, proc_log
 
 
 def test_a_scripted_mission_flies_the_same_in_lockstep_and_real_time_x1_and_x3(
         tmp_path, busy_machine):
-    scenario = _still_air_scenario(tmp_path)
+    scenario = still_air_scenario(tmp_path)
     with ThreadPoolExecutor(3) as pool:
         runs = dict(zip(MODES, pool.map(lambda a: _mission_run(*a, tmp_path, scenario),
                                         [("lockstep", 87), ("x1", 88), ("x3", 89)])))
@@ -201,9 +187,14 @@ def test_a_scripted_mission_flies_the_same_in_lockstep_and_real_time_x1_and_x3(
     att = [cols.index(k) for k in ("phi_rad", "theta_rad", "psi_rad")]
     u = [i for i, k in enumerate(cols) if k.startswith("u_")]
     flights = {}
-    for name, (rows, reached, n_items, proc_log) in runs.items():
-        # every waypoint (and the takeoff and RTL items) reported reached
-        assert reached >= set(range(1, n_items)), (name, reached)
+    for name, (rows, reached, proc_log) in runs.items():
+        # every waypoint flown through (within the 2 m acceptance radius, at its altitude);
+        # MISSION_ITEM_REACHED came (a script decoding every message of a full-speed lockstep
+        # run may lose one of them to its socket buffer, so they are not counted)
+        for n_m, e_m in MISSION_NE_M:
+            near = np.hypot(rows[:, pos[0]] - n_m, rows[:, pos[1]] - e_m) < 2.0
+            assert np.any(near & (np.abs(rows[:, pos[2]] + ALT_M) < 0.5)), (name, n_m, e_m)
+        assert reached, name
         # the mission's start: the first state stepped with a command (the arming's run-up)
         start = int(np.argmax(np.any(rows[:, u] != 0.0, axis=1)))
         assert start > 0

@@ -7,7 +7,9 @@ takes the scenario's ``[reference]`` (the +-0.2 rad filtered square waves in rol
 psi_d = 0: ALT_ATT tracks them from lift-off) and its ``[constraints]`` (flapping within
 +-0.3 rad: the bounds every reference carries). ``sitl_flapping`` keeps a stay-on-the-ground
 reference for the in-process loop and has no constraints. The paper's vehicle starts at
-z = 0 (on the ground) with phi = 0.1 and psi = 0.1 rad, so it is also a ground start.
+z = 0 with phi = 0.1 and psi = 0.1 rad, in flight (its file says ``start = "in_flight"``, as
+the in-process loop starts it): the autopilot arms at its first state, and the script's arm
+is accepted as already done.
 
 The script: arm in ALT_ATT (the model's mode; it climbs to MIS_TAKEOFF_ALT = 10 m), watch 20 s
 of simulated flight and read the diagnostics back over MAVLink: HELI_PPF_STATE errors inside

@@ -266,54 +266,67 @@ def test_fly_scenario_keeps_the_cave_constraints(tmp_path):
 FLAP_BOUND_RAD = 0.3  # cja2018_flapping's [constraints.flap_a_rad] / flap_b_rad
 
 
-def test_fly_scenario_flies_the_2018_paper_at_its_control_rate(tmp_path):
-    """The 2018 paper's scenario through the full stack, as the README says to run it:
-    ``heli-sitl --lockstep --wait-gcs --scenario cja2018_flapping`` then ``heli-gcs fly-scenario
-    cja2018_flapping`` (SET_ATTITUDE_TARGET in ALT_ATT, with the pymavlink the project
-    installs). It exits 0 having flown the scenario's 10 s; this test's own client, on the GCS
-    link, sees the square waves tracked in both directions and the flapping inside the
-    scenario's +-0.3 rad bound at every HELI_ROTOR_STATE; both processes ran at the scenario's
-    1000 Hz (banners, CTL_HZ telemetry, and steps per simulated second at the end)."""
+def _experiment(n: int, tmp_path, scenario: str, *fly_args: str, watch=()):
+    """``heli-sitl --lockstep --wait-gcs --scenario S`` then ``heli-gcs fly-scenario S --json
+    ...`` (the README's commands), with this test's own client on the GCS link subscribed to
+    ``watch``: fly-scenario's stdout, the report it printed as JSON, what the client received,
+    the SITL log."""
     from gcs_tools.client import Vehicle
     from gcs_tools.link import instance_url
     from tests.e2e.launch import sitl_process
 
-    n = free_instance(94)
     flight = None
-    with sitl_process(n, tmp_path, "--lockstep", "--wait-gcs", "--scenario",
-                      "cja2018_flapping") as proc:
+    with sitl_process(n, tmp_path, "--lockstep", "--wait-gcs", "--scenario", scenario) as proc:
         try:
             with Vehicle.connect(instance_url(n, "gcs", "udpout"), timeout_s=90) as watcher, \
-                    watcher.subscribe(["HELI_ROTOR_STATE", "ATTITUDE", "LOCAL_POSITION_NED",
-                                       "NAMED_VALUE_FLOAT"]) as sub:
+                    watcher.subscribe(list(watch)) as sub:
                 flight = subprocess.Popen(
                     [sys.executable, "-m", "gcs_tools", "-I", str(n), "--timeout", "90",
-                     "fly-scenario", "cja2018_flapping"], stdout=subprocess.PIPE,
+                     "fly-scenario", scenario, "--json", *fly_args], stdout=subprocess.PIPE,
                     stderr=subprocess.PIPE, text=True)
-                out, err = flight.communicate(timeout=240)
+                out, err = flight.communicate(timeout=400)
                 assert flight.returncode == 0, f"{out}\n{err}\n{log_tail(proc.log_path)}"
                 msgs = sub.drain()
         finally:
             if flight is not None and flight.poll() is None:
                 flight.kill()
-    log = proc.log_path.read_text()
-    m = re.search(r"flew cja2018_flapping for (\S+) s \(flight clock\): tracking error max "
-                  r"(\S+) rad, rms (\S+) rad, smallest constraint margin (\S+)", out)
-    assert m, out
-    flown_s, max_err, rms_err, margin = map(float, m.groups())
-    assert flown_s == pytest.approx(10.0, abs=0.1) and rms_err < 0.15 and margin > 0.0, out
+    report = json.loads(out.strip().splitlines()[-1])
+    return out, report, msgs, proc.log_path.read_text()
 
-    # the flight as the ground sees it: from the first roll command on, both signs of the
-    # +-0.2 rad square waves reached, the altitude held near 10 m, the flapping bounded
-    att = [a for a in msgs if a.get_type() == "ATTITUDE"]
-    rotor = [r for r in msgs if r.get_type() == "HELI_ROTOR_STATE"]
-    alt = [-p.z for p in msgs if p.get_type() == "LOCAL_POSITION_NED"]
-    assert len(rotor) > 100, len(rotor)  # 10 Hz over the climb and the 10 s flight
-    roll = np.array([a.roll for a in att])
-    assert roll.max() > 0.15 and roll.min() < -0.15, (roll.min(), roll.max())
-    assert max(alt) == pytest.approx(10.0, abs=1.0)
-    flap = np.array([[r.flap_a, r.flap_b] for r in rotor])
-    assert np.abs(flap).max() < FLAP_BOUND_RAD, np.abs(flap).max(axis=0)
+
+def test_fly_scenario_flies_the_2018_paper_from_t0_at_its_control_rate(tmp_path):
+    """The 2018 paper's scenario through the full stack, as the README says to run it:
+    ``heli-sitl --lockstep --wait-gcs --scenario cja2018_flapping`` then ``heli-gcs fly-scenario
+    cja2018_flapping`` (with the pymavlink the project installs). The scenario starts at t = 0
+    from its initial state, in flight (no takeoff: the first altitude is 0, the first roll the
+    file's 0.1 rad), its 10 s flown on the streamed reference and recorded at 1 kHz; the report
+    is per channel with units and shows the paper's claims (error/bound ratios below 1, the
+    flapping inside its 0.3 rad bound); both processes ran at 1000 Hz."""
+    n = free_instance(97)
+    out, rep, msgs, log = _experiment(n, tmp_path, "cja2018_flapping",
+                                      watch=["ATTITUDE", "LOCAL_POSITION_NED",
+                                             "NAMED_VALUE_FLOAT"])
+    assert "from t = 0 (the scenario's clock, reference and bounds together)" in out, out
+    assert (rep["clock"], rep["instants"], rep["period_us"], rep["missing"]) == (
+        "experiment", 10000, 1000, {}), rep
+    # per channel, with units: margins of both flapping bounds, held; ratios below 1
+    margins = {m["name"]: m for m in rep["margins"]}
+    assert set(margins) == {"flap_a_rad", "flap_b_rad"}
+    assert all(m["unit"] == "rad" and m["value"] > 0 and m["violated_s"] == 0
+               for m in margins.values()), margins
+    assert "margin flap_a_rad min +0." in out and " rad at t = " in out
+    ratios = {r["name"]: r["value"] for r in rep["ppf_ratios"]}
+    assert set(ratios) == {"z", "phi", "theta", "psi"} and 0.8 < ratios["z"] < 1.0, ratios
+    peaks = {p["name"]: p["value"] for p in rep["flapping_peaks"]}
+    assert max(peaks.values()) < FLAP_BOUND_RAD, peaks
+    tracking = {t["name"]: t["unit"] for t in rep["tracking"]}
+    assert tracking == {"pos_d_m": "m", "phi_rad": "rad", "theta_rad": "rad", "psi_rad": "rad"}
+    # the ground's view: the flight starts at t = 0 from the scenario's initial state
+    first = min((m for m in msgs if m.get_type() == "ATTITUDE"), key=lambda m: m.time_boot_ms)
+    assert first.time_boot_ms == 0 and first.roll == pytest.approx(0.1, abs=1e-6)
+    pos0 = min((m for m in msgs if m.get_type() == "LOCAL_POSITION_NED"),
+               key=lambda m: m.time_boot_ms)
+    assert pos0.time_boot_ms == 0 and pos0.z == 0.0
 
     # at the scenario's rate: said by both processes, reported in flight, and kept
     assert "control 1000 Hz (1000 us)" in log
@@ -324,3 +337,42 @@ def test_fly_scenario_flies_the_2018_paper_at_its_control_rate(tmp_path):
     steps, sim_s = re.search(r"plant summary: (\d+) steps, sim ([\d.]+) s", log).groups()
     assert int(steps) == pytest.approx(1000 * float(sim_s), abs=1)
     assert re.search(r"autopilot: loop: \d+ ticks at 1000 Hz", log), log
+
+
+def test_fly_scenario_flies_the_cave_from_t0(tmp_path):
+    """The 2023 cave the same way (``heli-sitl --lockstep --wait-gcs --scenario ma2023_cave``,
+    ``heli-gcs fly-scenario ma2023_cave --duration 28 --record F``: past the ceiling at 25 s,
+    every control period written to F): from t = 0,
+    no takeoff and no join (the first position is the scenario's P(0)), recorded every 4 ms;
+    the report gives the margin of each constrained channel in its unit (X, left free by
+    +-1e4 m, has none), all held, the Z margin under the ceiling the in-process loop's; this
+    test's client on the GCS link sees every constrained channel inside its bounds."""
+    from sitl_plant.figures import run_paper
+
+    n = free_instance(98)
+    record = tmp_path / "cave.npz"
+    out, rep, msgs, _log = _experiment(n, tmp_path, "ma2023_cave", "--duration", "28",
+                                       "--record", str(record),
+                                       watch=["HELI_SAFETY_STATE", "LOCAL_POSITION_NED"])
+    assert (rep["clock"], rep["instants"], rep["period_us"], rep["missing"]) == (
+        "experiment", 7000, 4000, {}), rep
+    margins = {m["name"]: m for m in rep["margins"]}
+    assert set(margins) == {"pos_e_m", "pos_d_m", "phi_rad", "theta_rad", "psi_rad",
+                            "flap_a_rad", "flap_b_rad"}
+    assert all(m["unit"] == m["name"].rsplit("_", 1)[1] for m in margins.values())
+    assert all(m["value"] > 0 and m["violated_s"] == 0 for m in margins.values()), margins
+    in_process = run_paper("2023", 28.0, only=("proposed",))["proposed"]
+    z = in_process.constraint_margins()["pos_d_m"]
+    assert margins["pos_d_m"]["value"] == pytest.approx(z["min_margin"], abs=0.01)
+    assert margins["pos_d_m"]["at_s"] == pytest.approx(z["at_s"], abs=0.004)
+    assert "margin pos_d_m    min +1.1" in out and " m at t = 25." in out, out
+    positions = sorted((m for m in msgs if m.get_type() == "LOCAL_POSITION_NED"),
+                       key=lambda m: m.time_boot_ms)
+    assert positions[0].time_boot_ms == 0
+    assert [positions[0].x, positions[0].y, positions[0].z] == pytest.approx([0.0, 0.5, -9.5])
+    safety = [m for m in msgs if m.get_type() == "HELI_SAFETY_STATE"]
+    worst = np.nanmin(np.array([m.margin for m in safety], dtype=float), axis=0)
+    assert len(safety) > 250 and (worst > 0).all(), worst  # 28 s at 10 Hz
+    with np.load(record) as z:  # every control period, the vehicle's own margins among them
+        np.testing.assert_array_equal(z["t_us"], np.arange(7000) * 4000)
+        assert np.nanmin(z["margin_pos_d_m"]) == pytest.approx(margins["pos_d_m"]["value"])

@@ -144,6 +144,19 @@ def test_offboard_refused_before_setpoints_then_falls_back_to_hold():
         rig.v.offboard_position_target(rig.t_us * 1e-6, mask, [0, 0, 0], [2.0, 0, 0])
         rig.tick()
     assert rig.v.set_mode(Mode.OFFBOARD) == (ACCEPTED, "")
+    # on the ground a horizontal-only setpoint does not ask to climb: it stays landed
+    for _ in range(100):
+        rig.v.offboard_position_target(rig.t_us * 1e-6, mask, [0, 0, 0], [2.0, 0, 0])
+        rig.tick()
+    assert rig.v.land_detector.landed and np.allclose(rig.s.pos_ned_m, 0.0)
+    # in the air it flies the setpoint
+    rig.v.takeoff(3.0)
+    rig.tick(2500)
+    assert rig.v.mode is Mode.HOLD and not rig.v.land_detector.landed
+    for _ in range(10):
+        rig.v.offboard_position_target(rig.t_us * 1e-6, mask, [0, 0, 0], [2.0, 0, 0])
+        rig.tick()
+    assert rig.v.set_mode(Mode.OFFBOARD) == (ACCEPTED, "")
     for _ in range(1000):
         rig.v.offboard_position_target(rig.t_us * 1e-6, mask, [0, 0, 0], [2.0, 0, 0])
         rig.tick()

@@ -8,7 +8,7 @@ observers integrate the commanded input, so the scenario lets the cyclic slew fr
 
 Tolerances: hold within 0.5 m of the commanded point, reposition within 1 m, each waypoint
 reached (acceptance radius 2 m), mission end within 2 m of the last waypoint, the return
-altitude reached within 0.5 m, landed within 1.5 m horizontally of home (or of the land point).
+altitude reached within 0.5 m, landed within 0.5 m horizontally of home (RTL lands on home).
 """
 
 import numpy as np
@@ -86,7 +86,7 @@ def test_six_dof_full_flight(controller, ground, calm):
     sim.run_until(lambda s: s.vehicle.mode is Mode.LAND, 60, "RTL over home")
     assert min(p[2] for p in sim.log_pos[-2000:]) < -14.5  # the return altitude was reached
     fly_land(sim)
-    assert np.hypot(*sim.state().pos_ned_m[:2]) < 1.5
+    assert np.hypot(*sim.state().pos_ned_m[:2]) < 0.5  # RTL lands on home
 
 
 def test_flapping_ppc_nn_alt_att_paper_references():

@@ -114,3 +114,16 @@ def test_request_data_stream_is_accepted(link):
     msg = link.encode("request_data_stream", 1, 1, 0, 4, 1)
     assert sched.on_request_data_stream(msg)
     assert {m: sched.interval_us(m) for m in DEFAULT_RATES_HZ} == before
+
+
+@pytest.mark.parametrize("period_us", [1000, 2500, 4000])
+def test_at_the_control_rate_every_tick_is_due(period_us):
+    """A figure that needs every control period streams at the control rate (the 2018 paper's
+    1 kHz is within the cap): one message per tick for 100 000 ticks, none skipped, although
+    the due times are float sums that rounding puts a hair after some ticks."""
+    sched = StreamScheduler()
+    assert sched.set_interval(ATT, period_us) == (True, "")
+    assert sched.interval_us(ATT) == period_us  # not clamped
+    n = 100_000
+    due = sum(ATT in sched.due(k * period_us * 1e-6) for k in range(n))
+    assert due == n

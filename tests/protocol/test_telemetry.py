@@ -268,3 +268,25 @@ def test_ppf_and_disturbance_messages_from_ppc_nn(link):
     assert tm.build(d.MAVLINK_MSG_ID_HELI_SAFETY_STATE, s, ctx) == []
     rotor = wire(link, tm.heli_rotor_state(snap(diag={"actuator_u": np.arange(4.0)}), ctx))
     assert list(rotor.actuator) == [0.0, 1.0, 2.0, 3.0]
+
+
+def test_constraint_state_of_a_controller_without_spa(link):
+    """A vehicle flying with bounds reports HELI_SAFETY_STATE whatever its controller: the
+    bounds, the measured state's margins to them, no safe reference (NaN) and SPA case 0; the
+    2018 baseline's HELI_PPF_STATE has its errors and desired flapping, no prescribed bounds."""
+    bounds = Bounds(("flap_a_rad", "flap_b_rad"), np.array([-0.3, -0.3]), np.array([0.3, 0.3]),
+                    np.zeros(2), np.zeros(2))
+    ref = _ref(bounds)
+    u, diag = _run("backstepping", "flapping_attitude", ref)
+    x = state(flap=(0.1, -0.25))
+    s = snap(reference=ref, diag=diag.values, state=x)
+    ctx = tm.TelemetryContext()
+    (safety,) = [wire(link, m) for m in tm.build(d.MAVLINK_MSG_ID_HELI_SAFETY_STATE, s, ctx)]
+    assert safety.margin[6] == pytest.approx(0.2, abs=1e-6)  # 0.3 - 0.1
+    assert safety.margin[7] == pytest.approx(0.05, abs=1e-6)  # -0.25 - (-0.3)
+    assert all(math.isnan(m) for m in safety.margin[:6]) and list(safety.spa_case) == [0] * 8
+    assert all(math.isnan(v) for v in safety.safe_ref)
+    (ppf,) = [wire(link, m) for m in tm.build(d.MAVLINK_MSG_ID_HELI_PPF_STATE, s, ctx)]
+    assert all(math.isnan(v) for v in ppf.bound)
+    assert list(ppf.flap_d) == pytest.approx(list(diag.values["flap_d_rad"]), abs=1e-6)
+    assert ppf.error[1] == pytest.approx(float(diag.values["err_phi_rad"]), abs=1e-6)

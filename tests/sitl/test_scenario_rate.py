@@ -108,14 +108,11 @@ def test_the_plant_steps_at_the_scenarios_control_rate(plant, scenario, extra, r
         p.send(actuator_controls_message(p.codec, t_us, sc.u0, True))
 
 
-@pytest.mark.parametrize("scenario", [
-    "ma2023_cave",
-    pytest.param("cja2018_flapping", marks=pytest.mark.xfail(strict=True, reason=(
-        "the 2018 scenario starts at z = 0, which the plant process treats as a ground start "
-        "(sitl_plant/node.py, PlantNode._build: rotor stopped, then GroundContact.start levels "
-        "phi(0) = 0.1 to 0); the in-process loop starts in flight at the hover trim"))),
-])
+@pytest.mark.parametrize("scenario", ["ma2023_cave", "cja2018_flapping"])
 def test_the_plant_starts_from_the_in_process_loops_state(plant, scenario):
+    """Both paper scenarios start in flight (the 2018 one at z = 0, its file says so): the
+    plant process's first state is the in-process loop's, rotor at the trim, phi(0) = 0.1 kept
+    (a ground start would stop the rotor and level the body)."""
     p = plant("--lockstep", "--scenario", scenario)
     p.banner()
     p.send(p.codec.heartbeat_encode(4, 0, 0, 0, 3))

@@ -97,3 +97,23 @@ def test_the_launcher_passes_an_explicit_rate_to_both_processes_and_none_otherwi
     cmds = build_commands(args, "x.toml", "flapping_attitude")
     for cmd in cmds.values():
         assert cmd[cmd.index("--control-rate-hz") + 1] == "500.0"
+
+
+def test_a_scenario_says_whether_it_starts_in_flight_else_its_height_does(tmp_path):
+    """``[scenario] start``: the papers' files say "in_flight" (the 2018 one starts at z = 0,
+    which the height rule would call a ground start); without it, more than 0.5 m above the
+    ground plane is a start in flight. The plant process and the launcher (which arms the
+    autopilot at its first state) read this one property."""
+    assert load_scenario("cja2018_flapping").starts_in_flight
+    assert load_scenario("ma2023_cave").starts_in_flight
+    assert load_scenario("hover_gusts").starts_in_flight  # 10 m up, the file does not say
+    assert not load_scenario("sitl_six_dof").starts_in_flight  # on the ground at home
+    text = (SCENARIO_DIR / "cja2018_flapping.toml").read_text()
+    no_key = tmp_path / "no_start.toml"
+    no_key.write_text("\n".join(ln for ln in text.splitlines() if not ln.startswith("start =")))
+    assert read_scenario_file(no_key).start is None
+    assert not load_scenario(no_key).starts_in_flight  # z(0) = 0: by height, the ground
+    bad = tmp_path / "bad_start.toml"
+    bad.write_text(text.replace('start = "in_flight"', 'start = "hovering"'))
+    with pytest.raises(ScenarioError, match=r"scenario\.start: 'hovering' is not one of"):
+        load_scenario(bad)
