@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -42,19 +41,8 @@ FLIGHT_TIMEOUT_S = 1800.0  # wall time one recorded flight may take
 def free_instance(first: int = 40, last: int = 99) -> int:
     """The first SITL instance in ``first..last`` whose UDP ports can all be bound now."""
     for n in range(first, last + 1):
-        p = Ports(n)
-        socks = []
-        try:
-            for port in (p.hil, p.gcs_local, p.api_local, p.api_remote):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("0.0.0.0" if port == p.api_remote else "127.0.0.1", port))
+        if Ports(n).free():
             return n
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
     raise RuntimeError(f"no SITL instance in {first}-{last} has all its UDP ports free")
 
 

@@ -10,6 +10,7 @@ answers whoever sent to it, so clients that listen and clients that send first b
 
 from __future__ import annotations
 
+import socket
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -48,6 +49,22 @@ class Ports:
     @property
     def api_remote(self) -> int:
         return 14540 + self.instance
+
+    def free(self) -> bool:
+        """Whether every UDP port of this instance can be bound right now (the HIL, GCS and
+        API ports, and the API link's default remote, where a script listens)."""
+        socks = []
+        try:
+            for port in (self.hil, self.gcs_local, self.api_local, self.api_remote):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("0.0.0.0" if port == self.api_remote else self.host, port))
+            return True
+        except OSError:
+            return False
+        finally:
+            for s in socks:
+                s.close()
 
     def table(self) -> str:
         """The port table printed at start-up."""

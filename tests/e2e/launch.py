@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 from contextlib import contextmanager
@@ -23,23 +22,6 @@ from autopilot.mavlink.ports import Ports
 _TAKEN = set(range(40, 50)) | set(range(60, 70)) | set(range(71, 78)) | set(range(80, 99))
 
 
-def _ports_free(n: int) -> bool:
-    """Whether all of instance ``n``'s UDP ports can be bound right now."""
-    p = Ports(n)
-    socks = []
-    try:
-        for port in (p.hil, p.gcs_local, p.api_local, p.api_remote):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            socks.append(s)
-            s.bind(("0.0.0.0" if port == p.api_remote else "127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        for s in socks:
-            s.close()
-
-
 def free_instance(preferred: int, count: int = 1) -> int:
     """``preferred`` if all its UDP ports (and those of the ``count - 1`` instances after it)
     can be bound right now, else the first such instance in 40-99 outside the fixed ones (so a
@@ -47,7 +29,7 @@ def free_instance(preferred: int, count: int = 1) -> int:
     others = [n for n in range(40, 100 - count + 1)
               if not any(k in _TAKEN for k in range(n, n + count)) and n != preferred]
     for n in [preferred] + others:
-        if all(_ports_free(k) for k in range(n, n + count)):
+        if all(Ports(k).free() for k in range(n, n + count)):
             return n
     raise AssertionError(f"no {count} consecutive instance(s) in 40-99 with all UDP ports free")
 
