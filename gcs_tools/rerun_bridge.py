@@ -17,6 +17,9 @@ straight through ``rec.log``. A malformed message is counted in ``errors`` and n
 raises out of ``handle``; a type the bridge does not log is counted in ``ignored``.
 
 Not thread-safe: call it from the one thread that receives the messages.
+
+One file (about 550 lines): one handler per MAVLink message into one recording; the layout is
+``rerun_layout``.
 """
 
 from __future__ import annotations

@@ -70,6 +70,9 @@ numba-compiled function of one helicopter over flat float64 arrays (the blocks' 
 kernels do the blocks' math); a batch runs it on each member in a ``prange`` loop, so a batch
 member equals the single controller bit for bit. ``PpcNnController`` is the thin wrapper that
 keeps the contract (checks, packing, ``Diag``).
+
+One file (about 590 lines) because it is one paper's controller and its baseline, which share
+the cascade; its blocks live in ``blocks/``.
 """
 
 from __future__ import annotations

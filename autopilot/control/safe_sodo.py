@@ -73,6 +73,9 @@ numba-compiled function of one helicopter over flat float64 arrays (the blocks' 
 kernels do the blocks' math); a batch runs it on each member in a ``prange`` loop, so a batch
 member equals the single controller bit for bit. ``SafeSodoController`` is the thin wrapper that
 keeps the contract (checks, packing of the state, reference and bounds, ``Diag``).
+
+One file (about 690 lines) because it is one paper's controller: the SPA, the DSC chain and the
+three SODOs are one update; its blocks live in ``blocks/``.
 """
 
 from __future__ import annotations

@@ -44,6 +44,9 @@ Choices documented here:
 ``build(message_id, snapshot, ctx)`` is the one entry the node and REQUEST_MESSAGE use; it
 returns a list (empty when the message cannot be built now). ``BUILDERS`` lists what can be
 streamed.
+
+One file (about 550 lines): one small builder per message over one snapshot, and the one table
+(``BUILDERS``) the stream scheduler reads.
 """
 
 from __future__ import annotations
