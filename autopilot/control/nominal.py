@@ -20,6 +20,18 @@ def rotor_torque_kernel(t_mr_n, c_q_m_per_sqrtn, d_q_nm):
     return c_q_m_per_sqrtn * t_mr_n * np.sqrt(np.abs(t_mr_n)) + d_q_nm
 
 
+def six_dof_actuator_limits(mass_kg: float, g_mps2: float):
+    """The 6-DOF helicopter's actuator limits, ``(lo, hi, rate_per_s)`` in its input order
+    (T_mr [N], T_tr [N], T_a, T_b), OURS (the paper states none): main thrust 0..2.5 m g,
+    slewing 5 m g per second; tail thrust +-0.25 m g at 1 m g/s; cyclic +-2.5 units at
+    10 units/s (the spec's measured cyclic peaks are -0.80..1.62). The one place they are
+    declared: the plant's ``six_dof.default_limits`` takes them for its true mass, a controller
+    that knows its actuators for its nominal mass."""
+    w = mass_kg * g_mps2
+    return ((0.0, -0.25 * w, -2.5, -2.5), (2.5 * w, 0.25 * w, 2.5, 2.5),
+            (5.0 * w, 1.0 * w, 10.0, 10.0))
+
+
 @dataclass(frozen=True)
 class FlappingNominalModel:
     """The controller's nominal copy of Eq. (1) (spec section 2, RECONSTRUCTED; defaults equal

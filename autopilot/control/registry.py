@@ -11,6 +11,7 @@ from .hover import FlappingHoverController, SixDofHoverController
 from .ppc_nn import PpcNnController
 from .safe_sodo import VARIANTS as SAFE_SODO_VARIANTS
 from .safe_sodo import SafeSodoController
+from .safe_sodo_sat import SafeSodoSatController
 
 _FACTORIES: dict[tuple[str, str], Callable[[], Controller]] = {
     ("hover", "flapping_attitude"): FlappingHoverController,
@@ -19,6 +20,7 @@ _FACTORIES: dict[tuple[str, str], Callable[[], Controller]] = {
     ("backstepping", "flapping_attitude"): BacksteppingController,
     **{(name, "six_dof"): (lambda gains=gains: SafeSodoController(gains()))
        for name, gains in SAFE_SODO_VARIANTS.items()},
+    ("safe_sodo_sat", "six_dof"): SafeSodoSatController,
 }
 
 

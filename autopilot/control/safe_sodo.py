@@ -563,12 +563,13 @@ def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
 class _Layout:
     """Where each controller channel finds its bound in a ``Bounds.names`` tuple."""
 
-    def __init__(self, names: tuple[str, ...] | None):
+    def __init__(self, names: tuple[str, ...] | None, diag: cp.DiagLayout | None = None):
         self.names = names
+        diag = DIAG if diag is None else diag
         names = names or ()
         self.chan_idx = np.array([names.index(c) if c in names else -1 for c in STATE_CHANNELS],
                                  dtype=np.int64)
-        self.diag_items = DIAG.items(skip={f"margin_{c}" for c in STATE_CHANNELS
+        self.diag_items = diag.items(skip={f"margin_{c}" for c in STATE_CHANNELS
                                            if c not in names})
 
 
@@ -592,16 +593,29 @@ class SafeSodoController:
 
     input_names = ("t_mr_n", "t_tr_n", "cyc_a", "cyc_b")
     _who = "SafeSodoController"
+    # what a variant with its own compiled update replaces (``safe_sodo_sat.py``)
+    _diag, _n_state = DIAG, N_STATE
 
     def __init__(self, gains: SafeSodoGains | None = None):
-        self.gains = g = gains or SafeSodoGains()
+        self.gains = g = gains or self._default_gains()
+        self._record = cp.gains_record(self._record_values(g))
+        self._kernels = self._compile()
+        self._one, self._batch_fn = self._kernels.one, self._kernels.batch
+        self._layout = _Layout(None, self._diag)
+        self._z = None
+
+    @staticmethod
+    def _default_gains() -> SafeSodoGains:
+        return SafeSodoGains()
+
+    @staticmethod
+    def _compile() -> cp.Kernels:
+        return cp.compiled(safe_sodo_member, check_safe_sodo)
+
+    def _record_values(self, g: SafeSodoGains) -> dict:
         values = cp.dataclass_values(g)
         values["protection_code"] = PROTECTIONS.index(g.protection)
-        self._record = cp.gains_record(values)
-        self._kernels = cp.compiled(safe_sodo_member, check_safe_sodo)
-        self._one, self._batch_fn = self._kernels.one, self._kernels.batch
-        self._layout = _Layout(None)
-        self._z = None
+        return values
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, t_s: float, x: VehicleState) -> None:
@@ -615,7 +629,7 @@ class SafeSodoController:
         if not np.all(np.isfinite(xin)):
             cp.refuse(who, cp.STATUS_BAD_STATE, x, None)
         g = self.gains
-        z = np.zeros(batch + (N_STATE,))
+        z = np.zeros(batch + (self._n_state,))
         kappa = ((g.kappa11_ps, g.kappa12_ps2), (g.kappa21_ps, g.kappa22_ps2),
                  (g.kappa31_ps, g.kappa32_ps2))
         for (k1, k2), sl in zip(kappa, (slice(X_VEL, X_VEL + 3), slice(X_OMEGA, X_OMEGA + 3),
@@ -629,7 +643,7 @@ class SafeSodoController:
         z[..., S_LAG + 1] = g.rotor_torque_nm(weight_n) / g.l_tr_m
         z[..., S_LAG + 2:S_LAG + 4] = xin[..., X_FLAP:X_FLAP + 2]
         self._batch = batch
-        self._z = z if batch == () else np.ascontiguousarray(z.reshape(-1, N_STATE))
+        self._z = z if batch == () else np.ascontiguousarray(z.reshape(-1, self._n_state))
         self._t_prev_s = t
         self._first = True
 
@@ -642,14 +656,15 @@ class SafeSodoController:
         bounds = ref.bounds
         names = None if bounds is None else tuple(bounds.names)
         if names != self._layout.names:
-            self._layout = _Layout(names)
+            self._layout = _Layout(names, self._diag)
         lay, batch = self._layout, self._batch
         first = self._first
         dt_s = cp.clipped_dt(t, self._t_prev_s, _DT_MIN_S, _DT_MAX_S)
         arrays = ((cp.NO_BOUNDS,) * 4 if bounds is None
                   else (bounds.lo, bounds.hi, bounds.lo_rate, bounds.hi_rate))
         if batch == ():
-            out = np.empty(cp.N_U + DIAG.size)
+            diag = self._diag
+            out = np.empty(cp.N_U + diag.size)
             status = self._one(0.0, dt_s, first, x.pos_ned_m, x.vel_ned_mps, x.euler_rad,
                                x.omega_frd_radps, x.flap_rad, ref.pos_ned_m, ref.vel_ned_mps,
                                ref.acc_ned_mps2, ref.euler_rad, ref.euler_rate_radps,
@@ -660,15 +675,16 @@ class SafeSodoController:
             rows, xr, rr = cp.batch_rows(who, x, ref, batch)
             bnd = np.concatenate(arrays, -1).astype(float)
             br = cp.as_rows(who, "bounds", bnd, batch)
-            u, d = np.empty((rows, cp.N_U)), np.empty((rows, DIAG.size))
+            diag = self._diag
+            u, d = np.empty((rows, cp.N_U)), np.empty((rows, diag.size))
             status = self._batch_fn(0.0, dt_s, first, xr, rr, br, self._record, lay.chan_idx,
                                     self._z, u, d)
-            u, d = u.reshape(batch + (cp.N_U,)), d.reshape(batch + (DIAG.size,))
+            u, d = u.reshape(batch + (cp.N_U,)), d.reshape(batch + (diag.size,))
         if status != cp.STATUS_OK:
             cp.refuse(who, status, x, ref)
         self._t_prev_s = t
         self._first = False
-        return ActuatorCmd(u, self.input_names), Diag.lazy(lambda: DIAG.values(d, lay.diag_items))
+        return ActuatorCmd(u, self.input_names), Diag.lazy(lambda: diag.values(d, lay.diag_items))
 
     def compiled_loop(self, bound_names: tuple[str, ...]) -> cp.LoopSpec:
         """The compiled update for a loop that runs it itself (``cp.LoopSpec``), for a
@@ -677,10 +693,10 @@ class SafeSodoController:
             raise RuntimeError(f"{self._who}.compiled_loop called before reset")
         names = tuple(bound_names) or None
         if names != self._layout.names:
-            self._layout = _Layout(names)
+            self._layout = _Layout(names, self._diag)
         z = self._z if self._batch != () else self._z.reshape(1, -1)
         return cp.LoopSpec(self._kernels, self._record, self._layout.chan_idx, z, 0.0,
-                           self._t_prev_s, self._first, _DT_MIN_S, _DT_MAX_S, True, DIAG,
+                           self._t_prev_s, self._first, _DT_MIN_S, _DT_MAX_S, True, self._diag,
                            self._layout.diag_items, f"{self._who}.update", self._loop_finished)
 
     def _loop_finished(self, t_last_s: float) -> None:

@@ -26,6 +26,8 @@ from enum import IntEnum
 import numpy as np
 from numba.extending import register_jitable
 
+from autopilot.control.nominal import six_dof_actuator_limits
+
 from .model import ActuatorLimits, Model, kernel_tuple
 
 
@@ -241,13 +243,10 @@ def _newton(residual, z: np.ndarray, max_iter: int = 50) -> tuple[np.ndarray, fl
 
 
 def default_limits(params: SixDofParams) -> ActuatorLimits:
-    """Actuator limits, OURS (the paper states none): main thrust 0..2.5 m g, slewing 5 m g per
-    second; tail thrust +-0.25 m g at 1 m g/s; cyclic +-2.5 units at 10 units/s (the spec's
-    measured cyclic peaks are -0.80..1.62)."""
-    w = params.mass_kg * params.g_mps2
-    return ActuatorLimits(lo=np.array([0.0, -0.25 * w, -2.5, -2.5]),
-                          hi=np.array([2.5 * w, 0.25 * w, 2.5, 2.5]),
-                          rate_per_s=np.array([5.0 * w, 1.0 * w, 10.0, 10.0]))
+    """Actuator limits for the plant's true mass, as the flight software declares them
+    (``autopilot.control.nominal.six_dof_actuator_limits``, OURS: the paper states none)."""
+    lo, hi, rate = six_dof_actuator_limits(params.mass_kg, params.g_mps2)
+    return ActuatorLimits(lo=np.array(lo), hi=np.array(hi), rate_per_s=np.array(rate))
 
 
 def to_vehicle_ned(x: np.ndarray) -> dict[str, np.ndarray]:
