@@ -74,6 +74,7 @@ import numpy as np
 from autopilot.control.base import ActuatorCmd, Bounds, Diag, Reference, VehicleState
 from autopilot.control.nominal import FlappingNominalModel, SixDofNominalModel
 from autopilot.control.registry import make_controller
+from autopilot.crossing_warning import CrossingWarner
 from autopilot.failsafe import constraint_breach
 from autopilot.guidance import mission as msn
 from autopilot.guidance.geofence import Fence, FenceError
@@ -262,6 +263,7 @@ class Vehicle:
         self.land_detector = LandDetector()
         self._armed_at_s = 0.0
         self._airborne_start = airborne_start
+        self._crossing = CrossingWarner()  # one STATUSTEXT per predicted bound crossing
 
     # ----- helpers -------------------------------------------------------------------------
     @property
@@ -472,6 +474,11 @@ class Vehicle:
             return self._last_cmd
         self._diag = diag
         self._last_cmd = cmd
+        predict = getattr(self.controller, "bound_warning", None)  # safe_sodo_sat predicts
+        if predict is not None:
+            text = self._crossing.update(t_s, predict())
+            if text is not None:
+                self._emit(SEV_WARNING, text)
         return cmd
 
     # ----- snapshot ------------------------------------------------------------------------

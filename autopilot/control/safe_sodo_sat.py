@@ -42,7 +42,8 @@ is OURS, following the literature cited:
   (the extreme achievable acceleration away from the nearer bound, with the SODO's disturbance
   estimate held) against the bound moving at its present rate; if even that crosses, the
   predicted time to the crossing is in the diagnostics (``predicted_crossing_s``, 8 channels in
-  ``STATE_CHANNELS`` order, NaN where none; ``warn_channel`` the soonest, -1 if none; ``warn_in_s``).
+  ``STATE_CHANNELS`` order, -1 where none; ``warn_channel`` the soonest, -1 if none;
+  ``warn_in_s``, -1 if none).
   Attitude and flapping never have a prediction: the allocation keeps their references inside
   their bands by construction.
 
@@ -73,6 +74,9 @@ from .safe_sodo import (
 )
 
 N_CHANNELS = len(STATE_CHANNELS)
+NO_CROSSING = -1.0
+"""``predicted_crossing_s`` / ``warn_in_s`` of a channel without a prediction (diagnostics stay
+finite, the contract's)."""
 
 
 @dataclass(frozen=True)
@@ -220,7 +224,7 @@ def predict_crossings(p, bnd, chan_idx, pos, vel, a_min, a_max, d):
     (module docstring), the soonest channel and its time, into ``d``."""
     soon, soon_c = np.inf, -1
     for c in range(N_CHANNELS):
-        d[D_CROSS + c] = np.nan
+        d[D_CROSS + c] = NO_CROSSING
     for c in range(3):
         present, lo, hi, lo_rate, hi_rate = bound_of(bnd, chan_idx, _G_POS + c)
         if not present:
@@ -230,11 +234,11 @@ def predict_crossings(p, bnd, chan_idx, pos, vel, a_min, a_max, d):
         t_lo = first_crossing_s(pos[c] - lo, vel[c] - lo_rate, 0.5 * a_max[c],
                                 p.warn_horizon_s)
         t = min(t_up, t_lo) if t_up == t_up and t_lo == t_lo else (t_up if t_up == t_up else t_lo)
-        d[D_CROSS + c] = t
+        d[D_CROSS + c] = t if t == t else NO_CROSSING
         if t == t and t < soon:
             soon, soon_c = t, c
     d[D_WARN_CH] = soon_c
-    d[D_WARN_IN] = soon if soon_c >= 0 else np.nan
+    d[D_WARN_IN] = soon if soon_c >= 0 else NO_CROSSING
 
 
 @register_jitable

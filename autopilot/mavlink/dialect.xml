@@ -54,6 +54,8 @@
       <field type="float[8]" name="upper">Upper bound x_u(t).</field>
       <field type="float[8]" name="margin">Distance of the measured state to its nearer bound (negative: violated).</field>
       <field type="uint8_t[8]" name="spa_case">SPA case: 1 upper violation predicted, 2 lower, 3 normal, 0 not protected.</field>
+      <extensions/>
+      <field type="float[8]" name="predicted_crossing" units="s">Time until the controller predicts the channel crosses a bound it cannot hold (0: outside now); NaN where none is predicted or the controller does not predict.</field>
     </message>
     <message id="52703" name="HELI_DIST_ESTIMATE">
       <description>A disturbance observer's estimate and its rate.</description>

@@ -34,7 +34,8 @@ Choices documented here:
   (``autopilot/control/ppc_nn.py``: err_*, rho_*, flap_d_rad, blf_margin_rad, nn_norm_*;
   the backstepping baseline has no rho_*: bounds NaN),
   HELI_SAFETY_STATE from the safe tracker's (``safe_sodo.py``: pos_s_ned_m, euler_s_rad,
-  flap_s_rad, spa_case_*, margin_<channel>) with bounds from ``snapshot.reference.bounds``,
+  flap_s_rad, spa_case_*, margin_<channel>; safe_sodo_sat's predicted_crossing_s into the
+  extension field predicted_crossing, NaN otherwise) with bounds from ``snapshot.reference.bounds``,
   and for any controller flying with bounds (margins from the measured state),
   HELI_DIST_ESTIMATE one message per observer loop found (safe_sodo dhat1/2/3 and their
   rates; ppc_nn dhat_vr/pq/ab, laid out as the dialect's HELI_DIST_LOOP says).
@@ -428,9 +429,12 @@ def heli_safety_state(snap: Snapshot, ctx: TelemetryContext):
                   for ch in CONSTRAINED_CHANNELS]
     else:
         margin = [min(x - lo, hi - x) for x, lo, hi in zip(_measured(snap), lower, upper)]
+    crossing = [nan] * 8  # safe_sodo_sat's warning (MAVLink 2 extension field); < 0: none
+    if "predicted_crossing_s" in g:
+        crossing = [c if c >= 0.0 else nan for c in _vec(g["predicted_crossing_s"], 8)]
     return d.MAVLink_heli_safety_state_message(time_usec=int(snap.t_us), safe_ref=safe,
                                                lower=lower, upper=upper, margin=margin,
-                                               spa_case=case)
+                                               spa_case=case, predicted_crossing=crossing)
 
 
 def heli_dist_estimate(snap: Snapshot, ctx: TelemetryContext) -> list:
