@@ -20,7 +20,7 @@ index 0 = the model's default), so it stays a number like every other parameter;
 
     flapping_attitude: 0 ppc_nn, 1 backstepping, 2 hover
     six_dof:           0 safe_sodo, 1 safe_sodo_nospa, 2 safe_sodo_nosodo, 3 safe_sodo_rbp,
-                       4 safe_sodo_nopred, 5 hover
+                       4 safe_sodo_nopred, 5 hover, 6 safe_sodo_sat
 
 Persistence: ``ParamStore(path=...)`` loads the file at start and rewrites it after every
 accepted change, atomically (write a temporary file in the same folder, flush, fsync, rename
@@ -65,7 +65,7 @@ class P:
 CONTROLLERS: dict[str, tuple[str, ...]] = {
     "flapping_attitude": ("ppc_nn", "backstepping", "hover"),
     "six_dof": ("safe_sodo", "safe_sodo_nospa", "safe_sodo_nosodo", "safe_sodo_rbp",
-                "safe_sodo_nopred", "hover"),
+                "safe_sodo_nopred", "hover", "safe_sodo_sat"),
 }
 """CTL_CONTROLLER's meaning per model: index -> controller name (registry names). Append only."""
 

@@ -39,7 +39,7 @@ def test_the_warning_reaches_the_ground_before_the_y_crossing(tmp_path):
          str(scenario), "--duration", repr(HORIZON_S)], stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
     try:
-        with sitl_process(n, tmp_path, "--lockstep", "--scenario", str(scenario),
+        with sitl_process(n, tmp_path, "--lockstep", "--wait-gcs", "--scenario", str(scenario),
                           "--controller", "safe_sodo_sat") as proc, \
                 Vehicle.connect(instance_url(n, "gcs", "udpout"), timeout_s=90) as watcher, \
                 watcher.subscribe(["HELI_SAFETY_STATE", "STATUSTEXT"]) as sub:
