@@ -24,8 +24,8 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-from autopilot.control import _compiled as cp
-from autopilot.control._jit_cache import jit
+from autopilot.control import kernels as cp
+from autopilot.control.kernels import jit
 from autopilot.control.base import Controller, Reference, VehicleState
 from autopilot.guidance.reference import Trajectory
 from autopilot.mavlink.signals import REF_CHANNELS
@@ -387,7 +387,7 @@ def _run_compiled(plant: Plant, spec: cp.LoopSpec, vmap: np.ndarray, trajectory:
     the batch at that period, as in the Python loop: the block is then flown again from its
     start up to there (members fly a block independently, so the others ran past it)."""
     model = plant.model
-    fly = compile_loop(spec.kernels.member, spec.kernels.check, plant._stepper.one)
+    fly = compile_loop(spec.kernels.member, spec.kernels.check, plant.stepper.one)
     batch = plant.batch_shape
     x = np.ascontiguousarray(plant.x.reshape(-1, model.n_state), dtype=float)
     u_act = np.ascontiguousarray(plant.u_applied.reshape(-1, model.n_input), dtype=float)

@@ -20,7 +20,7 @@ from typing import Callable
 import numba
 import numpy as np
 
-from autopilot.control._jit_cache import jit
+from autopilot.control.kernels import jit
 
 
 @lru_cache(maxsize=64)
@@ -52,8 +52,8 @@ _STEPPERS: dict[Callable, Stepper] = {}
 
 
 def compile_stepper(rates: Callable) -> Stepper:
-    """Compile (once per process and model; cached on disk, ``_jit_cache``) the RK4 substepping
-    kernel around ``rates``."""
+    """Compile (once per process and model; cached on disk by ``autopilot.control.kernels``'
+    ``jit``) the RK4 substepping kernel around ``rates``."""
     if rates in _STEPPERS:
         return _STEPPERS[rates]
     f = jit(rates)

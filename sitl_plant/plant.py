@@ -32,6 +32,9 @@ class Plant:
     plant_dt_us : RK4 substep [us]
     disturbance : profile over the model's disturbance channels (zero if None)
     t0_us : initial time [us]
+
+    ``stepper`` is the model's compiled RK4 stepper (``one`` helicopter, ``batch``), for a
+    compiled loop that steps the plant itself (``closed_loop``).
     """
 
     def __init__(self, model: Model, kernel_params: Any, x0: np.ndarray, u0: np.ndarray,
@@ -50,7 +53,7 @@ class Plant:
         if len(limits.lo) != model.n_input:
             raise ValueError(f"{model.name}: actuator limits for {len(limits.lo)} inputs, the "
                              f"model has {model.n_input}")
-        self._stepper = compile_stepper(model.rates)
+        self.stepper = compile_stepper(model.rates)
         self.reset(x0, u0, t0_us)
 
     def reset(self, x0: np.ndarray, u0: np.ndarray, t0_us: int = 0) -> None:
@@ -107,12 +110,12 @@ class Plant:
         self.last_disturbance = d[0]
         lim = self.limits
         if self.x.ndim == 1:
-            self.x, self.u_applied = self._stepper.one(
+            self.x, self.u_applied = self.stepper.one(
                 self.t_s, self.x, u_cmd, self.u_applied, lim.lo, lim.hi, lim.rate_per_s, d,
                 self.kernel_params, h_s, n_sub)
         else:
             d_b = np.ascontiguousarray(np.broadcast_to(d[:, None, :], (d.shape[0],) + self.x.shape[:1] + d.shape[1:]))
-            self.x, self.u_applied = self._stepper.batch(
+            self.x, self.u_applied = self.stepper.batch(
                 self.t_s, self.x, np.ascontiguousarray(u_cmd), self.u_applied, lim.lo, lim.hi,
                 lim.rate_per_s, d_b, self.kernel_params, h_s, n_sub)
         self.t_us += duration_us

@@ -14,13 +14,21 @@ numba's own ``cache=True`` is not safe, nor useful, for our factories as it stan
   kernel would never be found again: a miss and a new entry in every process, without bound.
 
 ``jit`` makes it safe: the cache lives in ``<cache>/numba/<fingerprint>``, where the
-fingerprint hashes every source file of ``autopilot`` and ``sitl_plant`` (and the Python, numpy
-and numba versions), so a change of any of them starts an empty cache; and each kernel has a
-stable identity (its function's module and qualified name, and the identities of the compiled
-functions and the values in its closure) that replaces the pickled closure in numba's key and
-names the index file, so two kernels of one factory never share an index or a key. A kernel
-whose function, or a compiled function it closes over, comes from outside those two packages
-(a test's model, for instance), or that closes over anything else, is compiled uncached.
+fingerprint hashes every source file of the packages a kernel is made of (``autopilot``, the
+ground floor every package of ours may use, the package of the kernel's own function and those
+of the compiled functions it closes over: a controller's kernel is keyed by ``autopilot`` alone,
+the simulator's by ``autopilot`` and ``sitl_plant``) and the Python, numpy and numba versions, so
+a change of any of them starts an empty cache; and each kernel has a stable identity (its
+function's module and qualified name, and the identities of the compiled functions and the
+values in its closure) that replaces the pickled closure in numba's key and names the index
+file, so two kernels of one factory never share an index or a key. A package of ours is a
+top-level package of this source tree (a directory with an ``__init__.py`` beside
+``autopilot``). A kernel whose function, or a compiled function it closes over, comes from
+elsewhere (a test's model, for instance), or that closes over anything else, is compiled
+uncached.
+
+The numba internals used here (``numba.core.caching``) are those of the numba minor version
+``pyproject.toml`` pins; with another numba whose internals differ, ``jit`` compiles uncached.
 
 The cache directory is ``$HELI_SITL_CACHE/numba`` (default ``~/.cache/heli-sitl/numba``);
 ``HELI_SITL_NUMBA_CACHE=0`` turns the cache off. Fingerprints unused for a week are removed.
@@ -41,8 +49,8 @@ import numba
 import numpy as np
 from numba.core import caching
 
-_ROOT = Path(__file__).resolve().parents[2]
-_PACKAGES = (_ROOT / "autopilot", _ROOT / "sitl_plant")
+_AUTOPILOT = Path(__file__).resolve().parents[1]
+_ROOT = _AUTOPILOT.parent
 STALE_S = 7 * 86400.0
 
 
@@ -57,20 +65,21 @@ def enabled() -> bool:
 
 
 @lru_cache(maxsize=None)
-def fingerprint() -> str:
-    """A hash of every source file of the two packages and of the tool versions."""
+def fingerprint(packages: frozenset[Path]) -> str:
+    """A hash of every source file of ``packages`` and of the tool versions."""
     h = hashlib.sha256(f"{sys.version}|{np.__version__}|{numba.__version__}".encode())
-    for pkg in _PACKAGES:
+    for pkg in sorted(packages):
         for path in sorted(pkg.rglob("*.py")):
             h.update(str(path.relative_to(_ROOT)).encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()[:24]
 
 
 @lru_cache(maxsize=None)
-def cache_dir() -> Path:
-    """This source tree's cache directory (made on first use; week-old siblings removed)."""
+def cache_dir(packages: frozenset[Path]) -> Path:
+    """The cache directory of kernels made of ``packages``' sources as they are now (made on
+    first use; week-old siblings removed)."""
     root = cache_root()
-    path = root / fingerprint()
+    path = root / fingerprint(packages)
     path.mkdir(parents=True, exist_ok=True)
     now = time.time()
     for other in root.iterdir():
@@ -83,31 +92,38 @@ def cache_dir() -> Path:
     return path
 
 
-def _in_packages(py_func) -> bool:
+def package_of(py_func) -> Path | None:
+    """The package of ours (see the module docstring) that holds ``py_func``'s source, or None."""
+    top = str(getattr(py_func, "__module__", "") or "").partition(".")[0]
+    if not top:
+        return None
+    pkg = _ROOT / top
     try:
         path = Path(inspect.getfile(py_func)).resolve()
     except (TypeError, OSError):
-        return False
-    return any(pkg in path.parents for pkg in _PACKAGES)
-
-
-def identity(py_func) -> str | None:
-    """The stable identity of a kernel of ``py_func``, or None if it cannot be cached safely:
-    module and qualified name, and the identity of each closure cell (a dispatcher made by
-    ``jit`` and cacheable, or a number, string or None)."""
-    if not _in_packages(py_func):
         return None
-    parts = []
+    return pkg if (pkg / "__init__.py").is_file() and pkg in path.parents else None
+
+
+def identity(py_func) -> tuple[str, frozenset[Path]] | None:
+    """The stable identity of a kernel of ``py_func`` and the packages it is made of, or None
+    if it cannot be cached safely: module and qualified name, and the identity of each closure
+    cell (a dispatcher made by ``jit`` and cacheable, or a number, string or None)."""
+    own = package_of(py_func)
+    if own is None:
+        return None
+    parts, packages = [], {_AUTOPILOT, own}
     for cell in py_func.__closure__ or ():
         value = cell.cell_contents
         ident = getattr(value, "_heli_identity", None)
         if ident is not None:
             parts.append(ident)
+            packages |= value._heli_packages
         elif value is None or isinstance(value, (bool, int, float, str)):
             parts.append(repr(value))
         else:
             return None
-    return f"{py_func.__module__}.{py_func.__qualname__}[{','.join(parts)}]"
+    return f"{py_func.__module__}.{py_func.__qualname__}[{','.join(parts)}]", frozenset(packages)
 
 
 class _Locator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
@@ -115,16 +131,17 @@ class _Locator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
     file names (``_ident`` is set on a subclass per kernel)."""
 
     _ident = ""
+    _packages: frozenset[Path] = frozenset()
 
     def __init__(self, py_func, py_file):
         self._py_file = py_file
         self._lineno = py_func.__code__.co_firstlineno
 
     def get_cache_path(self):
-        return str(cache_dir())
+        return str(cache_dir(self._packages))
 
     def get_source_stamp(self):
-        return fingerprint()
+        return fingerprint(self._packages)
 
     def get_disambiguator(self):
         return f"{self._lineno}-{hashlib.sha256(self._ident.encode()).hexdigest()[:16]}"
@@ -133,9 +150,9 @@ class _Locator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
 class _Cache(caching.FunctionCache):
     """numba's function cache, located by ``_Locator`` and keyed by the identity."""
 
-    def __init__(self, py_func, ident: str):
+    def __init__(self, py_func, ident: str, packages: frozenset[Path]):
         self._ident = ident
-        locator = type("_KernelLocator", (_Locator,), {"_ident": ident})
+        locator = type("_KernelLocator", (_Locator,), {"_ident": ident, "_packages": packages})
         self._impl_class = type("_KernelCacheImpl", (caching.CompileResultCacheImpl,),
                                 {"_locator_classes": [locator]})
         super().__init__(py_func)
@@ -159,14 +176,15 @@ def jit(py_func=None, *, parallel: bool = False):
     if py_func is None:
         return lambda f: jit(f, parallel=parallel)
     disp = numba.njit(parallel=parallel)(py_func) if parallel else numba.njit(py_func)
-    ident = identity(py_func)
+    found = identity(py_func)
     disp._heli_identity = None
-    if ident is None or not enabled():
+    if found is None or not enabled():
         return disp
+    ident, packages = found
     ident += "|parallel" if parallel else ""
     try:
-        disp._cache = _Cache(py_func, ident)
+        disp._cache = _Cache(py_func, ident, packages)
     except (AttributeError, OSError, RuntimeError, TypeError):  # another numba: no cache
         return disp
-    disp._heli_identity = ident
+    disp._heli_identity, disp._heli_packages = ident, packages
     return disp

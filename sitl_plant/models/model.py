@@ -53,7 +53,7 @@ class ActuatorLimits:
 @lru_cache(maxsize=None)
 def _tuple_type(type_name: str, field_names: tuple[str, ...]):
     """The named tuple class, an attribute of this module (named by its fields' hash too), so
-    that it pickles by reference: numba's disk cache (``autopilot.control._jit_cache``) finds
+    that it pickles by reference: numba's disk cache (``autopilot.control.kernels.jit``) finds
     a kernel compiled for it again in another process only if the class unpickles as itself."""
     name = f"{type_name}_{hashlib.sha256(repr(field_names).encode()).hexdigest()[:12]}"
     cls = namedtuple(type_name, field_names)

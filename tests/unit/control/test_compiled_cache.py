@@ -30,7 +30,7 @@ for scenario, controller in [("cja2018_flapping", "ppc_nn"), ("cja2018_flapping"
     plant.step(sc.u0 + 0.01, sc.control_period_us)  # the stepper alone, from Python
     cmd, _ = ctrl.update(plant.t_s, plant.vehicle_state(), sc.trajectory.at(plant.t_s))
     out[controller] = [res.x.tolist(), res.u_cmd.tolist(), plant.x.tolist(), cmd.u.tolist()]
-    kernels = [plant._stepper.one, ctrl._kernels.one]
+    kernels = [plant.stepper.one, ctrl._kernels.one]
     hits[controller] = [sum(k.stats.cache_hits.values()) for k in kernels]
 print(json.dumps({"out": out, "hits": hits}))
 """
@@ -62,15 +62,27 @@ def test_the_cache_of_changed_sources_is_another_directory(tmp_path, monkeypatch
     pkg.mkdir()
     (pkg / "kernel.py").write_text("def f(x):\n    return x + 1\n")
     monkeypatch.setattr(_jit_cache, "_ROOT", tmp_path)
-    monkeypatch.setattr(_jit_cache, "_PACKAGES", (pkg,))
     _jit_cache.fingerprint.cache_clear()
     try:
-        before = _jit_cache.fingerprint()
+        before = _jit_cache.fingerprint(frozenset({pkg}))
         (pkg / "kernel.py").write_text("def f(x):\n    return x + 2\n")
         _jit_cache.fingerprint.cache_clear()
-        assert _jit_cache.fingerprint() != before
+        assert _jit_cache.fingerprint(frozenset({pkg})) != before
     finally:
         _jit_cache.fingerprint.cache_clear()
+
+
+def test_a_controller_kernel_is_keyed_by_autopilot_alone_the_simulators_by_both():
+    # so that an edit of the simulator does not recompile the controllers
+    from sitl_plant.integrate import compile_stepper
+    from sitl_plant.models import get_model
+    from autopilot.control.registry import make_controller
+
+    autopilot, sitl_plant = (ROOT / "autopilot", ROOT / "sitl_plant")
+    ctrl = make_controller("safe_sodo", "six_dof")
+    assert ctrl._kernels.one._heli_packages == {autopilot}
+    stepper = compile_stepper(get_model("six_dof").rates).one
+    assert stepper._heli_packages == {autopilot, sitl_plant}
 
 
 def test_only_kernels_made_wholly_of_project_code_are_cached():
