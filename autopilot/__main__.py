@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import json
 import logging
 import math
 import os
@@ -37,6 +38,7 @@ from .mavlink.scenario_file import read_scenario_file
 from .mavlink.signing import load_key
 from .node import AutopilotNode, NodeOptions
 from .params import CONTROLLERS, ParamStore, controller_index, controller_name
+from .params import metadata as param_metadata
 from .snapshot import GeoOrigin
 from .udp import LinkError
 from .vehicle import Vehicle
@@ -130,8 +132,13 @@ def main(argv: list[str] | None = None) -> int:
                          "does not poll for the next state")
     ap.add_argument("--no-port-table", action="store_true",
                     help="do not print the port table (heli-sitl prints one for all instances)")
+    ap.add_argument("--param-metadata", metavar="FILE", help="write the parameter table as "
+                    "PX4-style JSON metadata (ranges, units, rebootRequired) and exit")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
+    if args.param_metadata:
+        Path(args.param_metadata).write_text(json.dumps(param_metadata(), indent=1) + "\n")
+        return 0
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="autopilot: %(message)s")
     try:
@@ -141,11 +148,11 @@ def main(argv: list[str] | None = None) -> int:
         params_path = Path(args.params_file) if args.params_file else (
             _state_dir() / f"params-{args.instance}.txt")
         params_path.parent.mkdir(parents=True, exist_ok=True)
-        store = ParamStore(path=params_path)
-        for problem in store.load_problems:
-            print(f"autopilot: {params_path}: {problem}", file=sys.stderr)
         scenario = scenario_settings(args.scenario_file, args.model, args.control_rate_hz)
         model = scenario.model
+        store = ParamStore(path=params_path, model=model)  # the model: CTL_CONTROLLER's rule
+        for problem in store.load_problems:
+            print(f"autopilot: {params_path}: {problem}", file=sys.stderr)
         if args.controller:
             if args.controller not in controller_names(model):
                 raise ValueError(f"no controller {args.controller!r} for {model}; "

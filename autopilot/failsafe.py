@@ -39,13 +39,12 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping
-
 import numpy as np
 
+from autopilot.mavlink.codec import dialect as d
 from autopilot.mavlink.modes import Mode
+from autopilot.param_views import TypedView, param
 
-SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
 CLEAR_AFTER_S = 1.0
 
 
@@ -82,23 +81,15 @@ class Health:
 
 
 @dataclass(frozen=True)
-class FailsafeParams:
-    dl_loss_t_s: float = 10.0
-    dll_act: int = 0
-    hil_loss_t_s: float = 1.0
-    hil_hold_t_s: float = 3.0
-    gf_action: int = 2
+class FailsafeParams(TypedView):
+    """The failsafes' parameters (a view of the table: ``FailsafeParams.from_params(store)``;
+    each default is the table's)."""
 
-    @classmethod
-    def from_params(cls, p: Mapping[str, Any]) -> "FailsafeParams":
-        def get(name, default):
-            try:
-                return float(p[name])
-            except (KeyError, TypeError, ValueError):
-                return default
-        return cls(get("COM_DL_LOSS_T", 10.0), int(get("NAV_DLL_ACT", 0)),
-                   get("COM_HIL_LOSS_T", 1.0), get("COM_HIL_HOLD_T", 3.0),
-                   int(get("GF_ACTION", 2)))
+    dl_loss_t_s: float = param("COM_DL_LOSS_T")
+    dll_act: int = param("NAV_DLL_ACT")
+    hil_loss_t_s: float = param("COM_HIL_LOSS_T")
+    hil_hold_t_s: float = param("COM_HIL_HOLD_T")
+    gf_action: int = param("GF_ACTION")
 
 
 @dataclass(frozen=True)
@@ -185,7 +176,8 @@ def evaluate(prev: FailsafeState, h: Health, p: FailsafeParams, now_s: float) ->
                 tail = f": {mode.value}" if mode is not None else (
                     f" ({why}: no action)" if why.startswith(("NAV_DLL_ACT", "GF_ACTION"))
                     else "")
-                sev = SEV_WARNING if flag is Flag.CONSTRAINT else SEV_CRITICAL
+                sev = (d.MAV_SEVERITY_WARNING if flag is Flag.CONSTRAINT
+                       else d.MAV_SEVERITY_CRITICAL)
                 events.append((sev, f"Failsafe: {cond[flag]}{tail}"))
                 if _SEVERITY[mode] > _SEVERITY[enter]:
                     enter, reason = mode, cond[flag]
@@ -195,7 +187,7 @@ def evaluate(prev: FailsafeState, h: Health, p: FailsafeParams, now_s: float) ->
             if flag in (Flag.GCS_LOSS, Flag.HIL_LOSS, Flag.HIL_DESCENT) or \
                     now_s - since >= CLEAR_AFTER_S:
                 absent.pop(flag, None)
-                events.append((SEV_NOTICE, f"Failsafe cleared: {_CLEARED[flag]}"))
+                events.append((d.MAV_SEVERITY_NOTICE, f"Failsafe cleared: {_CLEARED[flag]}"))
             else:
                 active |= flag
     errors_s = now_s if h.controller_errors > prev.controller_errors else prev.controller_error_s

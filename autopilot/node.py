@@ -38,6 +38,7 @@ from . import failsafe as fs
 from .clock import Clock, MonotonicClock
 from .mavlink.codec import dialect as d
 from .mavlink.codec import make_codec, parse
+from .mavlink.conventions import ARM_FORCE_MAGIC
 from .mavlink.frames import ned_from_geodetic
 from .mavlink.ports import Ports
 from .mavlink.signing import UNSIGNED_ALLOWED, enable_signing
@@ -59,7 +60,6 @@ from .vehicle import Vehicle, idle_command
 
 log = logging.getLogger("autopilot")
 
-ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM p2: force arm / kill
 GCS_DATAGRAMS_PER_PASS = 16  # per link and loop pass: a flood waits in the kernel buffer
 GCS_BUDGET_S = 0.001  # ... and at most this much wall time of ground traffic per pass, so a
 # flood cannot slow the control loop (the kernel drops what overflows its buffer)
@@ -188,7 +188,6 @@ class AutopilotNode:
         self._last_heartbeat_s = -math.inf
         self._watchdog_stop = threading.Event()
         self.failsafe = fs.FailsafeState()
-        self._failsafe_params = (-1, fs.FailsafeParams())  # (store version, params)
         self._failsafe_seen: tuple = ()
         self._next_failsafe_s = -math.inf
         self._gcs_heartbeat_s: float | None = None  # wall time of the last GCS heartbeat
@@ -498,9 +497,7 @@ class AutopilotNode:
             offboard_lost=v.offboard_lost and v.mode is Mode.HOLD,
             fence_breach=v.fence_breach, constraint_breach=v.constraint_breach,
             controller_errors=v.controller_errors + self.tick_errors)
-        if self._failsafe_params[0] != self.store.version:
-            self._failsafe_params = (self.store.version, fs.FailsafeParams.from_params(self.store))
-        decision = fs.evaluate(self.failsafe, health, self._failsafe_params[1], now_s)
+        decision = fs.evaluate(self.failsafe, health, v.params.view(fs.FailsafeParams), now_s)
         self.failsafe = decision.state
         v.failsafe_flags = int(decision.active)
         for severity, text in decision.events:

@@ -1,10 +1,18 @@
 """The autopilot's one declarative parameter table, the store that validates and persists it, and
 the cross-field rules.
 
+This file is the one source of every parameter's name, default, range and cross-field rules:
+code reads parameters through typed views built from it (``autopilot/param_views.py``), which
+hold no defaults of their own.
+
 Every parameter is one ``P`` row: name (at most 16 ASCII characters, MAVLink's ``param_id``
 limit, with a subsystem prefix), default, range ``[lo, hi]``, unit, group, description, type
-(``"float"`` or ``"int"``) and a stable index. Stable indices are never reused: a retired
-parameter moves to ``RETIRED`` with its index. On the wire every parameter travels as
+(``"float"`` or ``"int"``), a stable index and ``reboot_required`` (as PX4's metadata flag:
+the value is read once, at start; a change applies at the next start and the parameter server
+says so in a STATUSTEXT). Controller gains, when they become parameters, are rows like any
+other (a per-controller prefix) read through a view of the controller's gains dataclass.
+
+Stable indices are never reused: a retired parameter moves to ``RETIRED`` with its index. On the wire every parameter travels as
 MAV_PARAM_TYPE_REAL32 (the one encoding every client reads the same way, checklist item 12); an
 ``"int"`` parameter is a float that must be integral. Its PARAM_VALUE ``param_index`` is its
 position in ``TABLE`` (sorted by stable index, so the two agree while nothing is retired).
@@ -21,6 +29,14 @@ index 0 = the model's default), so it stays a number like every other parameter;
     flapping_attitude: 0 ppc_nn, 1 backstepping, 2 hover
     six_dof:           0 safe_sodo, 1 safe_sodo_nospa, 2 safe_sodo_nosodo, 3 safe_sodo_rbp,
                        4 safe_sodo_nopred, 5 hover
+
+Cross-field rules are ``Rule`` rows (``RULES``): the parameters each reads and its words. A rule
+marked ``on_set`` (a combination that can never start or fly: CTL_CONTROLLER naming no
+controller of the store's model) refuses the ``set`` that breaks it (``ParamRejected``
+CONFLICT, a PARAM_ERROR on the wire) and a file entry that breaks it; the others (LND_SPEED
+above MPC_Z_VEL_MAX_DN, GF_ACTION 4) are reported after each change and block arming only, so
+a user may edit two parameters one at a time through an inconsistent state, as PX4 and
+ArduPilot allow (ArduPilot's heli ``parameter_check``).
 
 Persistence: ``ParamStore(path=...)`` loads the file at start and rewrites it after every
 accepted change, atomically (write a temporary file in the same folder, flush, fsync, rename
@@ -39,6 +55,7 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -60,6 +77,7 @@ class P:
     description: str
     type: str = "float"
     index: int = -1
+    reboot_required: bool = False
 
 
 CONTROLLERS: dict[str, tuple[str, ...]] = {
@@ -76,7 +94,7 @@ TABLE: tuple[P, ...] = (
       "Control loop rate; one plant step per control period in lockstep", "int", 0),
     P("CTL_CONTROLLER", 0, 0, _N_CTL - 1, "", "control",
       "Controller, an index into the model's list (params.CONTROLLERS); 0 = the model's "
-      "default", "int", 1),
+      "default; read at start (reboot required)", "int", 1, reboot_required=True),
     P("MIS_TAKEOFF_ALT", 10.0, 0.5, 100.0, "m", "mission",
       "Takeoff altitude above home when NAV_TAKEOFF carries none", "float", 2),
     P("RTL_RETURN_ALT", 15.0, 2.0, 150.0, "m", "rtl",
@@ -134,10 +152,11 @@ _BY_NAME = {p.name: p for p in TABLE}
 
 class ParamRejected(ValueError):
     """A value or name the table refuses. ``kind`` is one of ``UNKNOWN``, ``OUT_OF_RANGE``,
-    ``WRONG_TYPE``, ``NOT_FINITE``; the message says why, in words a user can act on."""
+    ``WRONG_TYPE``, ``NOT_FINITE``, ``CONFLICT`` (an ``on_set`` rule of ``RULES``); the message
+    says why, in words a user can act on."""
 
-    UNKNOWN, OUT_OF_RANGE, WRONG_TYPE, NOT_FINITE = ("unknown", "out_of_range", "wrong_type",
-                                                     "not_finite")
+    UNKNOWN, OUT_OF_RANGE, WRONG_TYPE, NOT_FINITE, CONFLICT = (
+        "unknown", "out_of_range", "wrong_type", "not_finite", "conflict")
 
     def __init__(self, kind: str, message: str):
         super().__init__(message)
@@ -174,22 +193,32 @@ def validate(spec: P, value: float) -> float:
 
 
 class ParamStore:
-    """The parameter values, validated against ``table`` and persisted to ``path`` (or kept in
+    """The parameter values, validated against ``table`` (ranges, and the ``on_set`` rules of
+    ``RULES`` when ``model`` names the vehicle's model) and persisted to ``path`` (or kept in
     memory only when ``path`` is None).
 
-    ``load_problems`` lists what the start-up load refused (one string per entry).
+    ``load_problems`` lists what the start-up load refused (one string per entry). ``version``
+    counts accepted changes: the public way for a reader to learn that values changed (the
+    typed views of ``param_views.py`` are rebuilt when it moves).
     """
 
-    def __init__(self, table: tuple[P, ...] = TABLE, path: str | os.PathLike | None = None):
+    def __init__(self, table: tuple[P, ...] = TABLE, path: str | os.PathLike | None = None,
+                 *, model: str | None = None):
         self.table = table
+        self.model = model
         self._spec = {p.name: p for p in table}
         self._index = {p.name: i for i, p in enumerate(table)}
         self._values = {p.name: float(p.default) for p in table}
         self.path = None if path is None else Path(path)
         self.load_problems: list[str] = []
-        self.version = 0  # counts changes: a reader caches what it derives from the values
+        self._version = 0
         if self.path is not None and self.path.exists():
             self._load()
+
+    @property
+    def version(self) -> int:
+        """Accepted changes so far (0 at start)."""
+        return self._version
 
     # -- lookup ------------------------------------------------------------------------------
     def __contains__(self, name: str) -> bool:
@@ -238,7 +267,15 @@ class ParamStore:
     # -- change ------------------------------------------------------------------------------
     def validate(self, name: str, value: float) -> float:
         """The value that ``set`` would store, or ``ParamRejected``; changes nothing."""
-        return validate(self.spec(name), value)
+        v = validate(self.spec(name), value)
+        values = dict(self._values, **{name: v})
+        for rule in RULES:
+            if rule.on_set and name in rule.names:
+                problem = rule.problem(values.__getitem__, self.model)
+                if problem:
+                    raise ParamRejected(ParamRejected.CONFLICT,
+                                        f"{name} {v:g} refused: {problem}")
+        return v
 
     def set(self, name: str, value: float) -> float:
         """Validate, apply and persist; returns the applied value. Raises ``ParamRejected``
@@ -248,7 +285,7 @@ class ParamStore:
         old = self._values[name]
         self._values[name] = v
         if v != old:
-            self.version += 1
+            self._version += 1
         if self.path is not None and v != old:
             try:
                 self.save()
@@ -308,9 +345,16 @@ class ParamStore:
                 self._problem(f"{where}: {name} value {text_value!r} is not a number; ignored")
                 continue
             try:
-                self._values[name] = self.validate(name, value)
+                self._values[name] = validate(self.spec(name), value)
             except ParamRejected as e:
                 self._problem(f"{where}: {e}; ignored")
+        for rule in RULES:  # after every entry: a rule's parameters may come in any order
+            problem = rule.problem(self._values.__getitem__, self.model) if rule.on_set else None
+            if problem:
+                for name in rule.names:
+                    self._values[name] = float(self._spec[name].default)
+                self._problem(f"{self.path}: {problem}; {', '.join(rule.names)} back to "
+                              f"the default")
 
     def _problem(self, text: str) -> None:
         self.load_problems.append(text)
@@ -327,11 +371,28 @@ class _suppress_oserror:
 
 def table_markdown(table: tuple[P, ...] = TABLE) -> str:
     """The table as Markdown, for the docs (generated, so it never drifts from the code)."""
-    rows = ["| index | name | type | default | range | unit | group | description |",
-            "|---|---|---|---|---|---|---|---|"]
+    rows = ["| index | name | type | default | range | unit | group | reboot | description |",
+            "|---|---|---|---|---|---|---|---|---|"]
     rows += [f"| {p.index} | {p.name} | {p.type} | {p.default:g} | {p.lo:g} .. {p.hi:g} | "
-             f"{p.unit} | {p.group} | {p.description} |" for p in table]
+             f"{p.unit} | {p.group} | {'yes' if p.reboot_required else ''} | "
+             f"{p.description} |" for p in table]
     return "\n".join(rows) + "\n"
+
+
+def metadata(table: tuple[P, ...] = TABLE) -> dict:
+    """The table as parameter metadata in the JSON form of PX4's component information
+    (``parameter`` schema version 1, as QGroundControl reads it): name, type, description,
+    units, default, min, max, group, and ``rebootRequired`` where set. ``python -m autopilot
+    --param-metadata FILE`` writes it."""
+    rows = []
+    for p in table:
+        row = {"name": p.name, "type": "Int32" if p.type == "int" else "Float",
+               "shortDesc": p.description, "units": p.unit, "group": p.group,
+               "default": p.default, "min": p.lo, "max": p.hi}
+        if p.reboot_required:
+            row["rebootRequired"] = True
+        rows.append(row)
+    return {"version": 1, "parameters": rows}
 
 
 # -- controllers and cross-field rules --------------------------------------------------------
@@ -349,31 +410,64 @@ def controller_index(model_name: str, controller: str) -> int:
 
 def controller_name(store: ParamStore, model_name: str) -> str:
     """The controller CTL_CONTROLLER selects for ``model_name`` (ValueError if out of list)."""
-    names = CONTROLLERS.get(model_name, ())
-    i = store.get_int("CTL_CONTROLLER")
-    if not 0 <= i < len(names):
-        raise ValueError(f"CTL_CONTROLLER {i} has no controller for {model_name!r} "
-                         f"(0..{len(names) - 1}: {list(names)})")
-    return names[i]
+    problem = _controller_in_list(store.get, model_name)
+    if problem:
+        raise ValueError(problem)
+    return CONTROLLERS[model_name][store.get_int("CTL_CONTROLLER")]
 
 
-def check(store: ParamStore, model_name: str | None = None) -> list[str]:
-    """Cross-field rules: the problems, in words (empty = consistent). Arming is refused while
-    this is non-empty."""
-    problems = []
-    g = store.get
+Get = Callable[[str], float]
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A cross-field rule: ``problem(get, model)`` is what is wrong, in words (None or "":
+    consistent), reading only ``names`` through ``get`` (``model``: the vehicle's model, or
+    None when unknown). ``on_set``: refused when set (see the module docstring)."""
+
+    names: tuple[str, ...]
+    problem: Callable[[Get, str | None], str | None]
+    on_set: bool = False
+
+
+def _landing_within_descent(g: Get, model: str | None) -> str | None:
     if g("LND_SPEED") > g("MPC_Z_VEL_MAX_DN"):
-        problems.append(f"LND_SPEED {g('LND_SPEED'):g} m/s exceeds MPC_Z_VEL_MAX_DN "
-                        f"{g('MPC_Z_VEL_MAX_DN'):g} m/s")
+        return (f"LND_SPEED {g('LND_SPEED'):g} m/s exceeds MPC_Z_VEL_MAX_DN "
+                f"{g('MPC_Z_VEL_MAX_DN'):g} m/s")
+    return None
+
+
+def _fence_action_supported(g: Get, model: str | None) -> str | None:
     if g("GF_ACTION") == 4:
-        problems.append("GF_ACTION 4 (flight termination) is not supported; use 0, 1, 2, 3 "
-                        "or 5")
-    if model_name is not None:
-        names = CONTROLLERS.get(model_name)
-        if names is None:
-            problems.append(f"no controller list for model {model_name!r}")
-        elif not 0 <= store.get_int("CTL_CONTROLLER") < len(names):
-            problems.append(f"CTL_CONTROLLER {store.get_int('CTL_CONTROLLER')} has no "
-                            f"controller for {model_name} (0..{len(names) - 1}: "
-                            f"{', '.join(names)})")
-    return problems
+        return "GF_ACTION 4 (flight termination) is not supported; use 0, 1, 2, 3 or 5"
+    return None
+
+
+def _controller_in_list(g: Get, model: str | None) -> str | None:
+    if model is None:
+        return None
+    names = CONTROLLERS.get(model)
+    if names is None:
+        return f"no controller list for model {model!r}"
+    i = int(g("CTL_CONTROLLER"))
+    if not 0 <= i < len(names):
+        return (f"CTL_CONTROLLER {i} has no controller for {model} (0..{len(names) - 1}: "
+                f"{', '.join(names)})")
+    return None
+
+
+RULES: tuple[Rule, ...] = (
+    Rule(("LND_SPEED", "MPC_Z_VEL_MAX_DN"), _landing_within_descent),
+    Rule(("GF_ACTION",), _fence_action_supported),
+    Rule(("CTL_CONTROLLER",), _controller_in_list, on_set=True),
+)
+"""Every cross-field rule; ``check`` and ``ParamStore.validate`` read only this."""
+
+
+def check(values: Mapping[str, float], model_name: str | None = None) -> list[str]:
+    """Every rule of ``RULES`` over ``values`` (a ``ParamStore`` or any mapping; a name it
+    lacks reads as the table's default): the problems, in words (empty = consistent). Arming
+    is refused while this is non-empty."""
+    def get(name: str) -> float:
+        return float(values[name]) if name in values else float(_BY_NAME[name].default)
+    return [text for rule in RULES if (text := rule.problem(get, model_name))]

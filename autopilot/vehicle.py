@@ -58,8 +58,9 @@ Conventions and choices (OURS):
 * The altitude/attitude model (``flapping_attitude``) has no horizontal position: the modes
   that need one (the mode table's ``needs_position``) are refused with DENIED and a reason.
 
-Parameters read are ``_READ``, declared with their defaults in ``autopilot/params.py``; ``params`` may be any mapping
-(the node's parameter store); missing names take the default.
+Parameters are read through ``param_views.ParamReader`` (names, defaults, ranges and rules
+are the table's, ``autopilot/params.py``); ``params`` may be any mapping (the node's parameter
+store); missing names take the table's default.
 """
 
 from __future__ import annotations
@@ -102,9 +103,9 @@ from autopilot.guidance.modes import (
 from autopilot.guidance.reference import Trajectory
 from autopilot.guidance.reference_stream import sample_from_fields
 from autopilot.guidance.setpoint_filter import SetpointShaper, ShaperLimits
+from autopilot.mavlink.conventions import SPEED_MAX_MPS as SETPOINT_SPEED_MAX_MPS
 from autopilot.mavlink.frames import euler_from_quat_wxyz
-from autopilot.params import TABLE as PARAM_TABLE
-from autopilot.params import ParamStore, check as check_params
+from autopilot.param_views import ParamReader
 from autopilot.snapshot import GeoOrigin, Snapshot
 
 # MAV_RESULT
@@ -118,50 +119,9 @@ MISSION_NO_MISSION, MISSION_NOT_STARTED, MISSION_ACTIVE, MISSION_PAUSED, MISSION
 AT_THROTTLE_IGNORE, AT_ATTITUDE_IGNORE = 64, 128
 
 GROUND_TOL_M = 1.0
-SETPOINT_SPEED_MAX_MPS = 50.0  # an offboard velocity beyond this is refused, not clipped
 GROUND_SPEED_TOL_MPS = 0.5
 AIRBORNE_M = 0.5  # above home height: in the air (landed-state report)
 RUNUP_FRACTION = 0.8  # run-up ends at this fraction of hover trim: firmly on the ground
-
-_POSITIVE = ("LND_SPEED", "NAV_ACC_RAD", "COM_OF_LOSS_T", "MPC_XY_CRUISE",
-             "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_ACC_HOR", "MPC_ACC_VERT",
-             "MPC_JERK_MAX", "MPC_YAWRAUTO_MAX", "MIS_TAKEOFF_ALT")
-PARAMS = {p.name: p for p in PARAM_TABLE}
-_READ = _POSITIVE + ("COM_DISARM_LAND", "RTL_RETURN_ALT", "H_RSC_RUNUP_TIME")
-"""The parameters the vehicle core reads (declared, with defaults, in ``autopilot/params.py``)."""
-
-
-class ParamReader:
-    """A small read view over any mapping of parameter name -> value, with our defaults."""
-
-    def __init__(self, values: Mapping[str, Any] | None):
-        self._values = values if values is not None else {}
-
-    def __getitem__(self, name: str) -> float:
-        try:
-            return float(self._values[name])
-        except KeyError:  # a plain mapping without that name: the table's default
-            return float(PARAMS[name].default)
-
-    def problems(self) -> list[str]:
-        out = []
-        for name in _READ:
-            v = self[name]
-            if not math.isfinite(v):
-                out.append(f"parameter {name} is not finite")
-            elif name in _POSITIVE and v <= 0.0:
-                out.append(f"parameter {name} = {v} must be > 0")
-        if not 0.0 <= self["H_RSC_RUNUP_TIME"] <= 60.0:
-            out.append("parameter H_RSC_RUNUP_TIME must be in [0, 60] s")
-        if self["RTL_RETURN_ALT"] < 0.0:
-            out.append("parameter RTL_RETURN_ALT must be >= 0")
-        return out
-
-    def shaper_limits(self) -> ShaperLimits:
-        return ShaperLimits(cruise_mps=self["MPC_XY_CRUISE"], climb_mps=self["MPC_Z_VEL_MAX_UP"],
-                            descent_mps=self["MPC_Z_VEL_MAX_DN"], acc_hor_mps2=self["MPC_ACC_HOR"],
-                            acc_ver_mps2=self["MPC_ACC_VERT"], jerk_mps3=self["MPC_JERK_MAX"],
-                            yaw_rate_radps=math.radians(self["MPC_YAWRAUTO_MAX"]))
 
 
 INPUT_NAMES = {"six_dof": ("t_mr_n", "t_tr_n", "cyc_a", "cyc_b"),
@@ -250,7 +210,6 @@ class Vehicle:
         self._mission_finished = False
         self._events: deque[tuple[int, str]] = deque(maxlen=64)
         self._limits_warned = False
-        self._limits_version: int | None = None
         self._refresh_limits()
         self._reached: deque[int] = deque(maxlen=256)
         self._last_cmd = idle_command(model_name)
@@ -427,15 +386,11 @@ class Vehicle:
         self._enter(mode)
 
     def _refresh_limits(self) -> None:
-        """Shaper limits from the parameters at each tick (a PARAM_SET takes effect at once);
-        an invalid combination keeps the previous limits and says so once. A store that
-        counts its changes (``ParamStore.version``) is read again only after one."""
-        version = getattr(self.params._values, "version", None)
-        if version is not None and version == self._limits_version:
-            return
-        self._limits_version = version
+        """Shaper limits from the parameters at each tick (a PARAM_SET takes effect at once;
+        the view is rebuilt only after a change); an invalid combination keeps the previous
+        limits and says so once."""
         try:
-            self.shaper.limits = self.params.shaper_limits()
+            self.shaper.limits = self.params.view(ShaperLimits)
             self._limits_warned = False
         except ValueError as exc:
             if not self._limits_warned:
@@ -531,12 +486,9 @@ class Vehicle:
         speed = float(np.linalg.norm(self.state.vel_ned_mps))
         if abs(down) > GROUND_TOL_M or speed > GROUND_SPEED_TOL_MPS:
             out.append(f"not on the ground ({-down:.1f} m up, {speed:.1f} m/s)")
-        out += self.params.problems()
-        # the parameter table's cross-field rules (params.check: LND_SPEED within
-        # MPC_Z_VEL_MAX_DN, CTL_CONTROLLER naming a controller), when the values are the
-        # node's parameter store; its docstring promises arming is refused while they fail
-        if isinstance(self.params._values, ParamStore):
-            out += check_params(self.params._values, self.model_name)
+        # values outside the table's ranges and its cross-field rules (params.RULES: arming
+        # is refused while one fails)
+        out += self.params.problems(self.model_name)
         if self.mode in (Mode.LAND, Mode.RTL, Mode.TAKEOFF):
             out.append(f"cannot arm in mode {self.mode.value}")
         else:

@@ -1,5 +1,6 @@
-"""A parameter sweep with plain pymavlink (``mavutil``), nothing of ours: for each cruise speed
-MPC_XY_CRUISE, fly a 40 m leg with DO_REPOSITION and time it on the vehicle's clock.
+"""A parameter sweep with plain pymavlink (``mavutil``) and, of ours, only the instance port rule
+the autopilot publishes (``autopilot.mavlink.ports``): for each cruise speed MPC_XY_CRUISE, fly
+a 40 m leg with DO_REPOSITION and time it on the vehicle's clock.
 
     heli-sitl --lockstep &
     python examples/param_sweep.py [-I N] [--speeds 2 4 6]
@@ -16,6 +17,8 @@ import time
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
+
+from autopilot.mavlink.ports import Ports  # noqa: E402
 
 C = mavutil.mavlink
 _last_heartbeat = [0.0]
@@ -80,7 +83,7 @@ def main() -> int:
     ap.add_argument("-I", "--instance", type=int, default=0)
     ap.add_argument("--speeds", type=float, nargs="+", default=[2.0, 4.0, 6.0])
     args = ap.parse_args()
-    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{14580 + args.instance}",
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{Ports(args.instance).api_local}",
                                       source_system=250, source_component=190)
     keepalive(conn)  # say hello: the vehicle starts answering
     if conn.wait_heartbeat(timeout=30) is None:

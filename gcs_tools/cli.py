@@ -139,7 +139,10 @@ def cmd_params(v: Vehicle, args) -> int:
     if args.action == "get":
         _say(f"{args.name} = {v.get_param(args.name):g}")
     elif args.action == "set":
-        _say(f"{args.name} = {v.set_param(args.name, float(args.value)):g}")
+        notes: list[str] = []
+        _say(f"{args.name} = {v.set_param(args.name, float(args.value), notes=notes):g}")
+        for note in notes:  # e.g. "CTL_CONTROLLER: reboot required to apply"
+            _say(f"vehicle: {note}")
     elif args.action == "list":
         for name, value in v.params(Progress("parameters")).items():
             if args.pattern is None or fnmatch.fnmatch(name, args.pattern.upper()):

@@ -35,13 +35,13 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from autopilot.mavlink.codec import dialect as d
+from autopilot.mavlink.conventions import ARM_FORCE_MAGIC
 from autopilot.mavlink.frames import euler_from_quat_wxyz, geodetic_from_ned, quat_wxyz_from_euler
 from autopilot.mavlink.modes import (MODE_TABLE, Mode, custom_mode, mode_from_custom)
 
 from .link import Link, wait_vehicles
 from .missions import MissionItem, item_from_wire, items_to_wire
 
-ARM_FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: override the checks
 STALL_S = 10.0  # wall seconds without any message from the vehicle before a wait gives up
 CLOCK_WAIT_S = 2.0  # how long connect waits for the vehicle's first time stamp
 QUIET_CLOCK_WAIT_S = 1.0  # ... on a quiet link (a running vehicle streams at 20 Hz at once)
@@ -558,9 +558,12 @@ class Vehicle:
         raise VehicleTimeout(f"no PARAM_VALUE for {name} from system {self.sysid} within "
                              f"{timeout_s:g} s")
 
-    def set_param(self, name: str, value: float, timeout_s: float = 3.0) -> float:
+    def set_param(self, name: str, value: float, timeout_s: float = 3.0,
+                  notes: list[str] | None = None) -> float:
         """PARAM_SET; returns the value the vehicle echoes. ``ParamError`` if refused (the
-        reason from its STATUSTEXT)."""
+        reason from its STATUSTEXT). ``notes`` gets the vehicle's STATUSTEXTs about an
+        accepted value that name the parameter (such as "<NAME>: reboot required to apply",
+        sent before the PARAM_VALUE)."""
         if not math.isfinite(value):
             raise ParamError(name, f"value {value} is not finite")
         for _ in range(_PARAM_RETRIES):
@@ -577,6 +580,8 @@ class Vehicle:
                     why = join_statustext(reasons)
                     raise ParamError(name, f"{value:g} refused, value stays "
                                            f"{msg.param_value:g}" + (f": {why}" if why else ""))
+                if notes is not None:
+                    notes += [t for t in (_text(m.text) for m in reasons) if name in t]
                 return float(msg.param_value)
         raise VehicleTimeout(f"no PARAM_VALUE for {name} from system {self.sysid} within "
                              f"{timeout_s:g} s")

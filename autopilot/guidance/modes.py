@@ -60,9 +60,12 @@ from autopilot.mavlink.modes import Mode
 from autopilot.guidance.reference import Trajectory
 from autopilot.guidance.reference_stream import ReferenceStream
 from autopilot.guidance.setpoint_filter import Target
+from autopilot.mavlink.codec import dialect as _d
 
-# MAV_SEVERITY values
-SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 3, 4, 5, 6
+# MAV_SEVERITY, short names for the events the modes emit (the values are the dialect's)
+SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = (
+    _d.MAV_SEVERITY_CRITICAL, _d.MAV_SEVERITY_ERROR, _d.MAV_SEVERITY_WARNING,
+    _d.MAV_SEVERITY_NOTICE, _d.MAV_SEVERITY_INFO)
 
 TAKEOFF_TOL_M = 0.5          # takeoff done within this height of the target
 LAND_VZ_TOL_MPS = 0.25       # touchdown: vertical speed below this

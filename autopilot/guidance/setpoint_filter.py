@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot.control.base import Bounds, Reference
+from autopilot.param_views import TypedView, param
 
 
 def wrap_pi(angle_rad: float) -> float:
@@ -44,16 +45,18 @@ def wrap_pi(angle_rad: float) -> float:
 
 
 @dataclass(frozen=True)
-class ShaperLimits:
-    """Speed/acceleration limits and loop gains of the shaper (SI; gains in 1/s)."""
+class ShaperLimits(TypedView):
+    """Speed/acceleration limits and loop gains of the shaper (SI; gains in 1/s). The limits
+    are parameters (defaults and ranges in the table, ``ShaperLimits.from_params(store)``);
+    the yaw acceleration, the gains and the leash are the shaper's own (OURS, see above)."""
 
-    cruise_mps: float = 5.0        # horizontal speed limit
-    climb_mps: float = 3.0         # upward speed limit
-    descent_mps: float = 1.5       # downward speed limit
-    acc_hor_mps2: float = 2.0
-    acc_ver_mps2: float = 2.0
-    jerk_mps3: float = 8.0
-    yaw_rate_radps: float = math.radians(45.0)
+    cruise_mps: float = param("MPC_XY_CRUISE")        # horizontal speed limit
+    climb_mps: float = param("MPC_Z_VEL_MAX_UP")      # upward speed limit
+    descent_mps: float = param("MPC_Z_VEL_MAX_DN")    # downward speed limit
+    acc_hor_mps2: float = param("MPC_ACC_HOR")
+    acc_ver_mps2: float = param("MPC_ACC_VERT")
+    jerk_mps3: float = param("MPC_JERK_MAX")
+    yaw_rate_radps: float = param("MPC_YAWRAUTO_MAX", math.radians)  # table: deg/s
     yaw_acc_radps2: float = math.radians(90.0)
     k_p_ps: float = 1.0
     k_v_ps: float = 2.0

@@ -7,10 +7,16 @@ mavlink-devguide services/parameter.md).
 * PARAM_REQUEST_READ by name (``param_index == -1``) or by index -> PARAM_VALUE at once; an
   unknown name or index -> PARAM_ERROR (MAV_PARAM_ERROR_DOES_NOT_EXIST).
 * PARAM_SET -> validated against the table. Accepted: applied, persisted, and PARAM_VALUE
-  ``broadcast`` on every link (the spec's rule, so every GCS stays current). Refused (unknown
-  name, out of range, not an integer for an int parameter, NaN/inf): nothing changes; the sender
-  gets PARAM_ERROR (DOES_NOT_EXIST or VALUE_OUT_OF_RANGE, the closest codes MAV_PARAM_ERROR has
-  for type and finiteness errors), a STATUSTEXT with the reason, and, for a known name, a
+  ``broadcast`` on every link (the spec's rule, so every GCS stays current); a parameter the
+  table marks ``reboot_required`` (read only at start: CTL_CONTROLLER) is also announced on
+  every link as a WARNING STATUSTEXT "<NAME>: reboot required to apply" (just before the
+  PARAM_VALUE) when its value changed, since nothing changes in flight (PX4 flags such
+  parameters ``reboot_required`` in its metadata; QGroundControl and MAVProxy show the
+  text). Refused (unknown name, out of range, not an integer for an int
+  parameter, NaN/inf, a combination an ``on_set`` rule of ``params.RULES`` forbids): nothing
+  changes; the sender gets PARAM_ERROR (DOES_NOT_EXIST or VALUE_OUT_OF_RANGE, the closest codes
+  MAV_PARAM_ERROR has for type, finiteness and combination errors), a STATUSTEXT with the
+  reason, and, for a known name, a
   PARAM_VALUE with the unchanged value (checklist 2.5: clients that predate PARAM_ERROR wait
   for a PARAM_VALUE and otherwise resend). A value applied but not saved to the file is still
   broadcast, with a STATUSTEXT warning.
@@ -38,6 +44,7 @@ _ERROR_CODE = {
     ParamRejected.OUT_OF_RANGE: d.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
     ParamRejected.WRONG_TYPE: d.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
     ParamRejected.NOT_FINITE: d.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
+    ParamRejected.CONFLICT: d.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
 }
 
 
@@ -121,6 +128,7 @@ class ParamServer:
 
     def _set(self, msg) -> None:
         name = _name(msg.param_id)
+        version = self.store.version
         try:
             value = self.store.set(name, msg.param_value)
         except ParamRejected as e:
@@ -133,6 +141,11 @@ class ParamServer:
             for m in statustext(f"PARAM {name} set but not saved", d.MAV_SEVERITY_WARNING):
                 self.broadcast(m)
             value = self.store.get(name)
+        if self.store.spec(name).reboot_required and self.store.version != version:
+            # before the PARAM_VALUE, so a client that stops listening at the value has it;
+            # at most 42 characters: one STATUSTEXT, no chunks for old clients to join
+            for m in statustext(f"{name}: reboot required to apply", d.MAV_SEVERITY_WARNING):
+                self.broadcast(m)
         self.broadcast(self.value_message(name))
         if self.on_change is not None:
             try:
