@@ -250,3 +250,52 @@ def test_a_view_class_is_a_frozen_dataclass_registered_once():
         ShaperLimits().cruise_mps = 1.0  # frozen
     with pytest.raises(ParamRejected):
         ParamStore(model="flapping_attitude").set("CTL_CONTROLLER", 3)
+
+
+def test_the_vehicle_flies_with_limits_that_follow_a_param_set(link):
+    # GIVEN a vehicle core on the node's kind of store, armed and climbing to 20 m
+    import numpy as np
+
+    from autopilot.control.base import ActuatorCmd, Diag, VehicleState
+    from autopilot.snapshot import GeoOrigin
+    from autopilot.vehicle import Vehicle
+
+    class Recorder:  # a controller that records what the vehicle asks of it
+        def __init__(self):
+            self.refs = []
+
+        def reset(self, t_s, x):
+            pass
+
+        def update(self, t_s, x, ref):
+            self.refs.append(ref)
+            return ActuatorCmd(np.array([5886.0, 250.0, 0.0, 0.0]), ("t_mr_n", "t_tr_n",
+                                                                       "cyc_a", "cyc_b")), Diag({})
+
+    store = ParamStore(model="six_dof")
+    store.set("H_RSC_RUNUP_TIME", 0.0)
+    server = ParamServer(store, link.send)
+    v = Vehicle("six_dof", "hover", store, GeoOrigin(47.0, 8.0, 500.0))
+    v.controller = rec = Recorder()
+    at_rest = VehicleState(np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(2))
+    t_us = 4000
+    v.tick(t_us, at_rest)
+    assert v.arm() == (0, "") and v.takeoff(20.0)[0] == 0
+
+    def climb_rate_after(n_ticks):
+        nonlocal t_us
+        for _ in range(n_ticks):
+            t_us += 4000
+            v.tick(t_us, at_rest)
+        return -rec.refs[-1].vel_ned_mps[2]
+
+    # THEN the reference climbs at MPC_Z_VEL_MAX_UP (3 m/s), the same limits object each tick
+    assert climb_rate_after(1000) == pytest.approx(3.0, rel=0.02)
+    limits = v.shaper.limits
+    climb_rate_after(10)
+    assert v.shaper.limits is limits and limits.climb_mps == 3.0
+    # WHEN a GCS lowers the climb rate, THEN the next ticks climb at the new rate
+    server.on_message(0.0, link.encode("param_set", 1, 1, b"MPC_Z_VEL_MAX_UP", 1.0, REAL32))
+    assert link.take("PARAM_VALUE")[0].param_value == 1.0
+    assert climb_rate_after(750) == pytest.approx(1.0, rel=0.02)
+    assert v.shaper.limits.climb_mps == 1.0
