@@ -2,7 +2,8 @@
 
 Each mode has ``on_enter(ctx)``, ``on_step(ctx) -> ModeOutput`` and ``on_exit(ctx)``; the context
 is narrow: time, state, home, a parameter view, the mission sequencer, the offboard setpoints,
-the shaper's current reference and an ``emit(severity, text)`` for STATUSTEXT. A mode returns a
+the shaper's current reference and an ``emit(severity, text)`` for STATUSTEXT; the parameters
+a mode reads are the fields of ``ModeParams`` (a typed view of the table). A mode returns a
 ``Target`` for the shaper (the usual case) and may override the attitude references (ALT_ATT),
 ask for another mode (``switch_to``), report a touchdown (``landed``) or ask to disarm (LAND
 after touchdown). Whether a landed vehicle leaves the ground is the land detector's rule
@@ -50,7 +51,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Callable
 
 import numpy as np
 
@@ -61,6 +62,7 @@ from autopilot.guidance.reference import Trajectory
 from autopilot.guidance.reference_stream import ReferenceStream
 from autopilot.guidance.setpoint_filter import Target
 from autopilot.mavlink.codec import dialect as _d
+from autopilot.param_views import TypedView, param
 
 # MAV_SEVERITY, short names for the events the modes emit (the values are the dialect's)
 SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = (
@@ -77,8 +79,16 @@ LAND_ALIGN_MPS = 0.3         # ... and slower than this horizontally ...
 LAND_ALIGN_TIMEOUT_S = 20.0  # ... or after this long braking (in strong wind)
 
 
-class ParamView(Protocol):
-    def __getitem__(self, name: str) -> float: ...
+@dataclass(frozen=True)
+class ModeParams(TypedView):
+    """Every parameter the modes read (a view of the table, defaults the table's)."""
+
+    takeoff_alt_m: float = param("MIS_TAKEOFF_ALT")
+    land_speed_mps: float = param("LND_SPEED")
+    disarm_land_s: float = param("COM_DISARM_LAND")
+    rtl_return_alt_m: float = param("RTL_RETURN_ALT")
+    offboard_loss_s: float = param("COM_OF_LOSS_T")
+    climb_max_mps: float = param("MPC_Z_VEL_MAX_UP")
 
 
 # POSITION_TARGET_TYPEMASK bits
@@ -131,7 +141,7 @@ class ModeContext:
     t_s: float
     state: VehicleState
     home_ned_m: np.ndarray
-    params: ParamView
+    params: ModeParams
     mission: MissionSequencer | None
     setpoints: SetpointSource
     reference: Reference                 # the shaper's reference now
@@ -217,7 +227,7 @@ class Takeoff(FlightMode):
         self.pos_ned_m = np.zeros(3)
 
     def on_enter(self, ctx):
-        alt = ctx.params["MIS_TAKEOFF_ALT"] if self.alt_m is None else self.alt_m
+        alt = ctx.params.takeoff_alt_m if self.alt_m is None else self.alt_m
         self.alt_m = alt
         self.pos_ned_m = np.array([ctx.state.pos_ned_m[0], ctx.state.pos_ned_m[1],
                                    ctx.home_ned_m[2] - alt])
@@ -271,11 +281,11 @@ class Land(FlightMode):
                 self.descending = True
             else:
                 return ModeOutput(Target(self.hold_ned_m, yaw_rad=self.yaw_rad))
-        speed = ctx.params["LND_SPEED"]
+        speed = ctx.params.land_speed_mps
         out = ModeOutput(Target(self.pos_ned_m, vel_ned_mps=np.array([0.0, 0.0, speed]),
                                 yaw_rad=self.yaw_rad, descent_mps=speed))
         down, vz = float(ctx.state.pos_ned_m[2]), float(ctx.state.vel_ned_mps[2])
-        disarm_s = ctx.params["COM_DISARM_LAND"]
+        disarm_s = ctx.params.disarm_land_s
         near = down > ctx.home_ned_m[2] - LAND_NEAR_GROUND_M
         if near and abs(vz) < LAND_VZ_TOL_MPS:
             if self._still_since_s is None:
@@ -310,7 +320,7 @@ class ReturnToLaunch(FlightMode):
             ctx.emit(SEV_INFO, "RTL: already landed, staying on the ground")
             return
         self.down_m = min(float(ctx.state.pos_ned_m[2]),
-                          float(ctx.home_ned_m[2] - ctx.params["RTL_RETURN_ALT"]))
+                          float(ctx.home_ned_m[2] - ctx.params.rtl_return_alt_m))
         self.climb_pos_ned_m = np.array([sp[0], sp[1], self.down_m])
         self.phase = "climb"
         ctx.emit(SEV_INFO, f"Returning to launch at {ctx.home_ned_m[2] - self.down_m:.1f} m")
@@ -386,7 +396,7 @@ class Offboard(FlightMode):
     def entry_problem(self, ctx):
         if self.guided or ctx.setpoints.stream.reference_at(round(ctx.t_s * 1e6)) is not None:
             return None
-        if ctx.setpoints.fresh_position(ctx.t_s, ctx.params["COM_OF_LOSS_T"]) is None:
+        if ctx.setpoints.fresh_position(ctx.t_s, ctx.params.offboard_loss_s) is None:
             return "no offboard setpoint received in the last COM_OF_LOSS_T seconds"
         return None
 
@@ -399,7 +409,7 @@ class Offboard(FlightMode):
         if streamed is not None:
             self.yaw_rad = float(streamed.reference.euler_rad[2])
             return streamed
-        sp = ctx.setpoints.fresh_position(ctx.t_s, ctx.params["COM_OF_LOSS_T"])
+        sp = ctx.setpoints.fresh_position(ctx.t_s, ctx.params.offboard_loss_s)
         if sp is None and self.guided:
             if self._hold_ned_m is None:
                 self._hold_ned_m = ctx.stopping_point_ned_m.copy()
@@ -441,7 +451,7 @@ class AltAtt(FlightMode):
         if self._alt_cmd is not None:
             self.down_m = ctx.home_ned_m[2] - self._alt_cmd
         elif on_ground:
-            self.down_m = ctx.home_ned_m[2] - ctx.params["MIS_TAKEOFF_ALT"]
+            self.down_m = ctx.home_ned_m[2] - ctx.params.takeoff_alt_m
         else:
             self.down_m = float(ctx.stopping_point_ned_m[2])
         self.yaw_rad = _yaw(ctx)
@@ -472,11 +482,11 @@ class AltAtt(FlightMode):
             self.down_m = float(streamed.reference.pos_ned_m[2])
             self.yaw_rad = float(streamed.reference.euler_rad[2])
             return streamed
-        timeout = ctx.params["COM_OF_LOSS_T"]
+        timeout = ctx.params.offboard_loss_s
         sp = ctx.setpoints.fresh_attitude(ctx.t_s, timeout)
         if sp is not None and sp.thrust is not None:
             # thrust 0.5 holds; 0 / 1 descend / climb at the shaper's limits (ALTCTL stick)
-            rate = (sp.thrust - 0.5) * 2.0 * ctx.params["MPC_Z_VEL_MAX_UP"]
+            rate = (sp.thrust - 0.5) * 2.0 * ctx.params.climb_max_mps
             self.down_m = min(self.down_m - rate * dt, float(ctx.home_ned_m[2]))
         if self._airborne_since_s is None and (
                 ctx.state.pos_ned_m[2] < ctx.home_ned_m[2] - self.LIFTOFF_M):
