@@ -12,10 +12,11 @@ the value is read once, at start; a change applies at the next start and the par
 says so in a STATUSTEXT). Controller gains, when they become parameters, are rows like any
 other (a per-controller prefix) read through a view of the controller's gains dataclass.
 
-Stable indices are never reused: a retired parameter moves to ``RETIRED`` with its index. On the wire every parameter travels as
-MAV_PARAM_TYPE_REAL32 (the one encoding every client reads the same way, checklist item 12); an
-``"int"`` parameter is a float that must be integral. Its PARAM_VALUE ``param_index`` is its
-position in ``TABLE`` (sorted by stable index, so the two agree while nothing is retired).
+Stable indices are never reused: a retired parameter moves to ``RETIRED`` with its index. On
+the wire every parameter travels as MAV_PARAM_TYPE_REAL32 (the one encoding every client reads
+the same way, checklist item 12); an ``"int"`` parameter is a float that must be integral.
+Its PARAM_VALUE ``param_index`` is its position in ``TABLE`` (sorted by stable index, so the
+two agree while nothing is retired).
 
 What is *not* a parameter: the vehicle identity (``--identity generic|px4|ardupilot``, the
 ``autopilot`` field and custom_mode layout of the heartbeat, PX4's SYS_AUTOSTART counterpart),
@@ -273,8 +274,7 @@ class ParamStore:
             if rule.on_set and name in rule.names:
                 problem = rule.problem(values.__getitem__, self.model)
                 if problem:
-                    raise ParamRejected(ParamRejected.CONFLICT,
-                                        f"{name} {v:g} refused: {problem}")
+                    raise ParamRejected(ParamRejected.CONFLICT, problem)
         return v
 
     def set(self, name: str, value: float) -> float:

@@ -258,7 +258,8 @@ class Vehicle:
     def _context(self) -> ModeContext:
         ref = self.reference if self.reference is not None else self.shaper.reference()
         return ModeContext(t_s=self.t_s, state=self.state, home_ned_m=self.home_ned_m,
-                           params=self.params.view(ModeParams), mission=self.sequencer, setpoints=self.setpoints,
+                           params=self.params.view(ModeParams), mission=self.sequencer,
+                           setpoints=self.setpoints,
                            reference=ref, stopping_point_ned_m=self.shaper.stopping_point_ned_m(),
                            has_position=self.has_position, emit=self._emit,
                            reached=self._reached.append,
