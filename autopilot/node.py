@@ -280,31 +280,25 @@ class AutopilotNode:
         return self.vehicle.mission_start(first, last)
 
     # ------------------------------------------------------------------ plans and params
-    @staticmethod
-    def _guidance_items(items) -> list[msn.MissionItem]:
-        """Protocol records (MAVLink units) -> guidance items (SI), converted once here."""
-        return [msn.MissionItem.from_fields(i.seq, i.frame, i.command, i.param1, i.param2,
-                                            i.param3, i.param4, i.x, i.y, i.z, i.autocontinue,
-                                            i.mission_type) for i in items]
-
     def _plan_check(self, mission_type: int, items) -> str:
-        problem = msn.validate_items(self._guidance_items(items), mission_type,
-                                     self.vehicle.origin)
+        """The server has checked the plan rules; what is left is whether this vehicle can
+        fly it (``mission.flight_problem``)."""
+        problem = msn.flight_problem(items, self.vehicle.origin)
         if problem is not None:
             return problem.reason
-        if mission_type == msn.MAV_MISSION_TYPE_MISSION and items and not self.vehicle.has_position:
+        if mission_type == msn.MISSION and items and not self.vehicle.has_position:
             return (f"the {self.vehicle.model_name} model has no horizontal position: "
                     f"missions cannot be flown")
         return ""
 
     def _plan_changed(self, mission_type: int, items) -> None:
-        converted = self._guidance_items(items)
-        if mission_type == msn.MAV_MISSION_TYPE_FENCE:
-            result, reason = self.vehicle.set_fence(converted)
+        items = list(items)
+        if mission_type == msn.FENCE:
+            result, reason = self.vehicle.set_fence(items)
         else:
             if self.opt.identity == "ardupilot":  # ArduPilot's convention: seq 0 is home
-                converted = msn.with_home_item_skipped(converted)
-            result, reason = self.vehicle.set_mission(converted)
+                items = msn.with_home_item_skipped(items)
+            result, reason = self.vehicle.set_mission(items)
         if result != d.MAV_RESULT_ACCEPTED:
             self._statustext(d.MAV_SEVERITY_WARNING, reason)
 

@@ -701,7 +701,7 @@ class Vehicle:
         """Replace the mission (from a completed upload); refused, old mission kept, if any
         item is invalid. The protocol layer may call ``mission.validate_items`` first for the
         MAV_MISSION_RESULT code."""
-        problem = msn.validate_items(items, msn.MAV_MISSION_TYPE_MISSION, self.origin)
+        problem = msn.validate_items(items, msn.MISSION, self.origin)
         if problem is not None:
             return self._refuse(DENIED, f"mission rejected: {problem.reason}")
         if self.mode is Mode.MISSION and self.armed:
@@ -715,7 +715,7 @@ class Vehicle:
 
     def set_fence(self, items: list[msn.MissionItem]) -> tuple[int, str]:
         """Store fence items (validated) and enforce them from the next tick (GF_ACTION)."""
-        problem = msn.validate_items(items, msn.MAV_MISSION_TYPE_FENCE, self.origin)
+        problem = msn.validate_items(items, msn.FENCE, self.origin)
         if problem is not None:
             return self._refuse(DENIED, f"fence rejected: {problem.reason}")
         try:

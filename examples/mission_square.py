@@ -33,8 +33,8 @@ def main() -> int:
         for north, east in corners:
             lat, lon, _ = geodetic_from_ned([home.pos_ned_m[0] + north,
                                              home.pos_ned_m[1] + east, 0.0], *home.origin())
-            items.append(MissionItem(d.MAV_CMD_NAV_WAYPOINT, d.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                                     param2=2.0, x=float(lat), y=float(lon), z=args.alt))
+            items.append(MissionItem.at(d.MAV_CMD_NAV_WAYPOINT, d.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                        float(lat), float(lon), param2=2.0, z=args.alt))
         save_waypoints(args.save, Plan(home=(home.lat_deg, home.lon_deg, home.alt_amsl_m),
                                        mission=items))
         v.upload_mission(items)

@@ -254,8 +254,8 @@ def cmd_plan(v: Vehicle, args) -> int:
         items = v.download_mission(mtype)
         for seq, it in enumerate(items):
             _say(f"{seq:3d} {_enum_short('MAV_CMD', it.command):28s} frame {it.frame:2d} "
-                 f"x {it.x:.7f} y {it.y:.7f} z {it.z:.2f}  p1-4 {it.param1:g} {it.param2:g} "
-                 f"{it.param3:g} {it.param4:g}")
+                 f"x {it.x_deg_or_m:.7f} y {it.y_deg_or_m:.7f} z {it.z:.2f}  "
+                 f"p1-4 {it.param1:g} {it.param2:g} {it.param3:g} {it.param4:g}")
         _say(f"{len(items)} {label} items")
     elif args.action == "start":
         count = len(v.download_mission(mtype))
@@ -379,7 +379,8 @@ def _show_mission(v: Vehicle, bridge) -> None:
     except GcsError:
         return
     lat0, lon0, alt0 = home.origin()
-    points = [ned_from_geodetic(it.x, it.y, home.alt_amsl_m + it.z, lat0, lon0, alt0)
+    points = [ned_from_geodetic(it.x_deg_or_m, it.y_deg_or_m, home.alt_amsl_m + it.z, lat0, lon0,
+                                alt0)
               for it in items if it.command == d.MAV_CMD_NAV_WAYPOINT]
     if points:
         bridge.set_mission(v.sysid, np.array(points))

@@ -39,7 +39,7 @@ from autopilot.mavlink.frames import euler_from_quat_wxyz, geodetic_from_ned, qu
 from autopilot.mavlink.modes import (MODE_TABLE, Mode, custom_mode, mode_from_custom)
 
 from .link import Link, wait_vehicles
-from .missions import MissionItem, item_from_wire, items_to_wire
+from .missions import MissionItem, PlanError, item_from_wire, items_to_wire
 
 ARM_FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: override the checks
 STALL_S = 10.0  # wall seconds without any message from the vehicle before a wait gives up
@@ -616,8 +616,13 @@ class Vehicle:
                        timeout_s: float = 30.0) -> None:
         """Upload ``items`` (seq 0 = first item) with the MISSION_*_INT handshake. The vehicle
         keeps its previous plan unless the upload completes; ``MissionError`` carries its
-        MAV_MISSION_RESULT when it refuses."""
-        wire = items_to_wire(list(items), mission_type)  # all checked before anything is sent
+        MAV_MISSION_RESULT when it refuses, or before anything is sent when the plan breaks the
+        autopilot's plan rules (``mission_plan``; the same result and reason)."""
+        try:
+            wire = items_to_wire(list(items), mission_type)  # all checked before anything is sent
+        except PlanError as e:
+            raise MissionError(f"upload of {len(items)} items refused before sending: {e}",
+                               e.problem.result) from None
         n = len(wire)
         with self.subscribe(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"]) as sub:
             count_msg = self.mav.mission_count_encode(self.sysid, self.compid, n, mission_type)

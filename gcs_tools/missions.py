@@ -24,16 +24,22 @@ Formats
 
 Conventions
 -----------
-* ``MissionItem`` holds the fields of MISSION_ITEM_INT in file units: x/y are latitude/longitude
-  [deg] in global frames, metres in local frames; z [m]. An item has no seq: its index in the list
-  is its seq, **seq 0 is the first real item** (PX4's convention, as our autopilot numbers them).
-  The WPL home line is converted on load and save, and so is MAV_CMD_DO_JUMP's target (param1 is a
-  file line number in WPL, a ``doJumpId`` in ``.plan``, an item index in a ``MissionItem``).
-* On the wire (``item_to_wire_fields``/``item_from_wire``) x/y are int32: degrees * 1e7 in global
-  frames, metres * 1e4 in local frames (as MAVLink defines MISSION_ITEM_INT; QGroundControl scales
-  local frames by 1e7 instead), the raw integer in MAV_FRAME_MISSION. Params and z are float32; a
-  downloaded float32 becomes the shortest decimal that rounds to it, so a value written with up to
-  6 significant digits (and lat/lon with up to 7 decimals) comes back exactly.
+* Items are ``autopilot.mavlink.mission_plan.MissionItem`` (the autopilot's published item, the
+  fields of MISSION_ITEM_INT in its units: x/y are degE7 in global frames, metres * 1e4 in local
+  frames, the raw integer in MAV_FRAME_MISSION). Files hold degrees and metres: they are
+  converted on load (``MissionItem.at``) and save (``x_deg_or_m``/``y_deg_or_m``), so a
+  latitude keeps 7 decimals (1 cm), a local position 4 (0.1 mm). In a ``Plan`` an item's index
+  is its seq, **seq 0 is the first real item** (PX4's convention, as our autopilot numbers
+  them); loaded items carry that seq and their list's mission type. The WPL home line is
+  converted on load and save, and so is MAV_CMD_DO_JUMP's target (param1 is a file line number
+  in WPL, a ``doJumpId`` in ``.plan``, an item index in a ``Plan``).
+* What a file may hold is what MISSION_ITEM_INT can carry (``mission_plan.carriage_problem``;
+  fences and rally points also the plan rules of their type), since a file may be meant for
+  another autopilot; an upload (``items_to_wire``) is checked against the autopilot's whole
+  rule set (``mission_plan.plan_problem``) before anything is sent, so it is refused here for
+  the reason the vehicle would give. A downloaded float32 param or z becomes the shortest
+  decimal that rounds to it, so a value written with up to 6 significant digits comes back
+  exactly.
 * A ``Plan`` with no home is written with a home of zeros, and a home of exactly (0, 0, 0) loads
   as ``None``.
 * Every load returns a complete ``Plan`` or raises ``MissionFileError`` naming the file, line and
@@ -50,62 +56,26 @@ import os
 import re
 import struct
 import tempfile
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from autopilot.mavlink.codec import dialect as d
+from autopilot.mavlink.mission_plan import (
+    FENCE, FENCE_CIRCLES, FENCE_COMMANDS, FENCE_INCLUSIONS, FENCE_POLYGONS, MISSION, RALLY,
+    MissionItem, PlanError, carriage_problem, plan_problem)
 
-MISSION, FENCE, RALLY = (d.MAV_MISSION_TYPE_MISSION, d.MAV_MISSION_TYPE_FENCE,
-                         d.MAV_MISSION_TYPE_RALLY)
+__all__ = ["FENCE", "MISSION", "RALLY", "MissionItem", "PlanError", "Plan", "MissionFileError",
+           "ParamFileError", "load_plan", "load_waypoints", "save_waypoints", "load_qgc_plan",
+           "save_qgc_plan", "item_to_wire_fields", "items_to_wire", "item_from_wire",
+           "load_params", "save_params", "diff_params"]
 
-FENCE_POLYGONS = frozenset({d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
-                            d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION})
-FENCE_CIRCLES = frozenset({d.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
-                           d.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION})
-FENCE_COMMANDS = FENCE_POLYGONS | FENCE_CIRCLES | {d.MAV_CMD_NAV_FENCE_RETURN_POINT}
-
-_FRAME_NAMES = {k: e.name for k, e in d.enums["MAV_FRAME"].items()
-                if "RESERVED" not in e.name and not e.name.endswith("ENUM_END")}
-GLOBAL_FRAMES = frozenset(k for k, n in _FRAME_NAMES.items() if n.startswith("MAV_FRAME_GLOBAL"))
-LOCAL_FRAMES = frozenset(_FRAME_NAMES) - GLOBAL_FRAMES - {d.MAV_FRAME_MISSION}
-
-_FLT_MAX = 3.4028234663852886e38
-_INT32 = (-2 ** 31, 2 ** 31 - 1)
 _HOME_COMMANDS = (d.MAV_CMD_NAV_WAYPOINT, 0)  # Mission Planner has written home as command 0
+_LISTS = (("mission", MISSION), ("fence", FENCE), ("rally", RALLY))
 
 
 # --------------------------------------------------------------------------- data
-
-
-@dataclass(frozen=True)
-class MissionItem:
-    """One plan item: the fields of MISSION_ITEM_INT in file units (see the module docstring).
-
-    Equality treats NaN as equal to NaN (NaN is "unset" in MAVLink params)."""
-
-    command: int
-    frame: int
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    x: float = 0.0
-    y: float = 0.0
-    z: float = 0.0
-    autocontinue: bool = True
-    current: bool = False
-
-    def _key(self) -> tuple:
-        return tuple("nan" if isinstance(v, float) and math.isnan(v) else v
-                     for v in (getattr(self, f.name) for f in fields(self)))
-
-    def __eq__(self, other):
-        return self._key() == other._key() if isinstance(other, MissionItem) else NotImplemented
-
-    def __hash__(self):
-        return hash(self._key())
 
 
 @dataclass
@@ -146,105 +116,60 @@ class ParamFileError(ValueError):
 # --------------------------------------------------------------------------- item checks
 
 
-def _frame_kind(frame: int) -> str:
-    if frame in GLOBAL_FRAMES:
-        return "global"
-    if frame in LOCAL_FRAMES:
-        return "local"
-    if frame == d.MAV_FRAME_MISSION:
-        return "mission"
-    raise ValueError(f"{frame!r} is not a MAV_FRAME number")
-
-
 def _is_int(v) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
-def _item_problem(item: MissionItem) -> tuple[str, str] | None:
-    """The first field of ``item`` that MISSION_ITEM_INT cannot carry, as (field, reason)."""
-    if not _is_int(item.command) or not 0 <= item.command <= 65535:
-        return "command", f"{item.command!r} is not a MAV_CMD number (0..65535)"
-    if not _is_int(item.frame) or item.frame not in _FRAME_NAMES:
-        return "frame", f"{item.frame!r} is not a known MAV_FRAME number"
-    for name in ("param1", "param2", "param3", "param4"):
-        v = getattr(item, name)
-        if math.isinf(v) or abs(v) > _FLT_MAX:
-            return name, (f"{v!r} does not fit a float32 param (NaN means unset; infinity is "
-                          "refused)")
-    kind = _frame_kind(item.frame)
-    for name, what, limit in (("x", "latitude", 90.0), ("y", "longitude", 180.0)):
-        v = getattr(item, name)
-        if not math.isfinite(v):
-            return name, (f"{v!r} is not a finite number; MISSION_ITEM_INT carries {name} as an "
-                          f"int32 ({'a position' if kind != 'mission' else 'a raw integer'})")
-        if kind == "global" and not -limit <= v <= limit:
-            return name, f"{what} {v!r} is outside [{-limit:g}, {limit:g}] degrees"
-        if kind == "mission" and not float(v).is_integer():
-            return name, f"{v!r} is not an integer (in MAV_FRAME_MISSION {name} is a raw int32)"
-        if kind != "global" and not _INT32[0] <= round(v * _SCALE[kind]) <= _INT32[1]:
-            return name, f"{v!r} does not fit MISSION_ITEM_INT's int32 {name}"
-    if kind != "mission" and not math.isfinite(item.z):
-        return "z", f"{item.z!r} is not a finite number; a position needs an altitude"
-    if math.isinf(item.z) or abs(item.z) > _FLT_MAX:
-        return "z", f"{item.z!r} does not fit a float32"
-    return None
+def _file_item(fail, command: int, frame: int, x: float, y: float, **other) -> MissionItem:
+    """``MissionItem.at`` for a file's degrees/metres, held to what MISSION_ITEM_INT carries;
+    ``fail(field, reason)`` makes the loader's error."""
+    try:
+        item = MissionItem.at(command, frame, x, y, **other)
+    except PlanError as e:
+        raise fail(e.problem.field, e.problem.detail) from None
+    problem = carriage_problem(item)
+    if problem:
+        raise fail(problem.field, problem.detail)
+    return item
 
 
-_SCALE = {"global": 1e7, "local": 1e4, "mission": 1.0}
+def _home_item(home) -> MissionItem:
+    return MissionItem.at(d.MAV_CMD_NAV_WAYPOINT, d.MAV_FRAME_GLOBAL, home[0], home[1],
+                          z=home[2])
 
 
-def _fence_problem(items: list[MissionItem]) -> tuple[int, str, str] | None:
-    """The first fence item that breaks MAVLink's fence plan rules, as (index, field, reason):
-    fence commands only, global frames, polygons of >= 3 consecutive vertices whose param1 is the
-    vertex count, circles of radius param1 > 0."""
-    i = 0
-    while i < len(items):
-        item = items[i]
-        if item.command not in FENCE_COMMANDS:
-            return i, "command", f"{item.command} is not a fence command (MAV_CMD_NAV_FENCE_*)"
-        if item.frame not in GLOBAL_FRAMES:
-            return i, "frame", f"{item.frame} is not a global frame; fence items are lat/lon"
-        if item.command in FENCE_POLYGONS:
-            n = item.param1
-            if not (math.isfinite(n) and float(n).is_integer() and n >= 3):
-                return i, "param1", (f"vertex count {n!r}: a fence polygon needs an integer "
-                                     "count of at least 3 vertices")
-            for k in range(1, int(n)):
-                if (i + k >= len(items) or items[i + k].command != item.command
-                        or items[i + k].param1 != n):
-                    return i, "param1", (f"this polygon declares {int(n)} vertices but only {k} "
-                                         "consecutive vertices follow")
-            i += int(n)
-            continue
-        if item.command in FENCE_CIRCLES and not (math.isfinite(item.param1) and item.param1 > 0):
-            return i, "param1", f"circle radius {item.param1!r} m must be > 0"
-        i += 1
-    return None
-
-
-def _plan_problems(plan: Plan):
-    """Yield (list name, index, field, reason) for every problem a save or an upload must refuse."""
-    home = plan.home
-    if home is not None:
-        problem = _item_problem(MissionItem(d.MAV_CMD_NAV_WAYPOINT, d.MAV_FRAME_GLOBAL,
-                                            x=home[0], y=home[1], z=home[2]))
-        if problem:
-            yield "home", None, *problem
-    for name in ("mission", "fence", "rally"):
-        for i, item in enumerate(getattr(plan, name)):
-            problem = _item_problem(item)
-            if problem:
-                yield name, i, *problem
-    for i, item in enumerate(plan.mission):
-        if item.command == d.MAV_CMD_DO_JUMP and not _valid_index(item.param1, len(plan.mission)):
-            yield "mission", i, "param1", f"DO_JUMP target {item.param1!r} is not an item index"
-    fence = _fence_problem(plan.fence)
-    if fence:
-        yield "fence", *fence
+def _numbered(items, mission_type: int) -> list[MissionItem]:
+    """The items as a plan of ``mission_type`` sends them: seq = index, the plan's type."""
+    return [it if (it.seq, it.mission_type) == (seq, mission_type)
+            else replace(it, seq=seq, mission_type=mission_type) for seq, it in enumerate(items)]
 
 
 def _valid_index(v: float, count: int) -> bool:
     return math.isfinite(v) and float(v).is_integer() and 0 <= v < count
+
+
+def _plan_problems(plan: Plan):
+    """Yield (list name, index, field, reason) for every problem a save must refuse."""
+    if plan.home is not None:
+        try:
+            problem = carriage_problem(_home_item(plan.home))
+        except PlanError as e:
+            problem = e.problem
+        if problem:
+            yield "home", None, problem.field, problem.detail
+    for name, mission_type in _LISTS:
+        items = _numbered(getattr(plan, name), mission_type)
+        for item in items:
+            problem = carriage_problem(item)
+            if problem:
+                yield name, item.seq, problem.field, problem.detail
+        if mission_type != MISSION:  # fences and rally points: their plan rules too
+            problem = plan_problem(items, mission_type)
+            if problem:
+                yield name, problem.seq, problem.field, problem.detail
+    for i, item in enumerate(plan.mission):
+        if item.command == d.MAV_CMD_DO_JUMP and not _valid_index(item.param1, len(plan.mission)):
+            yield "mission", i, "param1", f"DO_JUMP target {item.param1!r} is not an item index"
 
 
 def _check_plan(plan: Plan) -> None:
@@ -257,27 +182,23 @@ def _check_plan(plan: Plan) -> None:
 
 def item_to_wire_fields(item: MissionItem, seq: int, mission_type: int = MISSION) -> dict:
     """The keyword fields of MISSION_ITEM_INT for ``item`` at ``seq`` (all but target_system and
-    target_component). Raises ValueError naming the field MISSION_ITEM_INT cannot carry."""
-    problem = _item_problem(item)
+    target_component). PlanError naming the field MISSION_ITEM_INT cannot carry."""
+    item = replace(item, seq=seq, mission_type=mission_type)
+    problem = carriage_problem(item)
     if problem:
-        raise ValueError(f"item {seq}: field '{problem[0]}': {problem[1]}")
-    scale = _SCALE[_frame_kind(item.frame)]
-    return dict(seq=seq, frame=item.frame, command=item.command, current=int(bool(item.current)),
-                autocontinue=int(bool(item.autocontinue)), param1=float(item.param1),
-                param2=float(item.param2), param3=float(item.param3), param4=float(item.param4),
-                x=round(item.x * scale), y=round(item.y * scale), z=float(item.z),
-                mission_type=mission_type)
+        raise PlanError(problem)
+    return item.wire_fields()
 
 
-def items_to_wire(items: list[MissionItem], mission_type: int = MISSION) -> list[dict]:
-    """``item_to_wire_fields`` for a whole plan of one type, checked in full before anything is
-    returned (and, for a fence, the polygon/circle rules), so an upload never starts with a plan
-    it cannot finish."""
-    if mission_type == FENCE:
-        problem = _fence_problem(items)
-        if problem:
-            raise ValueError(f"item {problem[0]}: field '{problem[1]}': {problem[2]}")
-    return [item_to_wire_fields(item, seq, mission_type) for seq, item in enumerate(items)]
+def items_to_wire(items, mission_type: int = MISSION) -> list[dict]:
+    """MISSION_ITEM_INT's fields of a whole plan of one type, numbered from 0, after the
+    autopilot's plan rules (``mission_plan.plan_problem``) accepted all of it: an upload never
+    starts with a plan the vehicle would refuse. PlanError (a ValueError) says why not."""
+    numbered = _numbered(items, mission_type)
+    problem = plan_problem(numbered, mission_type)
+    if problem:
+        raise PlanError(problem)
+    return [item.wire_fields() for item in numbered]
 
 
 def _from_float32(v: float) -> float:
@@ -286,15 +207,11 @@ def _from_float32(v: float) -> float:
 
 
 def item_from_wire(msg) -> MissionItem:
-    """A ``MissionItem`` from a MISSION_ITEM_INT (any object with its attributes)."""
-    scale = _SCALE[_frame_kind(msg.frame)]
-    return MissionItem(command=int(msg.command), frame=int(msg.frame),
-                       param1=_from_float32(msg.param1), param2=_from_float32(msg.param2),
-                       param3=_from_float32(msg.param3), param4=_from_float32(msg.param4),
-                       x=msg.x / scale if scale != 1.0 else float(msg.x),
-                       y=msg.y / scale if scale != 1.0 else float(msg.y),
-                       z=_from_float32(msg.z), autocontinue=bool(msg.autocontinue),
-                       current=bool(msg.current))
+    """A ``MissionItem`` from a MISSION_ITEM_INT (any object with its attributes), its float32
+    params and z as the shortest decimals that round to them."""
+    item = MissionItem.from_msg(msg)
+    return replace(item, **{k: _from_float32(getattr(item, k))
+                            for k in ("param1", "param2", "param3", "param4", "z")})
 
 
 # --------------------------------------------------------------------------- shared file helpers
@@ -397,22 +314,21 @@ def _parse_wpl(path, text: str) -> Plan:
                                    line=lineno, field="seq", column=1)
         rows.append((lineno, row))
 
-    def item_of(row):
-        return MissionItem(**{k: row[k] for k in WPL_COLUMNS if k != "seq"})
-
     def fail_at(lineno, fld, reason):
-        return MissionFileError(path, reason, line=lineno, field=fld,
-                                column=WPL_COLUMNS.index(fld) + 1)
+        column = WPL_COLUMNS.index(fld) + 1 if fld in WPL_COLUMNS else None
+        return MissionFileError(path, reason, line=lineno, field=fld, column=column)
+
+    def item_of(lineno, row, seq, mission_type):
+        return _file_item(lambda fld, reason: fail_at(lineno, fld, reason), row["command"],
+                          row["frame"], row["x"], row["y"], seq=seq, mission_type=mission_type,
+                          **{k: row[k] for k in WPL_COLUMNS[4:8] + ("z", "current",
+                                                                     "autocontinue")})
 
     if rows and rows[0][1]["command"] in FENCE_COMMANDS:  # MAVProxy's fence file: no home line
-        fence = [item_of(row) for _, row in rows]
-        for (lineno, _), item in zip(rows, fence):
-            problem = _item_problem(item)
-            if problem:
-                raise fail_at(lineno, *problem)
-        problem = _fence_problem(fence)
+        fence = [item_of(lineno, row, seq, FENCE) for seq, (lineno, row) in enumerate(rows)]
+        problem = plan_problem(fence, FENCE)
         if problem:
-            raise fail_at(rows[problem[0]][0], problem[1], problem[2])
+            raise fail_at(rows[problem.seq][0], problem.field, problem.detail)
         return Plan(home=None, fence=fence)
 
     home = None
@@ -422,36 +338,31 @@ def _parse_wpl(path, text: str) -> Plan:
             raise fail_at(lineno, "command", f"{row['command']}: seq 0 is home and must be "
                           "MAV_CMD_NAV_WAYPOINT (16) in a QGC WPL 110 mission")
         home = (row["x"], row["y"], row["z"])
-        problem = _item_problem(MissionItem(d.MAV_CMD_NAV_WAYPOINT, d.MAV_FRAME_GLOBAL,
-                                            x=home[0], y=home[1], z=home[2]))
-        if problem:
-            raise fail_at(lineno, *problem)
+        _file_item(lambda fld, reason: fail_at(lineno, fld, reason), d.MAV_CMD_NAV_WAYPOINT,
+                   d.MAV_FRAME_GLOBAL, row["x"], row["y"], z=row["z"])
         if home == (0.0, 0.0, 0.0):
             home = None
     mission = []
-    for lineno, row in rows[1:]:
-        item = item_of(row)
-        problem = _item_problem(item)
-        if problem:
-            raise fail_at(lineno, *problem)
+    for seq, (lineno, row) in enumerate(rows[1:]):
+        item = item_of(lineno, row, seq, MISSION)
         if item.command == d.MAV_CMD_DO_JUMP:  # file: target line seq; item: target index
             if not _valid_index(item.param1 - 1, len(rows) - 1):
                 raise fail_at(lineno, "param1", f"DO_JUMP target {item.param1!r} is not the seq "
                               f"of an item (1..{len(rows) - 1})")
-            item = _replace(item, param1=item.param1 - 1)
+            item = replace(item, param1=item.param1 - 1)
         mission.append(item)
     return Plan(home=home, mission=mission)
 
 
-def _replace(item: MissionItem, **changes) -> MissionItem:
-    return MissionItem(**{**{f.name: getattr(item, f.name) for f in fields(item)}, **changes})
-
-
 def _wpl_line(seq: int, item: MissionItem) -> str:
-    floats = (item.param1, item.param2, item.param3, item.param4, item.x, item.y, item.z)
-    return "\t".join([str(seq), str(int(bool(item.current))), str(item.frame), str(item.command),
-                      *(_format_float(float(v)) for v in floats),
-                      str(int(bool(item.autocontinue)))])
+    return _wpl_row(seq, item.current, item.frame, item.command,
+                    (item.param1, item.param2, item.param3, item.param4, item.x_deg_or_m,
+                     item.y_deg_or_m, item.z), item.autocontinue)
+
+
+def _wpl_row(seq: int, current: int, frame: int, command: int, floats, autocontinue: int) -> str:
+    return "\t".join([str(seq), str(current), str(frame), str(command),
+                      *(_format_float(float(v)) for v in floats), str(autocontinue)])
 
 
 def save_waypoints(path, plan: Plan, mission_type: int = MISSION) -> None:
@@ -471,11 +382,11 @@ def save_waypoints(path, plan: Plan, mission_type: int = MISSION) -> None:
         lines += [_wpl_line(seq, item) for seq, item in enumerate(plan.fence)]
     else:
         lat, lon, alt = plan.home if plan.home is not None else (0.0, 0.0, 0.0)
-        lines.append(_wpl_line(0, MissionItem(d.MAV_CMD_NAV_WAYPOINT, d.MAV_FRAME_GLOBAL,
-                                              x=lat, y=lon, z=alt, current=True)))
+        lines.append(_wpl_row(0, 1, d.MAV_FRAME_GLOBAL, d.MAV_CMD_NAV_WAYPOINT,
+                              (0.0, 0.0, 0.0, 0.0, lat, lon, alt), 1))
         for i, item in enumerate(plan.mission):
             if item.command == d.MAV_CMD_DO_JUMP:
-                item = _replace(item, param1=item.param1 + 1)
+                item = replace(item, param1=item.param1 + 1)
             lines.append(_wpl_line(i + 1, item))
     _write_atomic(path, "\n".join(lines) + "\n")
 
@@ -526,12 +437,30 @@ class _Json:
         if len(value) != n:
             expected = "[lat, lon, alt]" if with_alt else "[lat, lon]"
             raise self.fail(where, f"{len(value)} values, expected {expected}")
-        coords = tuple(self.check(v, f"{where}[{k}]", "number") for k, v in enumerate(value))
-        for k, (what, limit) in enumerate((("latitude", 90.0), ("longitude", 180.0))):
-            if not -limit <= coords[k] <= limit:
-                raise self.fail(f"{where}[{k}]", f"{what} {coords[k]!r} is outside "
-                                f"[{-limit:g}, {limit:g}] degrees")
-        return coords
+        return tuple(self.check(v, f"{where}[{k}]", "number") for k, v in enumerate(value))
+
+    def item(self, paths: dict, command: int, frame: int, x: float, y: float,
+             **other) -> MissionItem:
+        """``_file_item`` whose errors name the JSON path ``paths`` gives the field (or
+        ``paths[None]``)."""
+        return _file_item(lambda fld, reason: self.fail(paths.get(fld, paths[None]), reason),
+                          command, frame, x, y, **other)
+
+    def plan_rules(self, items: list[MissionItem], paths: list[dict], mission_type: int) -> None:
+        """The plan rules of a fence or rally list (``mission_plan.plan_problem``), an error
+        naming the JSON path of the item and field at fault."""
+        problem = plan_problem(items, mission_type)
+        if problem:
+            at = paths[problem.seq]
+            raise self.fail(at.get(problem.field, at[None]), problem.detail)
+
+
+def _point_paths(where: str, with_alt: bool = True, **more) -> dict:
+    """JSON paths of a [lat, lon(, alt)] array's item fields."""
+    paths = {None: where, "x": f"{where}[0]", "y": f"{where}[1]", **more}
+    if with_alt:
+        paths["z"] = f"{where}[2]"
+    return paths
 
 
 def _parse_qgc_plan(path, text: str) -> Plan:
@@ -554,6 +483,8 @@ def _parse_qgc_plan(path, text: str) -> Plan:
         raise j.fail("mission.version", "only mission version 2 (QGroundControl 3.2 and later)")
     home = j.latlon(j.get(mission, "plannedHomePosition", "mission", "array"),
                     "mission.plannedHomePosition", with_alt=True)
+    j.item(_point_paths("mission.plannedHomePosition"), d.MAV_CMD_NAV_WAYPOINT,
+           d.MAV_FRAME_GLOBAL, home[0], home[1], z=home[2])
     items_json = j.get(mission, "items", "mission", "array")
 
     items, jump_ids = [], {}
@@ -572,16 +503,13 @@ def _parse_qgc_plan(path, text: str) -> Plan:
         if len(params) != 7:
             raise j.fail(f"{where}.params", f"{len(params)} values, expected 7 (p1..p4, x, y, z)")
         values = [j.number_or_null(v, f"{where}.params[{k}]") for k, v in enumerate(params)]
-        item = MissionItem(command=j.get(obj, "command", where, "integer"),
-                           frame=j.get(obj, "frame", where, "integer"),
-                           param1=values[0], param2=values[1], param3=values[2], param4=values[3],
-                           x=values[4], y=values[5], z=values[6],
-                           autocontinue=j.get(obj, "autoContinue", where, "bool"))
-        problem = _item_problem(item)
-        if problem:
-            fld = problem[0]
-            raise j.fail(f"{where}.{fld}" if fld not in _PARAM_PATHS
-                         else f"{where}.params[{_PARAM_PATHS[fld]}]", problem[1])
+        paths = {None: where, **{fld: f"{where}.params[{k}]" for fld, k in _PARAM_PATHS.items()},
+                 "command": f"{where}.command", "frame": f"{where}.frame"}
+        item = j.item(paths, j.get(obj, "command", where, "integer"),
+                      j.get(obj, "frame", where, "integer"), values[4], values[5],
+                      param1=values[0], param2=values[1], param3=values[2], param4=values[3],
+                      z=values[6], autocontinue=j.get(obj, "autoContinue", where, "bool"),
+                      seq=i)
         jump_id = j.get(obj, "doJumpId", where, "integer", required=False)
         if jump_id is not None:
             jump_ids.setdefault(jump_id, i)
@@ -591,55 +519,76 @@ def _parse_qgc_plan(path, text: str) -> Plan:
             if item.param1 not in jump_ids:
                 raise j.fail(f"mission.items[{i}].params[0]", f"DO_JUMP target doJumpId "
                              f"{item.param1!r} is not the doJumpId of any item")
-            items[i] = _replace(item, param1=float(jump_ids[item.param1]))
+            items[i] = replace(item, param1=float(jump_ids[item.param1]))
 
-    fence = []
+    return Plan(home=None if home == (0.0, 0.0, 0.0) else home, mission=items,
+                fence=_parse_geofence(j, doc), rally=_parse_rally(j, doc))
+
+
+def _parse_geofence(j: _Json, doc: dict) -> list[MissionItem]:
+    """A .plan's geoFence as fence items: each polygon's vertices (param1 = vertex count),
+    then the circles (param1 = radius), then the breach return point."""
+    fence, paths = [], []
     geofence = j.get(doc, "geoFence", "", "object", required=False)
-    if geofence is not None:
-        if j.get(geofence, "version", "geoFence", "integer") != 2:
-            raise j.fail("geoFence.version", "only geoFence version 2 (polygons and circles)")
-        for i, poly in enumerate(j.get(geofence, "polygons", "geoFence", "array")):
-            where = f"geoFence.polygons[{i}]"
-            j.check(poly, where, "object")
-            inclusion = j.get(poly, "inclusion", where, "bool")
-            vertices = j.get(poly, "polygon", where, "array")
-            if len(vertices) < 3:
-                raise j.fail(f"{where}.polygon", f"{len(vertices)} vertices; a fence polygon "
-                             "needs at least 3")
-            command = (d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION if inclusion
-                       else d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)
-            for k, vertex in enumerate(vertices):
-                lat, lon = j.latlon(vertex, f"{where}.polygon[{k}]", with_alt=False)
-                fence.append(MissionItem(command, d.MAV_FRAME_GLOBAL, param1=float(len(vertices)),
-                                         x=lat, y=lon))
-        for i, circ in enumerate(j.get(geofence, "circles", "geoFence", "array")):
-            where = f"geoFence.circles[{i}]"
-            j.check(circ, where, "object")
-            inclusion = j.get(circ, "inclusion", where, "bool")
-            shape = j.get(circ, "circle", where, "object")
-            lat, lon = j.latlon(j.get(shape, "center", f"{where}.circle", "array"),
-                                f"{where}.circle.center", with_alt=False)
-            radius = j.get(shape, "radius", f"{where}.circle", "number")
-            if not (math.isfinite(radius) and radius > 0):
-                raise j.fail(f"{where}.circle.radius", f"radius {radius!r} m must be > 0")
-            command = (d.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION if inclusion
-                       else d.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION)
-            fence.append(MissionItem(command, d.MAV_FRAME_GLOBAL, param1=radius, x=lat, y=lon))
-        ret = j.get(geofence, "breachReturn", "geoFence", "array", required=False)
-        if ret is not None:  # QGroundControl uploads it with a relative altitude
-            lat, lon, alt = j.latlon(ret, "geoFence.breachReturn", with_alt=True)
-            fence.append(MissionItem(d.MAV_CMD_NAV_FENCE_RETURN_POINT,
-                                     d.MAV_FRAME_GLOBAL_RELATIVE_ALT, x=lat, y=lon, z=alt))
+    if geofence is None:
+        return fence
 
-    rally = []
+    def add(where: dict, command: int, frame: int, lat: float, lon: float, **other) -> None:
+        fence.append(j.item(where, command, frame, lat, lon, seq=len(fence), mission_type=FENCE,
+                            **other))
+        paths.append(where)
+
+    if j.get(geofence, "version", "geoFence", "integer") != 2:
+        raise j.fail("geoFence.version", "only geoFence version 2 (polygons and circles)")
+    for i, poly in enumerate(j.get(geofence, "polygons", "geoFence", "array")):
+        where = f"geoFence.polygons[{i}]"
+        j.check(poly, where, "object")
+        inclusion = j.get(poly, "inclusion", where, "bool")
+        vertices = j.get(poly, "polygon", where, "array")
+        if not vertices:
+            raise j.fail(f"{where}.polygon", "a fence polygon without vertices")
+        command = (d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION if inclusion
+                   else d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)
+        for k, vertex in enumerate(vertices):
+            at = f"{where}.polygon[{k}]"
+            lat, lon = j.latlon(vertex, at, with_alt=False)
+            add(_point_paths(at, with_alt=False, param1=f"{where}.polygon"), command,
+                d.MAV_FRAME_GLOBAL, lat, lon, param1=float(len(vertices)))
+    for i, circ in enumerate(j.get(geofence, "circles", "geoFence", "array")):
+        where = f"geoFence.circles[{i}]"
+        j.check(circ, where, "object")
+        inclusion = j.get(circ, "inclusion", where, "bool")
+        shape = j.get(circ, "circle", where, "object")
+        lat, lon = j.latlon(j.get(shape, "center", f"{where}.circle", "array"),
+                            f"{where}.circle.center", with_alt=False)
+        radius = j.get(shape, "radius", f"{where}.circle", "number")
+        command = (d.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION if inclusion
+                   else d.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION)
+        add(_point_paths(f"{where}.circle.center", with_alt=False,
+                         param1=f"{where}.circle.radius"), command, d.MAV_FRAME_GLOBAL, lat, lon,
+            param1=radius)
+    ret = j.get(geofence, "breachReturn", "geoFence", "array", required=False)
+    if ret is not None:  # QGroundControl uploads it with a relative altitude
+        lat, lon, alt = j.latlon(ret, "geoFence.breachReturn", with_alt=True)
+        add(_point_paths("geoFence.breachReturn"), d.MAV_CMD_NAV_FENCE_RETURN_POINT,
+            d.MAV_FRAME_GLOBAL_RELATIVE_ALT, lat, lon, z=alt)
+    j.plan_rules(fence, paths, FENCE)
+    return fence
+
+
+def _parse_rally(j: _Json, doc: dict) -> list[MissionItem]:
+    rally, paths = [], []
     rally_json = j.get(doc, "rallyPoints", "", "object", required=False)
     if rally_json is not None:
         for k, point in enumerate(j.get(rally_json, "points", "rallyPoints", "array")):
-            lat, lon, alt = j.latlon(point, f"rallyPoints.points[{k}]", with_alt=True)
-            rally.append(MissionItem(d.MAV_CMD_NAV_RALLY_POINT, d.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                                     x=lat, y=lon, z=alt))
-    return Plan(home=None if home == (0.0, 0.0, 0.0) else home, mission=items, fence=fence,
-                rally=rally)
+            where = _point_paths(f"rallyPoints.points[{k}]")
+            lat, lon, alt = j.latlon(point, where[None], with_alt=True)
+            rally.append(j.item(where, d.MAV_CMD_NAV_RALLY_POINT,
+                                d.MAV_FRAME_GLOBAL_RELATIVE_ALT, lat, lon, z=alt, seq=k,
+                                mission_type=RALLY))
+            paths.append(where)
+    j.plan_rules(rally, paths, RALLY)
+    return rally
 
 
 def _json_number(v: float):
@@ -666,26 +615,29 @@ def save_qgc_plan(path, plan: Plan, *, firmware_type: int = d.MAV_AUTOPILOT_GENE
         items.append({"autoContinue": bool(item.autocontinue), "command": item.command,
                       "doJumpId": i + 1, "frame": item.frame, "type": "SimpleItem",
                       "params": [_json_number(v) for v in (p1, item.param2, item.param3,
-                                                           item.param4, item.x, item.y, item.z)]})
+                                                           item.param4, item.x_deg_or_m,
+                                                           item.y_deg_or_m, item.z)]})
     polygons, circles, i = [], [], 0
     while i < len(plan.fence):  # _check_plan has checked the grouping
         item = plan.fence[i]
         if item.command in FENCE_POLYGONS:
             n = int(item.param1)
-            inclusion = item.command == d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+            inclusion = item.command in FENCE_INCLUSIONS
             polygons.append({"inclusion": inclusion, "version": 1,
-                             "polygon": [[v.x, v.y] for v in plan.fence[i:i + n]]})
+                             "polygon": [[v.x_deg_or_m, v.y_deg_or_m]
+                                         for v in plan.fence[i:i + n]]})
             i += n
             continue
         if item.command in FENCE_CIRCLES:
-            circles.append({"circle": {"center": [item.x, item.y],
+            circles.append({"circle": {"center": [item.x_deg_or_m, item.y_deg_or_m],
                                        "radius": _json_number(item.param1)},
-                            "inclusion": item.command == d.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+                            "inclusion": item.command in FENCE_INCLUSIONS,
                             "version": 1})
         i += 1
     geofence = {"circles": circles, "polygons": polygons, "version": 2}
     if returns:
-        geofence["breachReturn"] = [returns[0].x, returns[0].y, returns[0].z]
+        ret = returns[0]
+        geofence["breachReturn"] = [ret.x_deg_or_m, ret.y_deg_or_m, ret.z]
     home = plan.home if plan.home is not None else (0.0, 0.0, 0.0)
     doc = {
         "fileType": "Plan",
@@ -694,7 +646,8 @@ def save_qgc_plan(path, plan: Plan, *, firmware_type: int = d.MAV_AUTOPILOT_GENE
         "mission": {"cruiseSpeed": cruise_speed_m_s, "firmwareType": firmware_type,
                     "hoverSpeed": hover_speed_m_s, "items": items,
                     "plannedHomePosition": list(home), "vehicleType": vehicle_type, "version": 2},
-        "rallyPoints": {"points": [[p.x, p.y, p.z] for p in plan.rally], "version": 2},
+        "rallyPoints": {"points": [[p.x_deg_or_m, p.y_deg_or_m, p.z] for p in plan.rally],
+                        "version": 2},
         "version": 1,
     }
     _write_atomic(path, json.dumps(doc, indent=4, sort_keys=True, allow_nan=False) + "\n")

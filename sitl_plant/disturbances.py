@@ -17,7 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
-from autopilot.spec_check import check_keys
+from autopilot.mavlink.spec_check import check_keys
 
 
 class Profile(Protocol):

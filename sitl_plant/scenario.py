@@ -26,7 +26,7 @@ import numpy as np
 from autopilot.guidance.reference import Trajectory
 from autopilot.mavlink.scenario_file import (ScenarioError, ScenarioFile, read_toml,
                                              scenario_file_from_data)
-from autopilot.spec_check import check_keys, number
+from autopilot.mavlink.spec_check import check_keys, number
 
 from .disturbances import PROFILE_NAMES, Profile, combine, make_profile
 from .models import Model, get_model

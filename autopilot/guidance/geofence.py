@@ -19,7 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.guidance import mission as msn
+from autopilot.guidance.mission import local_ned_m
+from autopilot.mavlink.mission_plan import (FENCE_CIRCLES, FENCE_INCLUSIONS, FENCE_POLYGONS,
+                                            MissionItem)
 from autopilot.snapshot import GeoOrigin
 
 
@@ -71,28 +73,27 @@ class Fence:
     shapes: tuple[Shape, ...]
 
     @classmethod
-    def from_items(cls, items: list[msn.MissionItem], origin: GeoOrigin) -> "Fence":
-        """Shapes from validated fence items (``mission.validate_items``); FenceError if a
+    def from_items(cls, items: list[MissionItem], origin: GeoOrigin) -> "Fence":
+        """Shapes from validated fence items (``mission_plan.validate_plan``); FenceError if a
         polygon's vertex count does not match its run of items."""
         shapes, i = [], 0
         zero = np.zeros(3)
         while i < len(items):
             it = items[i]
-            if it.command in (msn.FENCE_POLYGON_INCLUSION, msn.FENCE_POLYGON_EXCLUSION):
-                n = int(it.params[0])
+            if it.command in FENCE_POLYGONS:
+                n = int(it.param1)
                 run = items[i:i + n]
                 if len(run) != n or any(r.command != it.command for r in run):
                     raise FenceError(f"fence item {i}: polygon of {n} vertices has only "
                                      f"{sum(1 for r in run if r.command == it.command)}")
-                ne = np.array([r.local_ned_m(origin, zero)[:2] for r in run])
-                shapes.append(Shape(it.command == msn.FENCE_POLYGON_INCLUSION, i,
-                                    vertices_ne_m=ne))
+                ne = np.array([local_ned_m(r, origin, zero)[:2] for r in run])
+                shapes.append(Shape(it.command in FENCE_INCLUSIONS, i, vertices_ne_m=ne))
                 i += n
                 continue
-            if it.command in (msn.FENCE_CIRCLE_INCLUSION, msn.FENCE_CIRCLE_EXCLUSION):
-                shapes.append(Shape(it.command == msn.FENCE_CIRCLE_INCLUSION, i,
-                                    centre_ne_m=it.local_ned_m(origin, zero)[:2],
-                                    radius_m=float(it.params[0])))
+            if it.command in FENCE_CIRCLES:
+                shapes.append(Shape(it.command in FENCE_INCLUSIONS, i,
+                                    centre_ne_m=local_ned_m(it, origin, zero)[:2],
+                                    radius_m=it.param1))
             i += 1
         return cls(tuple(shapes))
 

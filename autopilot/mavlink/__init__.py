@@ -1,4 +1,7 @@
 """The autopilot's published MAVLink interface: the project dialect and its codec (``codec``),
-the instance port rule (``ports``), the flight-mode table (``modes``) and frame conversions
-(``frames``). Ground-station code (``gcs_tools``) may import this package and nothing else of ours.
+the instance port rule (``ports``), the flight-mode table (``modes``), frame conversions
+(``frames``), the mission plan's item and rules (``mission_plan``), signing (``signing``) and
+the scenario files and signals a ground station streams (``scenario_file``, ``signals``, with
+their data checks ``spec_check``). Ground-station code (``gcs_tools``) may import this package
+and nothing else of ours.
 """

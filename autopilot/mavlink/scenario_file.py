@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from autopilot.spec_check import check_keys, number
+from .spec_check import check_keys, number
 
 from .signals import SignalSum, bounds_from_spec, channels_from_spec
 

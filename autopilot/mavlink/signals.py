@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from autopilot.spec_check import check_keys, number
+from .spec_check import check_keys, number
 
 REF_CHANNELS = ("pos_n_m", "pos_e_m", "pos_d_m", "phi_rad", "theta_rad", "psi_rad")
 BOUND_CHANNELS = REF_CHANNELS + ("flap_a_rad", "flap_b_rad")

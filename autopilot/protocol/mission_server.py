@@ -16,111 +16,32 @@ over one shared ``MissionStore`` per type.
 * Rally plans (2) are answered MISSION_ACK(UNSUPPORTED); AUTOPILOT_VERSION does not claim
   MISSION_RALLY.
 * An upload replaces the stored plan only when it is complete and every item and the whole plan
-  are valid (and the vehicle's own ``vehicle_check`` agrees): an interrupted, cancelled or
-  refused upload leaves the previous plan active. ``on_change(mission_type, items)`` tells the
-  vehicle about the new plan.
+  are valid (``autopilot.mavlink.mission_plan``: ``validate_item`` on each item as it arrives,
+  so the first bad one ends the upload with its MAV_MISSION_RESULT and a STATUSTEXT saying why;
+  ``validate_plan`` at the end) and the vehicle's own ``vehicle_check`` agrees (what a valid
+  plan may still not be flyable for): an interrupted, cancelled or refused upload leaves the
+  previous plan active. ``on_change(mission_type, items)`` tells the vehicle about the new plan.
 * MISSION_SET_CURRENT (answered by MISSION_CURRENT) and MAV_CMD_DO_SET_MISSION_CURRENT (224,
   ``do_set_mission_current`` is its command handler) go through the ``set_current`` callback.
 
-Validation of every item, with the MAV_MISSION_RESULT a GCS can show:
-
-| check | result |
-|---|---|
-| command not supported for the plan type | UNSUPPORTED |
-| frame not supported | UNSUPPORTED_FRAME |
-| param1..4 infinite, or out of the command's range | INVALID_PARAM1..4 |
-| x / y outside latitude / longitude range (global frames) | INVALID_PARAM5_X / 6_Y |
-| z not finite where it is a position | INVALID_PARAM7 |
-| item of another mission type, fence polygon vertex count inconsistent | INVALID / INVALID_PARAM1 |
-
-Mission commands: NAV_WAYPOINT 16 (p1 hold [s] >= 0, p2 acceptance radius [m] >= 0, p4 yaw
-[deg], NaN = unset), NAV_LOITER_TIME 19 (p1 time [s] >= 0 required), NAV_RETURN_TO_LAUNCH 20,
-NAV_LAND 21, NAV_TAKEOFF 22 (altitude above home > 0 in relative frames, z < 0 in LOCAL_NED),
-DO_CHANGE_SPEED 178 (p1 speed type 0..3, p2 speed [m/s] in (0, 50], or -1 no change / -2
-default). Fence commands: NAV_FENCE_POLYGON_VERTEX_INCLUSION/EXCLUSION 5001/5002 (p1 vertex
-count >= 3, the vertices of a polygon consecutive), NAV_FENCE_CIRCLE_INCLUSION/EXCLUSION
-5003/5004 (p1 radius [m] > 0).
-
-Frames: MAV_FRAME_GLOBAL_RELATIVE_ALT_INT 6 (x/y = lat/lon * 1e7, z = altitude above home [m],
-what MAVSDK sends), MAV_FRAME_GLOBAL_INT 5 (z = altitude AMSL [m]), MAV_FRAME_LOCAL_NED 1
-(x/y = north/east [m] * 1e4 as MISSION_ITEM_INT defines it, z = down [m]). The deprecated
-GLOBAL 0 / GLOBAL_RELATIVE_ALT 3 are accepted as the same as 5 / 6 (QGC WPL files and MAVProxy
-use them; in MISSION_ITEM_INT x/y are scaled integers either way). DO_ and RTL items may also
-use MAV_FRAME_MISSION 2. Fence items take global frames only. Items are stored exactly as
-received, so a download returns what was uploaded. Seq 0 is the first real item (PX4's
-convention; home is not an item).
+Items (``mission_plan.MissionItem``) are stored exactly as received, so a download returns what
+was uploaded. Seq 0 is the first real item (PX4's convention; home is not an item).
 """
 
 from __future__ import annotations
 
 import logging
-import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Callable
 
 from ..mavlink.codec import dialect as d
+from ..mavlink.mission_plan import FENCE, MISSION, MissionItem, validate_item, validate_plan
 from .telemetry import statustext
 
 log = logging.getLogger(__name__)
 
-MISSION, FENCE, RALLY, ALL = (d.MAV_MISSION_TYPE_MISSION, d.MAV_MISSION_TYPE_FENCE,
-                              d.MAV_MISSION_TYPE_RALLY, d.MAV_MISSION_TYPE_ALL)
-SUPPORTED_TYPES = (MISSION, FENCE)
-
-MISSION_COMMANDS = frozenset({
-    d.MAV_CMD_NAV_WAYPOINT, d.MAV_CMD_NAV_LOITER_TIME, d.MAV_CMD_NAV_RETURN_TO_LAUNCH,
-    d.MAV_CMD_NAV_LAND, d.MAV_CMD_NAV_TAKEOFF, d.MAV_CMD_DO_CHANGE_SPEED})
-FENCE_POLYGONS = frozenset({d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
-                            d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION})
-FENCE_CIRCLES = frozenset({d.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
-                           d.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION})
-COMMANDS = {MISSION: MISSION_COMMANDS, FENCE: FENCE_POLYGONS | FENCE_CIRCLES}
-
-GLOBAL_FRAMES = frozenset({d.MAV_FRAME_GLOBAL_INT, d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                           d.MAV_FRAME_GLOBAL, d.MAV_FRAME_GLOBAL_RELATIVE_ALT})
-RELATIVE_FRAMES = frozenset({d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, d.MAV_FRAME_GLOBAL_RELATIVE_ALT})
-POSITION_FRAMES = GLOBAL_FRAMES | {d.MAV_FRAME_LOCAL_NED}
-_NO_POSITION = frozenset({d.MAV_CMD_NAV_RETURN_TO_LAUNCH, d.MAV_CMD_DO_CHANGE_SPEED})
-
-_INVALID_PARAM = (d.MAV_MISSION_INVALID_PARAM1, d.MAV_MISSION_INVALID_PARAM2,
-                  d.MAV_MISSION_INVALID_PARAM3, d.MAV_MISSION_INVALID_PARAM4)
-
-
-@dataclass(frozen=True)
-class MissionItem:
-    """One plan item, the fields of MISSION_ITEM_INT as received (MAVLink units)."""
-
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
-    mission_type: int = MISSION
-
-    @classmethod
-    def from_msg(cls, msg) -> "MissionItem":
-        return cls(**{f.name: getattr(msg, f.name, 0) for f in fields(cls)})
-
-    def to_msg(self, target_system: int, target_component: int):
-        return d.MAVLink_mission_item_int_message(
-            target_system=target_system, target_component=target_component,
-            **{f.name: getattr(self, f.name) for f in fields(self)})
-
-    def same_as(self, other: "MissionItem") -> bool:
-        """Field-by-field equality with NaN equal to NaN (unset parameters)."""
-        for f in fields(self):
-            a, b = getattr(self, f.name), getattr(other, f.name)
-            if a != b and not (isinstance(a, float) and isinstance(b, float)
-                               and math.isnan(a) and math.isnan(b)):
-                return False
-        return True
+ALL = d.MAV_MISSION_TYPE_ALL
+SUPPORTED_TYPES = (MISSION, FENCE)  # rally plans are answered UNSUPPORTED
 
 
 class MissionStore:
@@ -140,83 +61,6 @@ class MissionStore:
 
     def clear(self) -> None:
         self.replace(())
-
-
-# -- validation ---------------------------------------------------------------------------------
-def validate_item(item: MissionItem, mission_type: int) -> tuple[int, str]:
-    """(MAV_MISSION_RESULT, reason) of one item; (ACCEPTED, "") if valid."""
-    c, where = item.command, f"item {item.seq}"
-    if item.mission_type != mission_type:
-        return d.MAV_MISSION_INVALID, (f"{where}: mission_type {item.mission_type} in a "
-                                       f"type {mission_type} upload")
-    if c not in COMMANDS.get(mission_type, ()):
-        return d.MAV_MISSION_UNSUPPORTED, f"{where}: command {c} not supported"
-    frames = GLOBAL_FRAMES if mission_type == FENCE else (
-        POSITION_FRAMES | {d.MAV_FRAME_MISSION} if c in _NO_POSITION else POSITION_FRAMES)
-    if item.frame not in frames:
-        return d.MAV_MISSION_UNSUPPORTED_FRAME, f"{where}: frame {item.frame} not supported"
-    ps = (item.param1, item.param2, item.param3, item.param4)
-    for i, p in enumerate(ps):
-        if math.isinf(p):
-            return _INVALID_PARAM[i], f"{where}: param{i + 1} is infinite"
-    positional = c not in _NO_POSITION
-    if positional and item.frame in GLOBAL_FRAMES:
-        if abs(item.x) > 900_000_000:
-            return d.MAV_MISSION_INVALID_PARAM5_X, f"{where}: latitude out of range"
-        if abs(item.y) > 1_800_000_000:
-            return d.MAV_MISSION_INVALID_PARAM6_Y, f"{where}: longitude out of range"
-    if (positional and not math.isfinite(item.z)) or math.isinf(item.z):
-        return d.MAV_MISSION_INVALID_PARAM7, f"{where}: z is not finite"
-
-    def bad(i: int, why: str) -> tuple[int, str]:
-        return _INVALID_PARAM[i - 1], f"{where}: param{i} {why}"
-
-    p1, p2 = item.param1, item.param2
-    if c == d.MAV_CMD_NAV_WAYPOINT:
-        if p1 < 0:
-            return bad(1, "(hold time) must be >= 0 s")
-        if p2 < 0:
-            return bad(2, "(acceptance radius) must be >= 0 m")
-    elif c == d.MAV_CMD_NAV_LOITER_TIME:
-        if not p1 >= 0:  # NaN fails too: a loiter needs its time
-            return bad(1, "(loiter time) must be set and >= 0 s")
-    elif c == d.MAV_CMD_NAV_TAKEOFF:
-        climbs = (item.z > 0 if item.frame in RELATIVE_FRAMES else
-                  item.z < 0 if item.frame == d.MAV_FRAME_LOCAL_NED else True)
-        if not climbs:
-            return d.MAV_MISSION_INVALID_PARAM7, f"{where}: takeoff altitude must be above home"
-    elif c == d.MAV_CMD_DO_CHANGE_SPEED:
-        if not math.isnan(p1) and p1 not in (0, 1, 2, 3):
-            return bad(1, "(speed type) must be 0..3")
-        if not (p2 in (-1, -2) or 0 < p2 <= 50):
-            return bad(2, "(speed) must be in (0, 50] m/s, -1 or -2")
-    elif c in FENCE_POLYGONS:
-        if not (p1 >= 3 and p1 == int(p1)):
-            return bad(1, "(vertex count) must be an integer >= 3")
-    elif c in FENCE_CIRCLES:
-        if not p1 > 0:
-            return bad(1, "(radius) must be > 0 m")
-    return d.MAV_MISSION_ACCEPTED, ""
-
-
-def validate_plan(items, mission_type: int) -> tuple[int, str]:
-    """Rules across items: a fence polygon's vertices are consecutive and as many as each
-    vertex's param1 says."""
-    if mission_type != FENCE:
-        return d.MAV_MISSION_ACCEPTED, ""
-    i = 0
-    while i < len(items):
-        it = items[i]
-        if it.command in FENCE_POLYGONS:
-            n = int(it.param1)
-            run = items[i:i + n]
-            if len(run) < n or any(r.command != it.command or r.param1 != it.param1 for r in run):
-                return d.MAV_MISSION_INVALID_PARAM1, (f"item {it.seq}: polygon of {n} vertices "
-                                                      f"is not {n} consecutive vertices")
-            i += n
-        else:
-            i += 1
-    return d.MAV_MISSION_ACCEPTED, ""
 
 
 # -- the machine --------------------------------------------------------------------------------

@@ -49,7 +49,7 @@ from typing import Any
 
 from autopilot.control.registry import controller_names
 from autopilot.mavlink.scenario_file import read_toml
-from autopilot.spec_check import check_keys, number
+from autopilot.mavlink.spec_check import check_keys, number
 
 from ..scenario import SCENARIO_DIR, ScenarioError, load_scenario
 

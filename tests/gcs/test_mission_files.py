@@ -9,7 +9,7 @@ import pytest
 
 from autopilot.mavlink.codec import dialect as d, make_codec, parse
 from gcs_tools.missions import (
-    FENCE, MISSION, MissionFileError, MissionItem, ParamFileError, Plan, diff_params,
+    FENCE, MISSION, MissionFileError, MissionItem, ParamFileError, Plan, PlanError, diff_params,
     item_from_wire, item_to_wire_fields, items_to_wire, load_params, load_plan, load_qgc_plan,
     load_waypoints, save_params, save_qgc_plan, save_waypoints)
 
@@ -96,7 +96,7 @@ def test_wpl_round_trip_keeps_text_and_items(tmp_path):
     takeoff = plan.mission[0]
     assert (takeoff.command, takeoff.frame, takeoff.z) == (d.MAV_CMD_NAV_TAKEOFF, 3, 10.0)
     assert math.isnan(takeoff.param4)
-    assert plan.mission[3].x == 12.3456 and plan.mission[3].frame == d.MAV_FRAME_LOCAL_NED
+    assert plan.mission[3].x_deg_or_m == 12.3456 and plan.mission[3].frame == d.MAV_FRAME_LOCAL_NED
     # DO_JUMP to file seq 2 is a jump to item index 1 (seq 0 = first real item)
     assert plan.mission[4].command == d.MAV_CMD_DO_JUMP and plan.mission[4].param1 == 1.0
 
@@ -110,7 +110,7 @@ def test_mavproxy_wp_save_file_loads_and_saves_in_its_format(tmp_path):
     plan = load_plan(write(tmp_path, "m.txt", MAVPROXY_WPL))
     assert plan.home == (-35.363262, 149.165237, 583.429993)
     assert [it.command for it in plan.mission] == [22, 16, 16, 21]
-    assert plan.mission[0].param1 == 10.0 and plan.mission[0].x == -35.361279
+    assert plan.mission[0].param1 == 10.0 and plan.mission[0].x_deg_or_m == -35.361279
 
     out = tmp_path / "again.waypoints"
     save_waypoints(out, plan)
@@ -148,11 +148,14 @@ def test_qgc_plan_round_trip(tmp_path):
     assert plan.mission[3].param1 == 1.0  # DO_JUMP to doJumpId 2 = item index 1
     inclusion = d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
     polygon = [it for it in plan.fence if it.command == inclusion]
-    assert [(v.x, v.y, v.param1) for v in polygon] == [
+    assert [(v.x_deg_or_m, v.y_deg_or_m, v.param1) for v in polygon] == [
         (47.40, 8.54, 4), (47.40, 8.55, 4), (47.39, 8.55, 4), (47.39, 8.54, 4)]
     circle, = [it for it in plan.fence if it.command == d.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION]
-    assert (circle.x, circle.y, circle.param1) == (47.3982, 8.5452, 25.5)
-    assert [(p.x, p.y, p.z) for p in plan.rally] == [(47.3979, 8.5457, 15.0)]
+    assert (circle.x_deg_or_m, circle.y_deg_or_m, circle.param1) == (47.3982, 8.5452, 25.5)
+    assert [(p.x_deg_or_m, p.y_deg_or_m, p.z) for p in plan.rally] == [(47.3979, 8.5457, 15.0)]
+    ret, = [it for it in plan.fence if it.command == d.MAV_CMD_NAV_FENCE_RETURN_POINT]
+    assert (ret.x, ret.y, ret.z, ret.frame) == (473978000, 85456000, 30.0,
+                                                d.MAV_FRAME_GLOBAL_RELATIVE_ALT)
 
     out = tmp_path / "b.plan"
     save_qgc_plan(out, plan)
@@ -197,12 +200,12 @@ def _through_the_wire(fields):
 
 
 @pytest.mark.parametrize("item", [
-    MissionItem(command=16, frame=d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, param1=2.5, param2=0.1,
-                param4=math.nan, x=47.3977419, y=-122.0840575, z=583.43),
-    MissionItem(command=16, frame=d.MAV_FRAME_GLOBAL, x=-89.9999999, y=179.9999999, z=-12.5),
-    MissionItem(command=16, frame=d.MAV_FRAME_LOCAL_NED, x=12.3456, y=-7.5, z=-20.0),
+    MissionItem.at(16, d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 47.3977419, -122.0840575, param1=2.5,
+                   param2=0.1, param4=math.nan, z=583.43, seq=3),
+    MissionItem.at(16, d.MAV_FRAME_GLOBAL, -89.9999999, 179.9999999, z=-12.5, seq=3),
+    MissionItem.at(16, d.MAV_FRAME_LOCAL_NED, 12.3456, -7.5, z=-20.0, seq=3),
     MissionItem(command=178, frame=d.MAV_FRAME_MISSION, param1=1, param2=5.0, param3=-1,
-                current=True, autocontinue=False),
+                current=True, autocontinue=False, seq=3),
 ], ids=["global-relative", "global-extremes", "local-ned", "mission-frame"])
 def test_wire_round_trip_is_exact(item):
     fields = item_to_wire_fields(item, seq=3, mission_type=MISSION)
@@ -212,17 +215,26 @@ def test_wire_round_trip_is_exact(item):
 
 
 def test_wire_encoding_is_the_mavlink_scaling():
-    g = item_to_wire_fields(MissionItem(16, d.MAV_FRAME_GLOBAL_INT, x=47.3977419, y=8.5455939), 0)
+    g = item_to_wire_fields(MissionItem.at(16, d.MAV_FRAME_GLOBAL_INT, 47.3977419, 8.5455939), 0)
     assert (g["x"], g["y"]) == (473977419, 85455939)  # degrees * 1e7
-    loc = item_to_wire_fields(MissionItem(16, d.MAV_FRAME_LOCAL_NED, x=1.5, y=-0.0001), 0)
+    loc = item_to_wire_fields(MissionItem.at(16, d.MAV_FRAME_LOCAL_NED, 1.5, -0.0001), 0)
     assert (loc["x"], loc["y"]) == (15000, -1)  # metres * 1e4
 
 
+@pytest.mark.parametrize("x, y, frame, field", [
+    (0.0, math.nan, d.MAV_FRAME_GLOBAL_INT, "y"),
+    (300000.0, 0.0, d.MAV_FRAME_LOCAL_NED, "x"),  # beyond int32 at 1e4
+    (1.5, 0.0, d.MAV_FRAME_MISSION, "x"),  # a raw integer there
+])
+def test_an_item_mission_item_int_cannot_carry_is_not_built(x, y, frame, field):
+    with pytest.raises(ValueError, match=f"field '{field}'"):
+        MissionItem.at(16, frame, x, y)
+
+
 @pytest.mark.parametrize("item, field", [
-    (MissionItem(16, d.MAV_FRAME_GLOBAL_INT, x=90.5, y=0.0), "x"),
-    (MissionItem(16, d.MAV_FRAME_GLOBAL_INT, x=0.0, y=math.nan), "y"),
-    (MissionItem(16, d.MAV_FRAME_LOCAL_NED, x=300000.0), "x"),  # beyond int32 at 1e4
-    (MissionItem(16, d.MAV_FRAME_GLOBAL_INT, param1=math.inf), "param1"),
+    (MissionItem.at(16, d.MAV_FRAME_GLOBAL_INT, 90.5, 0.0), "x"),
+    (MissionItem.at(16, d.MAV_FRAME_GLOBAL_INT, param1=math.inf), "param1"),
+    (MissionItem.at(16, d.MAV_FRAME_GLOBAL_INT, z=math.nan), "z"),
 ])
 def test_wire_refuses_what_mission_item_int_cannot_carry(item, field):
     with pytest.raises(ValueError, match=f"item 7: field '{field}'"):
@@ -230,13 +242,18 @@ def test_wire_refuses_what_mission_item_int_cannot_carry(item, field):
 
 
 def test_items_to_wire_checks_the_whole_plan_before_returning_anything():
-    good = MissionItem(16, d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=47.0, y=8.0, z=10.0)
+    good = MissionItem.at(16, d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 47.0, 8.0, z=10.0)
     assert len(items_to_wire([good, good])) == 2
     with pytest.raises(ValueError, match="item 2: field 'x'"):
-        items_to_wire([good, good, MissionItem(16, 6, x=95.0, y=8.0, z=10.0)])
-    vertex = MissionItem(d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 0, param1=3, x=47, y=8)
+        items_to_wire([good, good, MissionItem.at(16, 6, 95.0, 8.0, z=10.0)])
+    vertex = MissionItem.at(d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 0, 47, 8, param1=3)
     with pytest.raises(ValueError, match="item 0: field 'param1'.*declares 3 vertices"):
         items_to_wire([vertex, vertex], FENCE)
+    # the autopilot's plan rules: a command it does not fly is refused before sending
+    jump = MissionItem(command=d.MAV_CMD_DO_JUMP, frame=d.MAV_FRAME_MISSION, param1=0)
+    with pytest.raises(PlanError, match="item 1: field 'command'") as refused:
+        items_to_wire([good, jump])
+    assert refused.value.problem.result == d.MAV_MISSION_UNSUPPORTED
 
 
 # ------------------------------------------------------------------ malformed files
@@ -343,7 +360,7 @@ def test_load_plan_refuses_a_file_of_neither_format(tmp_path):
 
 def test_a_refused_save_leaves_the_old_file_untouched(tmp_path):
     path = write(tmp_path, "a.waypoints", OURS_WPL)
-    bad = Plan(home=(47.0, 8.0, 400.0), mission=[MissionItem(16, 3, x=47.0, y=200.0, z=10.0)])
+    bad = Plan(home=(47.0, 8.0, 400.0), mission=[MissionItem.at(16, 3, 47.0, 200.0, z=10.0)])
     with pytest.raises(ValueError, match="mission\\[0\\]: field 'y': longitude 200.0"):
         save_waypoints(path, bad)
     with pytest.raises(ValueError, match="mission\\[0\\]: field 'y'"):

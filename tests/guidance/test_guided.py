@@ -60,12 +60,14 @@ def test_ardupilot_home_item_at_seq_0_is_kept_but_not_flown():
 
     origin = GeoOrigin(47.397742, 8.545594, 488.0)
     # GIVEN a QGC WPL plan as MAVProxy uploads it: home (AMSL, frame GLOBAL) at seq 0
-    items = [msn.MissionItem.from_fields(0, 0, 16, 0, 0, 0, 0, 473977420, 85455940, 488.0),
-             msn.MissionItem.from_fields(1, 3, 16, 0, 2, 0, 0, 473979220, 85455940, 10.0),
-             msn.MissionItem.from_fields(2, 3, 16, 0, 2, 0, 0, 473979220, 85458600, 10.0)]
+    items = [msn.MissionItem(seq=0, frame=0, command=16, x=473977420, y=85455940, z=488.0),
+             msn.MissionItem(seq=1, frame=3, command=16, param2=2, x=473979220, y=85455940,
+                             z=10.0),
+             msn.MissionItem(seq=2, frame=3, command=16, param2=2, x=473979220, y=85458600,
+                             z=10.0)]
     flown = msn.with_home_item_skipped(items)
     assert [i.seq for i in flown] == [0, 1, 2] and flown[1:] == items[1:]
-    assert msn.validate_items(flown, msn.MAV_MISSION_TYPE_MISSION, origin) is None
+    assert msn.validate_items(flown, msn.MISSION, origin) is None
     # WHEN started in flight 20 m east of home at 10 m
     seq = msn.MissionSequencer(flown, origin, 2.0)
     here = np.array([0.0, 20.0, -10.0])

@@ -204,9 +204,9 @@ def test_references_carry_the_scenario_bounds():
 def test_mission_upload_refused_keeps_the_old_mission():
     from autopilot.guidance import mission as msn
     rig = Rig()
-    good = [msn.MissionItem.from_fields(0, 1, 16, 0, 0, 0, 0, 100000, 0, -5.0)]
+    good = [msn.MissionItem(frame=1, command=16, x=100000, z=-5.0)]
     assert rig.v.set_mission(good) == (ACCEPTED, "")
-    bad = [msn.MissionItem.from_fields(0, 1, 31000, 0, 0, 0, 0, 0, 0, -5.0)]
+    bad = [msn.MissionItem(frame=1, command=31000, z=-5.0)]
     result, reason = rig.v.set_mission(bad)
     assert result == DENIED and "not supported" in reason
     assert rig.v.mission_items == good
@@ -215,11 +215,14 @@ def test_mission_upload_refused_keeps_the_old_mission():
 def test_mission_with_takeoff_speed_loiter_and_rtl_items():
     from autopilot.guidance import mission as msn
     # GIVEN takeoff to 5 m, a speed change, a waypoint 10 m north with a 2 s hold, then RTL
-    items = [msn.MissionItem.from_fields(0, 6, msn.NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, 5.0),
-             msn.MissionItem.from_fields(1, 2, msn.DO_CHANGE_SPEED, 1, 2.0, -1, 0, 0, 0, 0),
-             msn.MissionItem.from_fields(2, 1, msn.NAV_WAYPOINT, 2.0, 0, 0, math.nan,
-                                         10 * 10000, 0, -5.0),
-             msn.MissionItem.from_fields(3, 2, msn.NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0)]
+    from autopilot.mavlink.codec import dialect as d
+    items = [msn.MissionItem(seq=0, frame=6, command=d.MAV_CMD_NAV_TAKEOFF, param4=math.nan,
+                             z=5.0),
+             msn.MissionItem(seq=1, frame=2, command=d.MAV_CMD_DO_CHANGE_SPEED, param1=1,
+                             param2=2.0, param3=-1),
+             msn.MissionItem(seq=2, frame=1, command=d.MAV_CMD_NAV_WAYPOINT, param1=2.0,
+                             param4=math.nan, x=10 * 10000, z=-5.0),
+             msn.MissionItem(seq=3, frame=2, command=d.MAV_CMD_NAV_RETURN_TO_LAUNCH)]
     rig = Rig({"RTL_RETURN_ALT": 8.0})
     rig.tick()
     assert rig.v.set_mission(items) == (ACCEPTED, "")
@@ -246,7 +249,7 @@ def test_set_mission_current_and_start_ranges():
     rig = Rig()
     rig.tick()
     assert rig.v.set_mission_current(0)[0] == DENIED  # no mission
-    items = [msn.MissionItem.from_fields(i, 1, 16, 0, 0, 0, 0, i * 10000, 0, -5.0)
+    items = [msn.MissionItem(seq=i, frame=1, command=16, x=i * 10000, z=-5.0)
              for i in range(3)]
     rig.v.set_mission(items)
     assert rig.v.set_mission_current(5)[0] == DENIED

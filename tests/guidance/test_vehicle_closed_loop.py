@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from autopilot.guidance import mission as msn
+from autopilot.mavlink.codec import dialect as d
 from autopilot.mavlink.modes import Mode
 from autopilot.mavlink.frames import geodetic_from_ned
 from sitl_plant.scenario import load_scenario
@@ -30,10 +31,9 @@ PARAMS = {"MIS_TAKEOFF_ALT": 10.0, "RTL_RETURN_ALT": 15.0, "MPC_XY_CRUISE": 5.0,
 def waypoint(seq, n_m, e_m, alt_m, hold_s=0.0):
     lat, lon, _ = geodetic_from_ned(np.array([n_m, e_m, 0.0]), ORIGIN.lat_deg, ORIGIN.lon_deg,
                                     ORIGIN.alt_amsl_m)
-    return msn.MissionItem.from_fields(seq, msn.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                       msn.NAV_WAYPOINT, hold_s, 0, 0, float("nan"),
-                                       int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)),
-                                       alt_m)
+    return msn.MissionItem.at(d.MAV_CMD_NAV_WAYPOINT, d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                              float(lat), float(lon), seq=seq, param1=hold_s,
+                              param4=float("nan"), z=alt_m)
 
 
 def fly_takeoff_hold(sim):

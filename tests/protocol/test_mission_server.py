@@ -2,12 +2,13 @@
 requests, giving up, refused items, fence plans, clear, set current."""
 
 import math
+from dataclasses import replace
 
 import pytest
 
 from autopilot.mavlink.codec import dialect as d
-from autopilot.protocol.mission_server import (FENCE, MISSION, MissionItem, MissionServer,
-                                               MissionStore)
+from autopilot.mavlink.mission_plan import FENCE, MISSION, MissionItem
+from autopilot.protocol.mission_server import MissionServer, MissionStore
 from protocol_link import link, make_link  # noqa: F401  (fixtures)
 
 REL = d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
@@ -17,8 +18,9 @@ TIMEOUT_S = 1.0
 
 def wp(seq, dn=0, de=0, alt=10.0, command=d.MAV_CMD_NAV_WAYPOINT, frame=REL, p1=0.0, p2=2.0,
        p4=math.nan, mission_type=MISSION):
-    return MissionItem(seq, frame, command, int(seq == 0), 1, p1, p2, 0.0, p4, LAT0 + dn,
-                       LON0 + de, alt, mission_type)
+    return MissionItem(seq=seq, frame=frame, command=command, current=int(seq == 0),
+                       autocontinue=1, param1=p1, param2=p2, param4=p4, x=LAT0 + dn, y=LON0 + de,
+                       z=alt, mission_type=mission_type)
 
 
 def four_waypoints():
@@ -86,7 +88,7 @@ def test_four_waypoints_upload_accepted_and_download_identical(link, server, cha
     assert len(changes) == 1 and len(changes[0][1]) == 4
     for deprecated in (False, True):
         back = download(link, server, deprecated=deprecated)
-        assert len(back) == 4 and all(a.same_as(b) for a, b in zip(items, back))
+        assert len(back) == 4 and back == items
 
 
 def test_a_lost_item_request_is_resent_after_the_timeout(link, server):
@@ -99,7 +101,7 @@ def test_a_lost_item_request_is_resent_after_the_timeout(link, server):
     # THEN the request was sent again after the timeout and the transfer completed
     assert len(lost) == 1
     assert ack.type == d.MAV_MISSION_ACCEPTED
-    assert all(a.same_as(b) for a, b in zip(items, server.stores[MISSION].items))
+    assert list(server.stores[MISSION].items) == items
 
 
 def test_nothing_is_resent_before_the_timeout(link, server):
@@ -132,7 +134,7 @@ def test_five_losses_give_up_with_an_error_and_keep_the_old_mission(link, server
     (ack,) = link.take("MISSION_ACK")
     assert ack.type == d.MAV_MISSION_ERROR
     assert server.upload is None and changes == []
-    assert all(a.same_as(b) for a, b in zip(old, server.stores[MISSION].items))
+    assert list(server.stores[MISSION].items) == old
     assert len(server.stores[MISSION]) == 4
 
 
@@ -158,7 +160,7 @@ def test_a_refused_item_ends_the_upload_and_keeps_the_old_mission(link, server, 
     ack = upload(link, server, new)
     assert ack.type == result
     assert link.take("STATUSTEXT")  # the reason, in words
-    assert changes == [] and all(a.same_as(b) for a, b in zip(old, server.stores[MISSION].items))
+    assert changes == [] and list(server.stores[MISSION].items) == old
 
 
 def test_supported_commands_and_frames_are_accepted(link, server):
@@ -166,8 +168,8 @@ def test_supported_commands_and_frames_are_accepted(link, server):
              wp(1, command=d.MAV_CMD_DO_CHANGE_SPEED, frame=d.MAV_FRAME_MISSION, p1=1.0, p2=3.0),
              wp(2, frame=d.MAV_FRAME_GLOBAL_INT, alt=510.0),
              wp(3, command=d.MAV_CMD_NAV_LOITER_TIME, p1=5.0),
-             MissionItem(4, d.MAV_FRAME_LOCAL_NED, d.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 2, 0, 0,
-                         200000, -100000, -12.0),
+             MissionItem(seq=4, frame=d.MAV_FRAME_LOCAL_NED, command=d.MAV_CMD_NAV_WAYPOINT,
+                         param2=2, x=200000, y=-100000, z=-12.0),
              wp(5, command=d.MAV_CMD_NAV_LAND, alt=0.0),
              wp(6, command=d.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=d.MAV_FRAME_MISSION, alt=0.0)]
     assert upload(link, server, items).type == d.MAV_MISSION_ACCEPTED
@@ -183,19 +185,17 @@ def test_out_of_order_item_is_invalid_sequence(link, server):
 
 
 def test_fence_plan_round_trip_and_polygon_rule(link, server):
-    poly = [MissionItem(i, REL, d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 0, 1, 4.0, 0, 0, 0,
-                        LAT0 + dx, LON0 + dy, 0.0, FENCE)
+    poly = [wp(i, dx, dy, 0.0, d.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, p1=4.0, p2=0.0,
+               p4=0.0, mission_type=FENCE)
             for i, (dx, dy) in enumerate([(0, 0), (1000, 0), (1000, 1000), (0, 1000)])]
-    circle = MissionItem(4, REL, d.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0, 1, 50.0, 0, 0, 0, LAT0,
-                         LON0, 0.0, FENCE)
+    circle = wp(4, 0, 0, 0.0, d.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, p1=50.0, p2=0.0, p4=0.0,
+                mission_type=FENCE)
     assert upload(link, server, poly + [circle], FENCE).type == d.MAV_MISSION_ACCEPTED
     back = download(link, server, FENCE)
-    assert all(a.same_as(b) for a, b in zip(poly + [circle], back))
+    assert back == poly + [circle]
     assert len(server.stores[MISSION]) == 0  # the mission plan is separate
     # a polygon that promises 4 vertices but has 3 is refused, the fence kept
-    ack = upload(link, server, poly[:3] + [MissionItem(3, REL, d.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
-                                                       0, 1, 50.0, 0, 0, 0, LAT0, LON0, 0.0,
-                                                       FENCE)], FENCE)
+    ack = upload(link, server, poly[:3] + [replace(circle, seq=3)], FENCE)
     assert ack.type == d.MAV_MISSION_INVALID_PARAM1 and len(server.stores[FENCE]) == 5
 
 
@@ -236,7 +236,7 @@ def test_interrupted_upload_keeps_the_old_mission(link, server):
     server.on_message(0.2, link.encode("mission_ack", 1, 1, d.MAV_MISSION_OPERATION_CANCELLED,
                                        MISSION))
     assert server.upload is None
-    assert all(a.same_as(b) for a, b in zip(old, server.stores[MISSION].items))
+    assert list(server.stores[MISSION].items) == old
 
 
 def test_set_current_through_the_callback(link, make_link):

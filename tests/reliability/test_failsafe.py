@@ -12,6 +12,8 @@ from autopilot.clock import FakeClock
 from autopilot.control.base import Bounds
 from autopilot.guidance import mission as msn
 from autopilot.guidance.geofence import Fence
+from autopilot.mavlink.codec import dialect
+from autopilot.mavlink.frames import geodetic_from_ned
 from autopilot.mavlink.modes import Mode
 from autopilot.params import ParamStore, check
 from tests.guidance.sim import ORIGIN, make_sim
@@ -123,15 +125,18 @@ def test_gf_action_4_termination_is_refused_by_the_parameter_rules():
 
 # ---------------------------------------------------------------- geofence shapes
 def _fence_item(seq, cmd, north_m, east_m, p1):
-    return msn.MissionItem(seq, msn.MAV_FRAME_LOCAL_NED, cmd, (p1, 0.0, 0.0, 0.0), north_m,
-                           east_m, 0.0, mission_type=msn.MAV_MISSION_TYPE_FENCE)
+    """A fence item at north/east of the origin (fence items are lat/lon, MAVLink's frames)."""
+    lat, lon, _ = geodetic_from_ned(np.array([north_m, east_m, 0.0]), ORIGIN.lat_deg,
+                                    ORIGIN.lon_deg, ORIGIN.alt_amsl_m)
+    return msn.MissionItem.at(cmd, dialect.MAV_FRAME_GLOBAL, float(lat), float(lon), seq=seq,
+                              param1=p1, mission_type=msn.FENCE)
 
 
 def test_fence_inclusion_polygon_and_exclusion_circle():
     square = [(-50, -50), (-50, 50), (50, 50), (50, -50)]
-    items = [_fence_item(i, msn.FENCE_POLYGON_INCLUSION, n, e, 4) for i, (n, e) in
-             enumerate(square)]
-    items.append(_fence_item(4, msn.FENCE_CIRCLE_EXCLUSION, 20.0, 0.0, 5.0))
+    items = [_fence_item(i, dialect.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, n, e, 4)
+             for i, (n, e) in enumerate(square)]
+    items.append(_fence_item(4, dialect.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 20.0, 0.0, 5.0))
     fence = Fence.from_items(items, ORIGIN)
     assert fence.breach([0.0, 0.0, -10.0]) is None
     assert "outside the inclusion polygon" in fence.breach([60.0, 0.0, -10.0])
@@ -143,7 +148,8 @@ def test_a_vehicle_flying_out_of_its_fence_reports_the_breach_and_its_action_hol
     does; an inclusion circle of 8 m, a reposition to 20 m north."""
     sim = make_sim("six_dof", "safe_sodo", {"H_RSC_RUNUP_TIME": 0.0}, calm=True)
     v = sim.vehicle
-    assert v.set_fence([_fence_item(0, msn.FENCE_CIRCLE_INCLUSION, 0.0, 0.0, 8.0)])[0] == 0
+    circle = _fence_item(0, dialect.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0.0, 0.0, 8.0)
+    assert v.set_fence([circle])[0] == 0
     assert v.snapshot().fence_loaded
     assert v.arm()[0] == 0 and v.takeoff(5.0)[0] == 0
     sim.run_until(lambda s: v.mode is Mode.HOLD, 30, "takeoff")

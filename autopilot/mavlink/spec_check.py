@@ -3,6 +3,9 @@ unknown key, missing key, wrong unit and non-number is a ValueError naming where
 
 Keys carry their unit as a suffix (``duration_s``); a key whose stem matches an expected key
 but whose unit differs (``duration_ms``) is reported as a wrong unit.
+
+It lives in the published ``autopilot.mavlink`` package because the scenario-file loader and the
+signals there use it, and a ground station loads nothing of ours outside that package.
 """
 
 from __future__ import annotations
