@@ -1,7 +1,9 @@
 """Mission, geofence and parameter files: load, validate, save, and the MISSION_ITEM_INT conversion.
 
 Pure file I/O and arithmetic: no sockets. The client (``gcs_tools.client``) uploads what these
-functions return and saves what it downloads.
+functions return and saves what it downloads. Longer than 500 lines because the two plan
+formats share the item conversion, the error paths and the atomic writer; the parameter files
+(the last section) share only the writer and could live apart.
 
 Formats
 -------
@@ -18,7 +20,7 @@ Formats
   it) and ``rallyPoints`` (MAV_CMD_NAV_RALLY_POINT items, relative altitude).
   "ComplexItem" patterns (survey, corridor/structure scan, landing patterns) are refused: only
   QGroundControl can expand them into items. A ``.plan`` keeps no ``current`` flag and no item
-  frames for fence shapes: they load as ``current=False`` and MAV_FRAME_GLOBAL (z 0).
+  frames for fence shapes: they load as ``current=0`` and MAV_FRAME_GLOBAL (z 0).
 * **Parameter files**: MAVProxy/ArduPilot ``NAME VALUE`` (or ``NAME,VALUE``) lines with ``#``
   comments, and QGroundControl's tab-separated ``sysid compid name value type`` rows.
 

@@ -16,14 +16,16 @@ GLOBAL_RELATIVE_ALT[_INT], down in LOCAL_NED; param1..4 are float32 and NaN mean
 ``MissionItem.at`` builds an item from degrees or metres, ``x_deg_or_m``/``y_deg_or_m`` read
 them back. Seq 0 is the first real item (PX4's convention; home is not an item).
 
-What MISSION_ITEM_INT can carry (``carriage_problem``; ground files are held to this only,
-since a file may be meant for another autopilot):
+What MISSION_ITEM_INT can carry (``carriage_problem``; the mission of a ground file is held to
+this only, since a file may be meant for another autopilot; its fence and rally lists also to
+their plan rules):
 
 | check | result |
 |---|---|
 | command outside 0..65535 / frame not a MAV_FRAME | UNSUPPORTED / UNSUPPORTED_FRAME |
 | param1..4 infinite or beyond float32 | INVALID_PARAM1..4 |
-| x / y beyond int32; outside latitude / longitude range (global frame, item with a location) | INVALID_PARAM5_X / 6_Y |
+| x / y beyond int32 | INVALID_PARAM5_X / 6_Y |
+| x / y outside latitude / longitude (global frame, item with a location) | 5_X / 6_Y |
 | z infinite, or NaN where the item has a location | INVALID_PARAM7 |
 
 What this autopilot accepts (``validate_item``, ``validate_plan``), on top of that:
