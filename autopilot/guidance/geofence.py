@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot.guidance.mission import local_ned_m
-from autopilot.mavlink.mission_plan import (FENCE_CIRCLES, FENCE_INCLUSIONS, FENCE_POLYGONS,
-                                            MissionItem)
+from autopilot.mavlink.mission_plan import (FENCE, FENCE_CIRCLES, FENCE_INCLUSIONS,
+                                            FENCE_POLYGONS, MissionItem, plan_problem)
 from autopilot.snapshot import GeoOrigin
 
 
@@ -65,7 +65,7 @@ def _inside_polygon(p: np.ndarray, v: np.ndarray) -> bool:
 
 
 class FenceError(ValueError):
-    """A fence plan whose shapes do not close (a polygon with too few vertices)."""
+    """Fence items that are no valid fence plan (e.g. a polygon with too few vertices)."""
 
 
 @dataclass(frozen=True)
@@ -74,8 +74,11 @@ class Fence:
 
     @classmethod
     def from_items(cls, items: list[MissionItem], origin: GeoOrigin) -> "Fence":
-        """Shapes from validated fence items (``mission_plan.validate_plan``); FenceError if a
-        polygon's vertex count does not match its run of items."""
+        """Shapes from fence items; FenceError if they are no valid fence plan (the rule they
+        break, ``mission_plan.plan_problem``)."""
+        problem = plan_problem(items, FENCE)
+        if problem is not None:
+            raise FenceError(problem.reason)
         shapes, i = [], 0
         zero = np.zeros(3)
         while i < len(items):
@@ -83,9 +86,6 @@ class Fence:
             if it.command in FENCE_POLYGONS:
                 n = int(it.param1)
                 run = items[i:i + n]
-                if len(run) != n or any(r.command != it.command for r in run):
-                    raise FenceError(f"fence item {i}: polygon of {n} vertices has only "
-                                     f"{sum(1 for r in run if r.command == it.command)}")
                 ne = np.array([local_ned_m(r, origin, zero)[:2] for r in run])
                 shapes.append(Shape(it.command in FENCE_INCLUSIONS, i, vertices_ne_m=ne))
                 i += n
