@@ -65,7 +65,7 @@ class P:
 CONTROLLERS: dict[str, tuple[str, ...]] = {
     "flapping_attitude": ("ppc_nn", "backstepping", "hover"),
     "six_dof": ("safe_sodo", "safe_sodo_nospa", "safe_sodo_nosodo", "safe_sodo_rbp",
-                "safe_sodo_nopred", "hover"),
+                "safe_sodo_nopred", "hover", "ppc_nn"),
 }
 """CTL_CONTROLLER's meaning per model: index -> controller name (registry names). Append only."""
 
