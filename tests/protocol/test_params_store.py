@@ -44,7 +44,7 @@ def test_controller_lists_name_registered_controllers():
     assert params.controller_name(s, "six_dof") == "hover"
     assert check(s, "flapping_attitude")  # index 5 has no controller for the small model
     with pytest.raises(ValueError):
-        params.controller_index("six_dof", "ppc_nn")
+        params.controller_index("six_dof", "backstepping")
 
 
 @pytest.mark.parametrize("name, value, kind", [
