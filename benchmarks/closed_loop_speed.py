@@ -26,7 +26,8 @@ except ImportError:  # run as a script
     from report import print_table, write_json
 
 CASES = [("cja2018_flapping", "ppc_nn"), ("cja2018_flapping", "backstepping"),
-         ("ma2023_cave", "safe_sodo"), ("ma2023_cave", "safe_sodo_rbp")]
+         ("ma2023_cave", "safe_sodo"), ("ma2023_cave", "safe_sodo_rbp"),
+         ("ma2023_cave", "ppc_nn")]
 
 
 def update_cost_us(scenario: str, controller: str, n: int = 400) -> float:

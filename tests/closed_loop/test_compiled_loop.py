@@ -19,7 +19,8 @@ import tomllib
 
 ARRAYS = ("t_s", "x", "x_final", "u_cmd", "u_applied", "ref", "bounds_lo", "bounds_hi", "dist")
 PAPER_CASES = [("cja2018_flapping", "ppc_nn"), ("cja2018_flapping", "backstepping"),
-               ("ma2023_cave", "safe_sodo"), ("ma2023_cave", "safe_sodo_rbp")]
+               ("ma2023_cave", "safe_sodo"), ("ma2023_cave", "safe_sodo_rbp"),
+               ("ma2023_cave", "ppc_nn")]
 
 
 def _close(a, b):
