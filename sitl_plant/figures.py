@@ -253,12 +253,14 @@ def _figures_2023(runs: dict[str, RunResult]):
     figs["fig13_sodo"] = ("Fig. 13: SODO estimates vs the true disturbances (proposed)", [
         (n, [(p.t_s, p.dist[:, i], "true", REF), (p.t_s, est[:, i], "estimate", VAL)])
         for i, n in enumerate(p.dist_names)])
-    colors = {"proposed": "tab:blue", "no_spa": "0.5", "no_sodo": "tab:orange", "rbp": "tab:green"}
+    colors = {"proposed": "tab:blue", "no_spa": "0.5", "no_sodo": "tab:orange", "rbp": "tab:green",
+              "ppc_nn": "tab:purple"}
     lines = [(r.t_s, r.vehicle("pos_d_m"), name, dict(color=colors.get(name, "k"), lw=1.1))
              for name, r in runs.items()]
     lines += [(p.t_s, _ref(p, "pos_d_m"), "Z_d", REF), *_bounds(p, "pos_d_m", "Z_l, Z_u")]
-    figs["fig14_z_comparison"] = ("Fig. 14: Z without SPA, without SODO, with RBP and proposed",
-                                  [("Z [m] (NED, down)", lines, DOWN)])
+    figs["fig14_z_comparison"] = ("Fig. 14: Z without SPA, without SODO, with RBP and proposed"
+                                  + ("; ppc_nn: ours, not in the paper" if "ppc_nn" in runs
+                                     else ""), [("Z [m] (NED, down)", lines, DOWN)])
     return figs
 
 
@@ -279,12 +281,14 @@ def _table_2023(runs: dict[str, RunResult]) -> dict[str, dict[str, float]]:
             for ch in ("pos_e_m", "pos_d_m"):
                 e = r.vehicle(ch)[normal] - _ref(r, ch)[normal]
                 row[f"rms_{ch}_case3_late_m"] = float(np.sqrt(np.mean(e ** 2)))
-        est = np.concatenate([r.diag["dhat1_ned_mps2"], r.diag["dhat2_frd_radps2"],
-                              r.diag["dhat3_radps"]], axis=1)
-        err = est[late] - r.dist[late]
-        for i, n in enumerate(r.dist_names):
-            row[f"sodo_rms_err_pct_{n}"] = float(100.0 * np.sqrt(np.mean(err[:, i] ** 2))
-                                                 / max(np.sqrt(np.mean(r.dist[late, i] ** 2)), 1e-12))
+        if r.controller.startswith("safe_sodo"):  # (ppc_nn's DOs estimate d minus its NNs' part)
+            est = np.concatenate([r.diag["dhat1_ned_mps2"], r.diag["dhat2_frd_radps2"],
+                                  r.diag["dhat3_radps"]], axis=1)
+            err = est[late] - r.dist[late]
+            for i, n in enumerate(r.dist_names):
+                row[f"sodo_rms_err_pct_{n}"] = float(
+                    100.0 * np.sqrt(np.mean(err[:, i] ** 2))
+                    / max(np.sqrt(np.mean(r.dist[late, i] ** 2)), 1e-12))
         for i, n in enumerate(r.input_names):
             row[f"min_{n}"] = float(np.min(r.u_applied[:, i]))
             row[f"max_{n}"] = float(np.max(r.u_applied[:, i]))
@@ -298,7 +302,8 @@ PAPERS = {
                   recorded=("ATTITUDE", "LOCAL_POSITION_NED", "HELI_ROTOR_STATE",
                             "HELI_PPF_STATE", "HELI_SAFETY_STATE")),
     "2023": Paper("ma2023_cave", {"proposed": "safe_sodo", "no_spa": "safe_sodo_nospa",
-                                  "no_sodo": "safe_sodo_nosodo", "rbp": "safe_sodo_rbp"},
+                                  "no_sodo": "safe_sodo_nosodo", "rbp": "safe_sodo_rbp",
+                                  "ppc_nn": "ppc_nn"},  # ours beside the paper's, not a claim
                   _figures_2023, _table_2023),
 }
 
