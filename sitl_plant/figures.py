@@ -255,8 +255,9 @@ def _figures_2023(runs: dict[str, RunResult]):
         for i, n in enumerate(p.dist_names)])
     colors = {"proposed": "tab:blue", "no_spa": "0.5", "no_sodo": "tab:orange", "rbp": "tab:green",
               "ppc_nn": "tab:purple"}
-    lines = [(r.t_s, r.vehicle("pos_d_m"), name, dict(color=colors.get(name, "k"), lw=1.1))
-             for name, r in runs.items()]
+    lines = [(r.t_s, r.vehicle("pos_d_m"), name, dict(color=colors.get(name, "k"), lw=1.1,
+                                                       ls="--" if name == "ppc_nn" else "-"))
+             for name, r in runs.items()]  # (ppc_nn dashed: it lies on the proposed one)
     lines += [(p.t_s, _ref(p, "pos_d_m"), "Z_d", REF), *_bounds(p, "pos_d_m", "Z_l, Z_u")]
     figs["fig14_z_comparison"] = ("Fig. 14: Z without SPA, without SODO, with RBP and proposed"
                                   + ("; ppc_nn: ours, not in the paper" if "ppc_nn" in runs

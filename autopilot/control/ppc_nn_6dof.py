@@ -29,15 +29,16 @@ Inner loop, the 2018 paper's ideas (spec 4.1-4.4), carried over to the 6-DOF dyn
   varpi = atanh(vartheta / rho) (``blocks.prescribed``), virtual law (2018 (22)) on the Euler
   kinematics ``Omega_dot = H(Omega) omega``: ``omega_d = H^-1 (dlam_Omega + vartheta rho_dot /
   rho - R^-1 K_A varpi)``, coupling ``c = H^T R varpi`` cancelled in the rate loop.
-* Body-rate loop (2018 (32), with the 6-DOF rigid body): ``omega_dot_d`` from a first-order
-  command filter (2018: tau_c), ``M_d = J (omega_dot_d - K_omega e_omega - W_pq^T S - dhat_omega
-  - c) + omega x J omega`` with an RBF network W_pq on the p, q channels (inputs [p, q, r], the
+* Body-rate loop (2018 (32), with the 6-DOF rigid body): e_omega = omega - lambda_omega, with
+  lambda_omega the DSC filter of omega_d (2023 (47)) and its rate as ``omega_dot_d``;
+  ``M_d = J (omega_dot_d - K_omega e_omega - W_pq^T S - dhat_omega - c) + omega x J omega`` with an RBF network W_pq on the p, q channels (inputs [p, q, r], the
   2018 network's) and the 2018 DO on p, q, r; then the 2023 paper's inverse solution 2 (54)-(55):
   ``T_tr = (M_dz + Q_mr(T_mr)) / L_tr``, ``a_d = M_dy / k_f``, ``b_d = (M_dx + H_tr T_tr) / k_f``,
   each smoothly saturated (2018 Tr_l, l_pq) into the flapping command band: the centre of the
   flapping bounds +- ``flap_cmd_fraction`` of their half-width.
-* Flapping loop (2018 (43)-(45)): log-type BLF on e3 = alpha - alpha_d with the bound
-  ``k = flap_blf_fraction`` x the half-width, so that |e3| < k and alpha_d in its band keep
+* Flapping loop (2018 (43)-(45)): log-type BLF on e3 = alpha - lambda_alpha (lambda_alpha the
+  DSC filter of alpha_d, 2023 (61), its rate ``alpha_dot_d``) with the bound
+  ``k = flap_blf_fraction`` x the half-width, so that |e3| < k and lambda_alpha in its band keep
   alpha inside the bounds (2018 Theorem 1's |a| < abar + alpha_b with both read off the
   scenario's bounds, OURS); the bounds may move in time, so the barrier is the time-varying one
   of K. P. Tee, B. Ren, S. S. Ge, "Control of nonlinear systems with time-varying output
@@ -47,10 +48,17 @@ Inner loop, the 2018 paper's ideas (spec 4.1-4.4), carried over to the 6-DOF dyn
   W_ab an RBF network on [a, b, p, q] adapted with nu = e3 / (k^2 - e3^2) (2018 (44)), and the
   2018 DO on a, b. Without flapping bounds in the reference, ``flap_default_bound_rad`` (OURS).
 
+Why DSC filters where the 2018 paper differentiates (its tau_c command filter on x2d, x3d with
+the error taken to the unfiltered command, spec 4.2): on the 6-DOF model at 250 Hz that made
+alpha_d jump by 0.07 rad in one period at the cave's start, beyond the BLF bound (0.063 rad
+there); at the barrier's clip nu is about 1e4 and the W_ab network blew up within 0.02 s.
+Tracking the filter outputs keeps the errors continuous through steps of the virtual commands.
+
 Funnel restarts (OURS): the funnel starts at the first update after ``reset`` and restarts,
 all three channels at once, when (i) the reference jumps (a mode change, a new streamed
 setpoint: the reference position departs from its own velocity's prediction by more than
-``jump_pos_m``, or the yaw by more than ``jump_yaw_rad``), or (ii) an error reaches
+``jump_pos_m``, its velocity its acceleration's by more than ``jump_vel_mps``, or the yaw by
+more than ``jump_yaw_rad``), or (ii) an error reaches
 ``guard_ratio`` of its bound (the guard). It restarts from the current error: rho0_i =
 max(rho0_i, |vartheta_i| / restart_ratio), time origin now. The counts of both kinds since
 ``reset`` are diagnostics (``ppf_jump_restarts``, ``ppf_guard_restarts``): a run whose guard
@@ -61,6 +69,10 @@ Discretisation (OURS, as the compiled paper controllers): dt from successive ``t
 step; the DOs and the weight laws ``blocks.discretise``'s exact steps with the lumped term at its
 step mean, advanced just before their output is used (``ppc_nn.advance_observer``,
 ``ppc_nn.adapt_weights``). The observers take the controller's own last command as applied.
+
+One file (about 670 lines) because it is one controller: its update is one pass down the
+cascade, the wrapper is the contract's; its blocks live in ``blocks/`` and the 2023 pieces it
+shares (SPA groups, DSC filter, nominal dynamics) are imported from ``safe_sodo.py``.
 
 Frames: NED / FRD, ZYX Euler angles, as the model and the 2023 paper; nothing converted.
 Batch-aware and compiled like the papers' controllers (``_compiled.py``): ``ppc6_member`` is the
@@ -76,7 +88,7 @@ import numpy as np
 from numba.extending import register_jitable
 
 from . import _compiled as cp
-from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, X_POS, X_VEL
+from ._compiled import R_ACC, R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, X_POS, X_VEL
 from .base import ActuatorCmd, Diag, Reference, VehicleState
 from .blocks.barrier import barrier_kernel, barrier_margin_kernel
 from .blocks.discretise import zoh1_coefficients_kernel
@@ -109,22 +121,26 @@ class PpcNn6DofGains(SixDofNominalModel):
     k_lambda1_ps: float = 5.0
     k_lambda2_ps: float = 15.0
     k_lambda3_ps: float = 20.0
+    euler_rate_max_radps: float = 0.6  # lambda_Omega's rate limit (0.47 rad/s in the cave)
     k1_ps: tuple[float, float, float] = (1.0, 1.0, 1.2)
     k2_ps: tuple[float, float, float] = (2.0, 2.0, 2.5)
     # prescribed performance on (phi, theta, psi)
     rho0_rad: tuple[float, float, float] = (0.3, 0.3, 0.3)
-    rho_inf_rad: tuple[float, float, float] = (0.05, 0.05, 0.05)
+    rho_inf_rad: tuple[float, float, float] = (0.1, 0.1, 0.1)
     ppf_decay_per_s: float = 1.0
     k_a_ps: tuple[float, float, float] = (3.0, 3.0, 3.0)  # K_A
     restart_ratio: float = 0.5  # |vartheta| / rho0 at a restart (at most)
     guard_ratio: float = 0.9  # restart when |vartheta| / rho reaches it
+    ppf_coupling_weight: float = 1.0  # weight of c = H^T R varpi in the rate loop
     jump_pos_m: float = 0.5
+    jump_vel_mps: float = 0.5
     jump_yaw_rad: float = 0.2
     # body rates, flapping
     k_omega_ps: tuple[float, float, float] = (10.0, 10.0, 8.0)
     k_ab_ps: tuple[float, float] = (40.0, 40.0)
     k_lambda4_ps: float = 60.0  # DSC filters of omega_d, alpha_d (2023 (47), (61))
     k_lambda5_ps: float = 120.0
+    flap_rate_max_radps: float = 2.0  # lambda_alpha's rate limit (what +-2.5 cyclic can do)
     flap_cmd_fraction: float = 0.5  # alpha_d band: centre +- this x half-width
     flap_blf_fraction: float = 0.45  # BLF bound: this x half-width
     flap_default_bound_rad: float = 0.2  # +- bound when the reference has none
@@ -141,20 +157,22 @@ class PpcNn6DofGains(SixDofNominalModel):
     do_gain_vel_ps: float = 6.0
     do_gain_omega_ps: float = 10.0
     do_gain_flap_ps: float = 20.0
-    # inverse solution 1
+    # inverse solution 1, with the thrust vector's limits
     force_lag_s: float = 0.3
     thrust_floor_weight: float = 0.2
+    tilt_max_rad: float = 0.35
 
     def __post_init__(self):
         check_positive("PpcNn6DofGains", self, (
             "mass_kg", "inertia_kgm2", "k_beta_nm_per_rad", "l_tr_m", "tau_a_s", "tau_b_s",
             "a_lon_rad", "b_lat_rad", "k_lambda1_ps", "k_lambda2_ps", "k_lambda3_ps", "k1_ps",
             "k2_ps", "rho0_rad", "rho_inf_rad", "k_a_ps", "restart_ratio", "guard_ratio",
-            "jump_pos_m", "jump_yaw_rad", "k_omega_ps", "k_ab_ps", "k_lambda4_ps", "k_lambda5_ps",
+            "jump_pos_m", "jump_vel_mps", "jump_yaw_rad", "k_omega_ps", "k_ab_ps", "k_lambda4_ps", "k_lambda5_ps",
             "flap_cmd_fraction", "flap_blf_fraction", "flap_default_bound_rad", "blf_weight",
             "nn_nodes", "nn_width", "force_lag_s", "nn_gain_pq", "nn_gain_ab", "nn_sigma_pq",
             "nn_sigma_ab", "do_gain_vel_ps", "do_gain_omega_ps", "do_gain_flap_ps",
-            "ppf_decay_per_s", "lookahead_pos_s", "lookahead_att_s", "thrust_floor_weight"),
+            "ppf_decay_per_s", "lookahead_pos_s", "lookahead_att_s", "thrust_floor_weight",
+            "tilt_max_rad", "euler_rate_max_radps", "flap_rate_max_radps"),
             allow_zero=("nn_gain_pq", "nn_gain_ab", "nn_sigma_pq", "nn_sigma_ab",
                         "do_gain_vel_ps", "do_gain_omega_ps", "do_gain_flap_ps",
                         "ppf_decay_per_s", "lookahead_pos_s", "lookahead_att_s",
@@ -171,6 +189,9 @@ class PpcNn6DofGains(SixDofNominalModel):
 
 
 # -- per-member state vector -------------------------------------------------------------------
+N_TMP = 52  # ppc6_member's temporaries: rho, rho_dot, e1, lam_e_in, err, y, rv, omega_d_dot (3
+# each), sigma_spa (8), nn (4), k_blf, k_blf_dot, flap_d_dot, nu, gap (2 each), spare (6)
+
 @register_jitable
 def state_layout(n):
     """Offsets (o_w, o_drive, o_xi, o_x0, o_f0, o_u, o_lag, o_lam, o_lam_dot, o_wc, o_ac,
@@ -179,7 +200,8 @@ def state_layout(n):
     (8 each); the last command (4); the force lag [T_mr, T_tr, a, b]; the DSC filters
     lambda_P, lambda_V, lambda_Omega (9) and scratch for their rates (9); the command filters
     of omega_d (3) and alpha_d (2); the funnel [t0, rho0 (3), jump count, guard count]; the last
-    reference [pos (3), vel (3), yaw, yaw rate]; scratch for the bases S (2, N)."""
+    reference [pos (3), vel (3), yaw, yaw rate, acc (3)]; scratch for the bases S (2, N) and ``N_TMP``
+    temporaries (no allocation per update)."""
     w = 4 * n
     o_xi = 2 * w
     o_u = o_xi + 24
@@ -188,9 +210,9 @@ def state_layout(n):
     o_wc = o_lam + 18
     o_funnel = o_wc + 5
     o_refp = o_funnel + 6
-    o_s = o_refp + 8
+    o_s = o_refp + 11
     return (0, w, o_xi, o_xi + 8, o_xi + 16, o_u, o_lag, o_lam, o_lam + 9, o_wc, o_wc + 3,
-            o_funnel, o_refp, o_s, o_s + 2 * n)
+            o_funnel, o_refp, o_s, o_s + 2 * n + N_TMP)
 
 
 DIAG = cp.DiagLayout([
@@ -256,19 +278,42 @@ def wrap_pi(x):
 @register_jitable
 def reference_jumped(p, z, o_refp, ref, dt_s):
     """True if the reference position left its own velocity's prediction over the step by
-    more than ``jump_pos_m`` (any axis) or the yaw by more than ``jump_yaw_rad``; stores this
+    more than ``jump_pos_m`` (any axis), its velocity its acceleration's by more than
+    ``jump_vel_mps``, or the yaw its rate's by more than ``jump_yaw_rad``; stores this
     reference for the next step."""
-    last = z[o_refp:o_refp + 8]
+    last = z[o_refp:o_refp + 11]
     jumped = False
     for i in range(3):
         pred = last[i] + 0.5 * (last[3 + i] + ref[R_VEL + i]) * dt_s
         jumped = jumped or np.abs(ref[R_POS + i] - pred) > p.jump_pos_m
+        pred = last[3 + i] + 0.5 * (last[8 + i] + ref[R_ACC + i]) * dt_s
+        jumped = jumped or np.abs(ref[R_VEL + i] - pred) > p.jump_vel_mps
+        last[8 + i] = ref[R_ACC + i]
     yaw_pred = last[6] + 0.5 * (last[7] + ref[R_EUL_RATE + 2]) * dt_s
     jumped = jumped or np.abs(wrap_pi(ref[R_EUL + 2] - yaw_pred)) > p.jump_yaw_rad
     for i in range(3):
         last[i], last[3 + i] = ref[R_POS + i], ref[R_VEL + i]
     last[6], last[7] = ref[R_EUL + 2], ref[R_EUL_RATE + 2]
     return jumped
+
+
+@register_jitable
+def rate_limited_filter(z, off, x_in, gain_per_s, rate_max, dt_s, first, lam_dot):
+    """The DSC filter (``safe_sodo.dsc_filter``) with its rate clipped to +-``rate_max``, in
+    z[off:off + n]; writes lambda_dot, returns the lambda view. OURS: the attitude reference
+    then moves no faster than the flapping band lets the attitude follow (a 2 m step of the
+    streamed position asked 0.5 rad of pitch within 0.05 s, which the pitch could not follow
+    with |a_d| < 0.1 rad: the error left its funnel and the helicopter diverged), and the
+    flapping reference no faster than the cyclic's range lets the flapping follow (the SITL's
+    +-2.5: a step of a_d beyond the BLF bound clipped the barrier)."""
+    lam = dsc_filter(z, off, x_in, gain_per_s, dt_s, first, lam_dot)
+    if not first:
+        for i in range(len(x_in)):
+            if np.abs(lam_dot[i]) > rate_max:
+                clipped = min(max(lam_dot[i], -rate_max), rate_max)
+                lam[i] += dt_s * (clipped - lam_dot[i])
+                lam_dot[i] = clipped
+    return lam
 
 
 @register_jitable
@@ -284,11 +329,33 @@ def flap_band(p, bnd, chan_idx, i):
 
 
 @register_jitable
+def limit_thrust_vector(p, sigma_d):
+    """Keep the desired specific force ``sigma_d`` (NED) flyable, in place: at least
+    ``thrust_floor_weight`` g upward and within ``tilt_max_rad`` of the vertical (the limits of
+    PX4's multicopter position control, ``PositionControl``: a minimum thrust and a maximum
+    tilt, the vertical kept, OURS here). Without the first, a demand to sink faster than free
+    fall turned the 2023 inverse's thrust axis upside down (theta_d = -3.05 rad, measured on a
+    step of the reference velocity); neither acts in the cave."""
+    up = -sigma_d[2]
+    floor = p.thrust_floor_weight * p.g_mps2
+    if up < floor:
+        sigma_d[2] = -floor
+        up = floor
+    horiz = np.sqrt(sigma_d[0] * sigma_d[0] + sigma_d[1] * sigma_d[1])
+    horiz_max = up * np.tan(p.tilt_max_rad)
+    if horiz > horiz_max:
+        sigma_d[0] *= horiz_max / horiz
+        sigma_d[1] *= horiz_max / horiz
+
+
+@register_jitable
 def thrust_and_attitude(p, z, o_lag, sigma_d, trig, d):
     """The 2023 paper's inverse solution 1 as ``safe_sodo_member`` reconstructs it: (phi_d,
     theta_d, T_mr) for the desired acceleration ``sigma_d`` (NED, gravity included), with the
-    known non-collective force through the lag ``z[o_lag:o_lag + 4]``; writes the desired force."""
+    known non-collective force through the lag ``z[o_lag:o_lag + 4]``, after
+    ``limit_thrust_vector`` (which may change ``sigma_d``); writes the desired force."""
     sphi, cphi, sth, cth, spsi, cpsi = trig
+    limit_thrust_vector(p, sigma_d)
     t_hat, t_tr_hat, a_hat, b_hat = z[o_lag], z[o_lag + 1], z[o_lag + 2], z[o_lag + 3]
     rdf = rotate(sphi, cphi, sth, cth, spsi, cpsi, -t_hat * np.sin(a_hat),
                  t_hat * np.sin(b_hat) - t_tr_hat, t_hat * (1.0 - np.cos(a_hat) * np.cos(b_hat)))
@@ -307,11 +374,11 @@ def thrust_and_attitude(p, z, o_lag, sigma_d, trig, d):
 
 
 @register_jitable
-def attitude_funnel(p, z, o_funnel, t_rel_s, err, restart, d):
+def attitude_funnel(p, z, o_funnel, t_rel_s, err, restart, d, rho_t, rho_dot_t):
     """The prescribed bounds at ``t_rel_s`` after the funnel's (re)start: (rho, rho_dot) per
     channel into d's rho/ratio entries, restarting the funnel from the current error when
     ``restart`` (a reset or a reference jump) or when an error reaches ``guard_ratio`` of its
-    bound (counted). Returns the tuples (rho, rho_dot)."""
+    bound (counted). Writes (rho, rho_dot) per channel into ``rho_t``, ``rho_dot_t``."""
     f = z[o_funnel:o_funnel + 6]
     guard = False
     if not restart:
@@ -325,14 +392,11 @@ def attitude_funnel(p, z, o_funnel, t_rel_s, err, restart, d):
         f[0] = t_rel_s
         for i in range(3):
             f[1 + i] = max(p.rho0_rad[i], np.abs(err[i]) / p.restart_ratio)
-    rho_t = np.empty(3)
-    rho_dot_t = np.empty(3)
     for i in range(3):
         rho_t[i], rho_dot_t[i] = performance_bound_kernel(t_rel_s - f[0], f[1 + i],
                                                           p.rho_inf_rad[i], p.ppf_decay_per_s)
         d[D_RHO_PHI_RAD + i] = rho_t[i]
         d[D_RATIO_PHI + i] = np.abs(err[i]) / rho_t[i]
-    return rho_t, rho_dot_t
 
 
 @register_jitable
@@ -350,6 +414,12 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     w = z[o_w:o_w + 4 * n].reshape((2, n, 2))
     drive = z[o_dr:o_dr + 4 * n].reshape((2, n, 2))
     s = z[o_s:o_s + 2 * n].reshape((2, n))
+    tmp = z[o_s + 2 * n:o_s + 2 * n + N_TMP]
+    rho, rho_dot, e1, lam_e_in = tmp[0:3], tmp[3:6], tmp[6:9], tmp[9:12]
+    err, y, rv, omega_d_dot = tmp[12:15], tmp[15:18], tmp[18:21], tmp[21:24]
+    sigma_spa, nn = tmp[24:32], tmp[32:36]  # nn: W^T S of pq (2), ab (2)
+    k_blf, k_blf_dot, flap_d_dot = tmp[36:38], tmp[38:40], tmp[40:42]
+    nu, gap = tmp[42:44], tmp[44:46]
     do_gain = (p.do_gain_vel_ps, p.do_gain_omega_ps, p.do_gain_flap_ps)
     do_coef = (zoh1_coefficients_kernel(do_gain[0], dt_s),
                zoh1_coefficients_kernel(do_gain[1], dt_s),
@@ -375,7 +445,6 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     cphi, cth, cpsi = np.cos(eul[0]), np.cos(eul[1]), np.cos(eul[2])
     lam_dot = z[o_lam_dot:o_lam_dot + 9]
     case = d[D_SPA_CASE_POS:D_SPA_CASE_POS + 8]
-    sigma_spa = np.empty(8)
 
     # position and velocity loops: SPA on P_d, DSC filters, DO on the velocity
     pos_s = d[D_POS_S_NED_M:D_POS_S_NED_M + 3]
@@ -383,7 +452,6 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
                   case[0:3], sigma_spa[0:3])
     lam_p = dsc_filter(z, o_lam, pos_s, p.k_lambda1_ps, dt_s, first, lam_dot[0:3])
     vel_d = d[D_VEL_D_NED_MPS:D_VEL_D_NED_MPS + 3]
-    e1 = np.empty(3)
     for i in range(3):
         e1[i] = pos[i] - lam_p[i]
         vel_d[i] = lam_dot[i] - p.k1_ps[i] * e1[i]
@@ -404,26 +472,24 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     eul_s = d[D_EULER_S_RAD:D_EULER_S_RAD + 3]
     protect_group(p, bnd, chan_idx, _G_EULER, eul_d, (0.0, 0.0, ref[R_EUL_RATE + 2]), eul_s,
                   case[3:6], sigma_spa[3:6])
-    lam_e_in = np.empty(3)
     for i in range(3):
         lam_e_in[i] = eul_s[i]
     if not first:  # the yaw filter turns the short way
         lam_e_in[2] = z[o_lam + 8] + wrap_pi(eul_s[2] - z[o_lam + 8])
-    lam_e = dsc_filter(z, o_lam + 6, lam_e_in, p.k_lambda3_ps, dt_s, first, lam_dot[6:9])
+    lam_e = rate_limited_filter(z, o_lam + 6, lam_e_in, p.k_lambda3_ps, p.euler_rate_max_radps,
+                                dt_s, first, lam_dot[6:9])
 
     # prescribed performance on the attitude errors, virtual law -> omega_d
-    err = np.empty(3)
     for i in range(3):
         err[i] = eul[i] - lam_e[i]
     err[2] = wrap_pi(err[2])
-    rho, rho_dot = attitude_funnel(p, z, o_funnel, t_rel_s, err, restart, d)
-    y, rv = np.empty(3), np.empty(3)
+    attitude_funnel(p, z, o_funnel, t_rel_s, err, restart, d, rho, rho_dot)
     ppf_clipped = False
     for i in range(3):
         varpi, r_fac, clipped = transform_error_kernel(err[i], rho[i])
         ppf_clipped = ppf_clipped or clipped
         y[i] = lam_dot[6 + i] + err[i] * (rho_dot[i] / rho[i]) - p.k_a_ps[i] * varpi / r_fac
-        rv[i] = r_fac * varpi
+        rv[i] = p.ppf_coupling_weight * r_fac * varpi
         d[D_ERR_PHI_RAD + i] = err[i]
         d[D_VARPI + i] = varpi
     omega_d = d[D_OMEGA_D_FRD_RADPS:D_OMEGA_D_FRD_RADPS + 3]
@@ -435,12 +501,10 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
                 cphi * tth * rv[0] - sphi * rv[1] + cphi / cth * rv[2])
 
     # body-rate loop: NN on (p, q), DO on (p, q, r), desired moment, inverse solution 2
-    omega_d_dot = np.empty(3)
     lam_w = dsc_filter(z, o_wc, omega_d, p.k_lambda4_ps, dt_s, first, omega_d_dot)
     e_w = d[D_ERR_OMEGA_FRD_RADPS:D_ERR_OMEGA_FRD_RADPS + 3]
     for i in range(3):
         e_w[i] = omega[i] - lam_w[i]
-    nn = np.zeros(4)  # W^T S of pq (2), ab (2)
     rbf_basis_into(omega, p.centres[:, :3], p.nn_width, s[0])
     adapt_weights(w[0], drive[0], s[0], (e_w[0], e_w[1]), p.nn_gain_pq, w_coef[0], first)
     rbf_output_into(w[0], s[0], nn[0:2])
@@ -461,7 +525,6 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
 
     # flapping command band, BLF loop
     flap_d = d[D_FLAP_D_RAD:D_FLAP_D_RAD + 2]
-    k_blf, k_blf_dot = np.empty(2), np.empty(2)
     for i in range(2):
         centre, half, _, half_rate = flap_band(p, bnd, chan_idx, i)
         flap_d[i] = centre + smooth_saturation_kernel(raw[i] - centre,
@@ -472,10 +535,9 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
         d[D_BLF_BOUND_RAD + i] = k_blf[i]
         d[D_FLAP_MARGIN_RAD + i] = half - np.abs(alpha[i] - centre)
         case[6 + i] = 0.0  # no SPA on the flapping: the BLF keeps it inside
-    flap_d_dot = np.empty(2)
-    lam_a = dsc_filter(z, o_ac, flap_d, p.k_lambda5_ps, dt_s, first, flap_d_dot)
+    lam_a = rate_limited_filter(z, o_ac, flap_d, p.k_lambda5_ps, p.flap_rate_max_radps, dt_s,
+                                first, flap_d_dot)
     e3 = d[D_FLAP_ERR_RAD:D_FLAP_ERR_RAD + 2]
-    nu, gap = np.empty(2), np.empty(2)
     blf_clipped = False
     for i in range(2):
         e3[i] = alpha[i] - lam_a[i]
@@ -484,8 +546,9 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
         _, nu[i], gap[i], _ = barrier_kernel(min(max(e3[i], -lim), lim), k_blf[i])
         d[D_BLF_MARGIN_RAD + i] = barrier_margin_kernel(e3[i], k_blf[i])
     rbf_basis_into((alpha[0], alpha[1], omega[0], omega[1]), p.centres, p.nn_width, s[1])
-    adapt_weights(w[1], drive[1], s[1], (p.blf_weight * nu[0], p.blf_weight * nu[1]),
-                  p.nn_gain_ab, w_coef[1], first)
+    nu_w = 0.0 if blf_clipped else p.blf_weight  # (at the clip nu ~ 1e4: no adaptation)
+    adapt_weights(w[1], drive[1], s[1], (nu_w * nu[0], nu_w * nu[1]), p.nn_gain_ab, w_coef[1],
+                  first)
     rbf_output_into(w[1], s[1], nn[2:4])
     f_alpha = (-omega[1] - alpha[0] / p.tau_a_s, -omega[0] - alpha[1] / p.tau_b_s)
     g_alpha = (p.a_lon_rad / p.tau_a_s, p.b_lat_rad / p.tau_b_s)

@@ -63,7 +63,8 @@ def fly_land(sim, timeout_s=40.0):
 
 
 @pytest.mark.parametrize("controller, ground, calm", [("safe_sodo", "clamp", True),
-                                                       ("hover", "scenario", False)])
+                                                       ("hover", "scenario", False),
+                                                       ("ppc_nn", "scenario", False)])
 def test_six_dof_full_flight(controller, ground, calm):
     # GIVEN the 6-DOF helicopter cold on the ground (zero thrust; the vehicle runs the rotor up)
     sim = make_sim("six_dof", controller, PARAMS, ground=ground, calm=calm)
