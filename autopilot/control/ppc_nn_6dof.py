@@ -17,10 +17,12 @@ Outer loop (position/velocity), from the 2023 paper's reconstruction with the 20
   estimates the lumped translational disturbance.
 * Inverse solution 1 (2023 (34)-(35), as ``safe_sodo.py`` reconstructs it): the known
   non-collective force through a 0.3 s lag, thrust axis ``-f/|f|`` -> phi_d, theta_d at the
-  measured heading, thrust ``max(0.2 m g, -f . R e3)``. The virtual attitude [phi_d, theta_d] and
-  the original psi_d pass the SPA where the reference bounds them (2023 section 5, look-ahead
-  0.1 s, the virtual channels predicting only the bound motion), then a DSC filter lambda_Omega
-  (2023 (42)) whose derivative is the attitude reference's rate.
+  measured heading, thrust ``max(0.2 m g, -f . R e3)``, after limiting the desired specific
+  force to at least 0.2 g upward and ``tilt_max_rad`` of tilt (OURS, ``limit_thrust_vector``).
+  The virtual attitude [phi_d, theta_d] and the original psi_d pass the SPA where the reference
+  bounds them (2023 section 5, look-ahead 0.1 s, the virtual channels predicting only the bound
+  motion), then a DSC filter lambda_Omega (2023 (42)), rate-limited (OURS,
+  ``rate_limited_filter``), whose rate is the attitude reference's rate.
 
 Inner loop, the 2018 paper's ideas (spec 4.1-4.4), carried over to the 6-DOF dynamics:
 
@@ -31,7 +33,8 @@ Inner loop, the 2018 paper's ideas (spec 4.1-4.4), carried over to the 6-DOF dyn
   rho - R^-1 K_A varpi)``, coupling ``c = H^T R varpi`` cancelled in the rate loop.
 * Body-rate loop (2018 (32), with the 6-DOF rigid body): e_omega = omega - lambda_omega, with
   lambda_omega the DSC filter of omega_d (2023 (47)) and its rate as ``omega_dot_d``;
-  ``M_d = J (omega_dot_d - K_omega e_omega - W_pq^T S - dhat_omega - c) + omega x J omega`` with an RBF network W_pq on the p, q channels (inputs [p, q, r], the
+  ``M_d = J (omega_dot_d - K_omega e_omega - W_pq^T S - dhat_omega - c) + omega x J omega``
+  with an RBF network W_pq on the p, q channels (inputs [p, q, r], the
   2018 network's) and the 2018 DO on p, q, r; then the 2023 paper's inverse solution 2 (54)-(55):
   ``T_tr = (M_dz + Q_mr(T_mr)) / L_tr``, ``a_d = M_dy / k_f``, ``b_d = (M_dx + H_tr T_tr) / k_f``,
   each smoothly saturated (2018 Tr_l, l_pq) into the flapping command band: the centre of the
@@ -64,13 +67,18 @@ max(rho0_i, |vartheta_i| / restart_ratio), time origin now. The counts of both k
 ``reset`` are diagnostics (``ppf_jump_restarts``, ``ppf_guard_restarts``): a run whose guard
 count stays 0 kept every error inside its prescribed bound.
 
+Values (OURS): rho0 = 0.3 rad, rho_inf = 0.1 rad, l = 1 /s. A narrower funnel (rho_inf =
+0.05 rad, which the cave keeps at a ratio of 0.3) made the hover after a small step of a
+streamed reference (0.5 m) oscillate in pitch: the coupling term grows as 1 / rho^2 and,
+with the flapping command inside its band, the pitch could not deliver it.
+
 Discretisation (OURS, as the compiled paper controllers): dt from successive ``t_s``, clipped to
 [1e-4, 0.05] s; the first update integrates nothing; filters take the blocks' exact exponential
 step; the DOs and the weight laws ``blocks.discretise``'s exact steps with the lumped term at its
 step mean, advanced just before their output is used (``ppc_nn.advance_observer``,
 ``ppc_nn.adapt_weights``). The observers take the controller's own last command as applied.
 
-One file (about 670 lines) because it is one controller: its update is one pass down the
+One file (about 730 lines) because it is one controller: its update is one pass down the
 cascade, the wrapper is the contract's; its blocks live in ``blocks/`` and the 2023 pieces it
 shares (SPA groups, DSC filter, nominal dynamics) are imported from ``safe_sodo.py``.
 
@@ -167,7 +175,8 @@ class PpcNn6DofGains(SixDofNominalModel):
             "mass_kg", "inertia_kgm2", "k_beta_nm_per_rad", "l_tr_m", "tau_a_s", "tau_b_s",
             "a_lon_rad", "b_lat_rad", "k_lambda1_ps", "k_lambda2_ps", "k_lambda3_ps", "k1_ps",
             "k2_ps", "rho0_rad", "rho_inf_rad", "k_a_ps", "restart_ratio", "guard_ratio",
-            "jump_pos_m", "jump_vel_mps", "jump_yaw_rad", "k_omega_ps", "k_ab_ps", "k_lambda4_ps", "k_lambda5_ps",
+            "jump_pos_m", "jump_vel_mps", "jump_yaw_rad", "k_omega_ps", "k_ab_ps",
+            "k_lambda4_ps", "k_lambda5_ps",
             "flap_cmd_fraction", "flap_blf_fraction", "flap_default_bound_rad", "blf_weight",
             "nn_nodes", "nn_width", "force_lag_s", "nn_gain_pq", "nn_gain_ab", "nn_sigma_pq",
             "nn_sigma_ab", "do_gain_vel_ps", "do_gain_omega_ps", "do_gain_flap_ps",
@@ -200,8 +209,8 @@ def state_layout(n):
     (8 each); the last command (4); the force lag [T_mr, T_tr, a, b]; the DSC filters
     lambda_P, lambda_V, lambda_Omega (9) and scratch for their rates (9); the command filters
     of omega_d (3) and alpha_d (2); the funnel [t0, rho0 (3), jump count, guard count]; the last
-    reference [pos (3), vel (3), yaw, yaw rate, acc (3)]; scratch for the bases S (2, N) and ``N_TMP``
-    temporaries (no allocation per update)."""
+    reference [pos (3), vel (3), yaw, yaw rate, acc (3)]; scratch for the bases S (2, N) and
+    ``N_TMP`` temporaries (no allocation per update)."""
     w = 4 * n
     o_xi = 2 * w
     o_u = o_xi + 24
