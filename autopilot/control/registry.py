@@ -12,6 +12,7 @@ from .ppc_nn import PpcNnController
 from .ppc_nn_6dof import PpcNn6DofController
 from .safe_sodo import VARIANTS as SAFE_SODO_VARIANTS
 from .safe_sodo import SafeSodoController
+from .safe_sodo_sat import SafeSodoSatController
 
 _FACTORIES: dict[tuple[str, str], Callable[[], Controller]] = {
     ("hover", "flapping_attitude"): FlappingHoverController,
@@ -21,6 +22,7 @@ _FACTORIES: dict[tuple[str, str], Callable[[], Controller]] = {
     ("backstepping", "flapping_attitude"): BacksteppingController,
     **{(name, "six_dof"): (lambda gains=gains: SafeSodoController(gains()))
        for name, gains in SAFE_SODO_VARIANTS.items()},
+    ("safe_sodo_sat", "six_dof"): SafeSodoSatController,
 }
 
 
