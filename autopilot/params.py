@@ -29,7 +29,7 @@ index 0 = the model's default), so it stays a number like every other parameter;
 
     flapping_attitude: 0 ppc_nn, 1 backstepping, 2 hover
     six_dof:           0 safe_sodo, 1 safe_sodo_nospa, 2 safe_sodo_nosodo, 3 safe_sodo_rbp,
-                       4 safe_sodo_nopred, 5 hover, 6 safe_sodo_sat
+                       4 safe_sodo_nopred, 5 hover, 6 safe_sodo_sat, 7 ppc_nn
 
 Cross-field rules are ``Rule`` rows (``RULES``): the parameters each reads and its words. A rule
 marked ``on_set`` (a combination that can never start or fly: CTL_CONTROLLER naming no
@@ -84,7 +84,7 @@ class P:
 CONTROLLERS: dict[str, tuple[str, ...]] = {
     "flapping_attitude": ("ppc_nn", "backstepping", "hover"),
     "six_dof": ("safe_sodo", "safe_sodo_nospa", "safe_sodo_nosodo", "safe_sodo_rbp",
-                "safe_sodo_nopred", "hover", "safe_sodo_sat"),
+                "safe_sodo_nopred", "hover", "safe_sodo_sat", "ppc_nn"),
 }
 """CTL_CONTROLLER's meaning per model: index -> controller name (registry names). Append only."""
 
