@@ -179,9 +179,9 @@ def test_a_combination_an_on_set_rule_forbids_is_refused_like_a_range_error(link
     link.take(), other.take()
     file_before = (tmp_path / "params.txt").read_bytes()
     values_before = store.values()
-    # WHEN a GCS sets CTL_CONTROLLER 5: in the table's range 0..5 (six_dof's list), but
-    # flapping_attitude has three controllers
-    assert store.spec("CTL_CONTROLLER").hi == 5
+    # WHEN a GCS sets CTL_CONTROLLER 5: in the table's range (six_dof's list), but
+    # flapping_attitude has fewer controllers
+    assert store.spec("CTL_CONTROLLER").hi >= 5 > len(params.CONTROLLERS["flapping_attitude"])
     server.on_message(1.0, link.encode("param_set", 1, 1, b"CTL_CONTROLLER", 5.0, REAL32))
     # THEN the sender gets PARAM_ERROR VALUE_OUT_OF_RANGE, the reason, the unchanged value
     (err,) = link.take("PARAM_ERROR")
@@ -222,7 +222,8 @@ def test_the_exported_metadata_carries_ranges_and_the_reboot_flag(tmp_path):
     assert (lnd["type"], lnd["units"], lnd["default"], lnd["min"], lnd["max"]) == (
         "Float", "m/s", 0.7, 0.2, 3.0)
     assert rows["NAV_DLL_ACT"]["type"] == "Int32"
-    assert "| CTL_CONTROLLER | int | 0 | 0 .. 5 |  | control | yes |" in params.table_markdown()
+    hi = max(len(names) for names in params.CONTROLLERS.values()) - 1
+    assert f"| CTL_CONTROLLER | int | 0 | 0 .. {hi} |  | control | yes |" in params.table_markdown()
     # the autopilot's command line writes the same as JSON
     from autopilot.__main__ import main
     out = tmp_path / "parameters.json"
