@@ -62,6 +62,7 @@ from ..failsafe import Flag
 from ..mavlink.modes import MODE_TABLE, Mode, ROW, custom_mode
 from ..mavlink.codec import dialect as d
 from ..mavlink.frames import geodetic_from_ned, unit_quat_from_euler
+from ..mavlink.signals import BOUND_CHANNELS
 from ..snapshot import Snapshot
 
 IDENTITIES = ("generic", "px4", "ardupilot")
@@ -83,10 +84,8 @@ SENSORS = (d.MAV_SYS_STATUS_SENSOR_3D_GYRO | d.MAV_SYS_STATUS_SENSOR_3D_ACCEL
 BATTERY_CELLS, BATTERY_CELL_V, BATTERY_REMAINING_PCT = 6, 4.0, 100
 GPS_SATELLITES, GPS_DOP, GPS_H_ACC_M, GPS_V_ACC_M = 12, 0.8, 0.5, 0.8
 
-CONSTRAINED_CHANNELS = ("pos_n_m", "pos_e_m", "pos_d_m", "phi_rad", "theta_rad", "psi_rad",
-                        "flap_a_rad", "flap_b_rad")
-"""``Bounds.names`` of the dialect's HELI_CONSTRAINED_STATE channels, in array order (the same
-names and order as ``control/safe_sodo.py`` STATE_CHANNELS)."""
+CONSTRAINED_CHANNELS = BOUND_CHANNELS
+"""``Bounds.names`` of the dialect's HELI_CONSTRAINED_STATE channels, in array order."""
 
 _CONSTRAINED_INDEX = {ch: i for i, ch in enumerate(CONSTRAINED_CHANNELS)}
 ACTUATOR_DIAG_KEY = "actuator_u"

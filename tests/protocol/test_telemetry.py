@@ -234,6 +234,26 @@ def _ref(bounds=None):
                      np.zeros(3), bounds)
 
 
+def test_the_constrained_channels_are_one_table_in_the_dialects_order():
+    # the published names (autopilot.mavlink.signals), the dialect's enum, the controller's
+    # compiled channel index and the ground viewer's layout agree, channel by channel
+    from autopilot.control.safe_sodo import STATE_CHANNELS
+    from autopilot.mavlink.codec import dialect as d
+    from autopilot.mavlink.signals import BOUND_CHANNELS
+    from gcs_tools.rerun_layout import CONSTRAINED_CHANNELS as VIEWER
+
+    enum = d.enums["HELI_CONSTRAINED_STATE"]
+    suffixes = [enum[k].name.removeprefix("HELI_CONSTRAINED_") for k in sorted(enum)
+                if not enum[k].name.endswith("ENUM_END")]
+    spelled = {"POS_N": "pos_n_m", "POS_E": "pos_e_m", "POS_D": "pos_d_m", "ROLL": "phi_rad",
+               "PITCH": "theta_rad", "YAW": "psi_rad", "FLAP_A": "flap_a_rad",
+               "FLAP_B": "flap_b_rad"}
+    assert [spelled[s] for s in suffixes] == list(BOUND_CHANNELS)
+    assert tm.CONSTRAINED_CHANNELS == STATE_CHANNELS == BOUND_CHANNELS
+    assert [name for _, _, name in VIEWER] == ["pos_n", "pos_e", "pos_d", "roll", "pitch", "yaw",
+                                               "flap_a", "flap_b"]
+
+
 def test_safety_and_disturbance_messages_from_safe_sodo(link):
     from autopilot.control.safe_sodo import STATE_CHANNELS
     assert tm.CONSTRAINED_CHANNELS == STATE_CHANNELS
