@@ -178,7 +178,8 @@ def _start(cmd: list, prefix: str | None, relays: list) -> subprocess.Popen:
     return proc
 
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
+    """heli-sitl's options (each forwarded to the process it concerns, ``build_commands``)."""
     ap = argparse.ArgumentParser(prog="heli-sitl", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-I", "--instance", type=int, default=0,
@@ -218,6 +219,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="simulated time starts when the first heartbeat is heard on the API "
                          "link (a script flying a scenario on its clock joins at t = 0)")
     ap.add_argument("--signing-key-file", help="MAVLink 2 signing key for the GCS/API links")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = parser()
     args = ap.parse_args(argv)
     if args.free_running and args.lockstep:
         ap.error("--free-running is a real-time mode; it cannot go with --lockstep")
