@@ -64,7 +64,8 @@ class ParamServer:
     broadcast : sends a message on every link (default: ``send``)
     sysid, compid : ours (requests for others are ignored)
     per_tick : PARAM_VALUEs of a list sent per ``on_tick``
-    on_change : called with (name, value) after an accepted change (the vehicle rebuilds gains)
+    on_change : called with (name, value) after an accepted change (for a caller that acts at
+        once; the vehicle and the typed views follow ``ParamStore.version`` instead)
     """
 
     def __init__(self, store: ParamStore, send: Callable[[object], None],
