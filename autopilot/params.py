@@ -27,7 +27,7 @@ CTL_CONTROLLER is an index into ``CONTROLLERS[model]`` (a fixed, documented list
 index 0 = the model's default), so it stays a number like every other parameter; the
 ``--controller NAME`` start-up option is turned into that index with ``controller_index``.
 
-    flapping_attitude: 0 ppc_nn, 1 backstepping, 2 hover
+    flapping_attitude: 0 ppc_nn, 1 backstepping, 2 hover, 3 ppc_nn_sat
     six_dof:           0 safe_sodo, 1 safe_sodo_nospa, 2 safe_sodo_nosodo, 3 safe_sodo_rbp,
                        4 safe_sodo_nopred, 5 hover, 6 safe_sodo_sat
 
@@ -82,7 +82,7 @@ class P:
 
 
 CONTROLLERS: dict[str, tuple[str, ...]] = {
-    "flapping_attitude": ("ppc_nn", "backstepping", "hover"),
+    "flapping_attitude": ("ppc_nn", "backstepping", "hover", "ppc_nn_sat"),
     "six_dof": ("safe_sodo", "safe_sodo_nospa", "safe_sodo_nosodo", "safe_sodo_rbp",
                 "safe_sodo_nopred", "hover", "safe_sodo_sat"),
 }

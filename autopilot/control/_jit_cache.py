@@ -42,6 +42,7 @@ import os
 import shutil
 import sys
 import time
+import types
 from functools import lru_cache
 from pathlib import Path
 
@@ -170,18 +171,35 @@ class _Cache(caching.FunctionCache):
         return (sig, codegen.magic_tuple(), (hashlib.sha256(self._ident.encode()).hexdigest(),))
 
 
+def _named_by_identity(py_func, ident: str):
+    """A copy of ``py_func`` whose qualified name carries the identity's hash. numba names a
+    kernel's machine code by its qualified name and a per-process counter, so two kernels of
+    one factory (``fly_member`` of two controllers, a serial and a parallel ``fly``) compiled
+    in two processes and loaded from the cache into a third would share a symbol, and the one
+    loaded second would run the first one's code (seen as wrong commands, or a heap corruption
+    when the two controllers' state vectors differ in size)."""
+    func = types.FunctionType(py_func.__code__, py_func.__globals__, py_func.__name__,
+                              py_func.__defaults__, py_func.__closure__)
+    func.__kwdefaults__, func.__doc__ = py_func.__kwdefaults__, py_func.__doc__
+    func.__module__ = py_func.__module__
+    func.__qualname__ = f"{py_func.__qualname__}_{hashlib.sha256(ident.encode()).hexdigest()[:12]}"
+    return func
+
+
 def jit(py_func=None, *, parallel: bool = False):
     """``numba.njit(py_func, parallel=...)``, cached on disk when that is safe (see the
     module docstring). Usable as a decorator."""
     if py_func is None:
         return lambda f: jit(f, parallel=parallel)
-    disp = numba.njit(parallel=parallel)(py_func) if parallel else numba.njit(py_func)
     found = identity(py_func)
+    if found is not None and enabled():
+        ident, packages = found
+        ident += "|parallel" if parallel else ""
+        py_func = _named_by_identity(py_func, ident)
+    disp = numba.njit(parallel=parallel)(py_func) if parallel else numba.njit(py_func)
     disp._heli_identity = None
     if found is None or not enabled():
         return disp
-    ident, packages = found
-    ident += "|parallel" if parallel else ""
     try:
         disp._cache = _Cache(py_func, ident, packages)
     except (AttributeError, OSError, RuntimeError, TypeError):  # another numba: no cache

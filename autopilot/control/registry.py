@@ -9,6 +9,7 @@ from .base import Controller
 from .backstepping import BacksteppingController
 from .hover import FlappingHoverController, SixDofHoverController
 from .ppc_nn import PpcNnController
+from .ppc_nn_sat import PpcNnSatController
 from .safe_sodo import VARIANTS as SAFE_SODO_VARIANTS
 from .safe_sodo import SafeSodoController
 from .safe_sodo_sat import SafeSodoSatController
@@ -17,6 +18,7 @@ _FACTORIES: dict[tuple[str, str], Callable[[], Controller]] = {
     ("hover", "flapping_attitude"): FlappingHoverController,
     ("hover", "six_dof"): SixDofHoverController,
     ("ppc_nn", "flapping_attitude"): PpcNnController,
+    ("ppc_nn_sat", "flapping_attitude"): PpcNnSatController,
     ("backstepping", "flapping_attitude"): BacksteppingController,
     **{(name, "six_dof"): (lambda gains=gains: SafeSodoController(gains()))
        for name, gains in SAFE_SODO_VARIANTS.items()},
