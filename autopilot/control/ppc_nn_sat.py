@@ -23,11 +23,13 @@ Literature followed:
   the form below is RECONSTRUCTED from that idea, not copied.
 * J. A. Farrell, M. Polycarpou, M. Sharma, W. Dong, "Command filtered backstepping", IEEE
   Trans. Automatic Control 54(6), 2009, and M. Chen, S. S. Ge, B. Ren, "Adaptive tracking
-  control of uncertain MIMO nonlinear systems with input constraints", Automatica 47(3), 2011:
-  the auxiliary (compensating) system, a stable copy of the tracking-error dynamics driven only
-  by the input's saturation excess, whose output is the part of the tracking error that the
-  saturation causes. Here that output widens the bound instead of being subtracted from the
-  error (the flexible-bound reading of Yong et al.).
+  control of uncertain MIMO nonlinear systems with input constraints", Automatica 47(3), 2011
+  (cited from memory, not read here): the auxiliary (compensating) system, a stable system
+  driven only by the input's saturation excess, whose state measures the tracking error the
+  saturation causes. Here it widens the bound instead of being subtracted from the error (the
+  flexible-bound reading of Yong et al.). A first try, the full two-state copy of loops 1-2
+  (double integration of the excess), widened too late: the height error still reached the
+  widened bound at z_d = 12 m.
 * Related, abstracts read: P. Wang, H. Wang, S. S. Ge, X. Zhang, "Balanced control between
   performance and saturation for constrained nonlinear systems", arXiv 2205.04674, 2022; Z. Shao,
   Y. Wang, H. Yang, Y. Song, "Self-adjusting prescribed performance control for nonlinear
@@ -35,37 +37,47 @@ Literature followed:
 
 The modification (RECONSTRUCTED from the above; the choices marked OURS):
 
-* Saturation excess of each saturated input, where ppc_nn saturates it (spec 4.2): collective
-  and pedal ``Delta_col = delta_col - u_col``, ``Delta_ped = delta_ped - u_ped`` (the paper's
-  Tr about the nominal trim, limits ``col_limit_rad``, ``ped_limit_rad`` of the gains, trim from
-  the nominal model: the one place the controller's input limits are declared), the desired
-  flapping ``Delta_x3d = Tr_lpq(u_pq) - u_pq``. The cyclic is not saturated by the design.
+* Saturation excess of each input where ppc_nn saturates it (spec 4.2): collective and pedal
+  ``Delta_col = delta_col - u_col``, ``Delta_ped = delta_ped - u_ped`` (the paper's Tr about the
+  nominal trim, with the limits ``col_limit_rad``, ``ped_limit_rad`` of the gains and the trim of
+  the nominal model: where this controller's input limits are declared; the plant's actuator
+  limits of the scenario are wider, a test checks it), and the desired flapping
+  ``Delta_x3d = Tr_lpq(u_pq) - u_pq``. The design does not saturate the cyclic.
   Dead zone (OURS): the Tr is smooth, so its excess is never exactly zero; only the part of
-  |Delta| beyond ``widen_deadband_frac`` times the limit drives the widening (1 %: the Tr is
-  within 1 % of its limit of the identity for |u| < 0.31 l). Inside it the variant is ppc_nn,
-  bit for bit.
+  |Delta| beyond ``widen_deadband_frac`` (1 %) of the limit counts (the Tr is within 1 % of its
+  limit of the identity for |u| < 0.31 l).
 * The excess as the loop-2 acceleration it withholds, ``a2 = [Zcol cphi ctheta / m Delta_col,
   B_pq Delta_x3d, N_ped Delta_ped]`` (v, p, q, r; the pedal row already uses the applied
   collective), and in loop 1's channels ``a1 = H(phi, theta) a2`` (z, phi, theta, psi).
-* Auxiliary system per loop-1 channel i (the compensating system above, linearised loop 1 and
-  loop 2 with the controller's own gains, K_A for loop 1 and K_Vr, K_pq for loop 2):
-  ``dxi2_i/dt = -k2_i xi2_i + a1_i``, ``dxi1_i/dt = -K_A,i xi1_i + xi2_i``, xi(0) = 0.
-* Flexible bound (after Yong et al.): ``rho_bar_i = rho_i + w_i``, widening
-  ``w_i = widen_gain |xi1_i|`` (``widen_gain`` OURS, 1 by default), ``d rho_bar_i/dt =
-  rho_dot_i + widen_gain sign(xi1_i) dxi1_i/dt``; loop 1's transform and virtual law (22) use
-  rho_bar and its rate where ppc_nn uses rho and its rate. Once no input saturates, xi decays at
-  the loop gains and rho_bar returns to rho; below ``WIDEN_FLOOR`` (OURS) xi is set to zero, so
-  the widening is reported zero again.
+* Auxiliary system of each loop-1 channel i, the widening w_i >= 0 (the compensating system
+  above reduced to loop 1, loop 2 taken at its quasi-steady state, in which a withheld
+  acceleration a leaves a velocity deficit a / k2_i; k2 = the loop-2 gains K_Vr, K_pq):
+  ``dw_i/dt = -lambda_i w_i + gate_i widen_gain |a1_i| / k2_i``, w(0) = 0, lambda = K_A
+  (``widen_return_factor`` times it): it grows only while the input saturates and returns at
+  loop 1's own rate after. Below ``WIDEN_FLOOR_FRAC`` rho_inf with no drive it is set to 0.
+* Gate (OURS, after the "safety region" of Wang et al.: a saturation that does not endanger the
+  bound is tolerated): the excess drives channel i only while |e_i| / rho_bar_i >=
+  ``widen_ratio_gate`` (0.9). In the paper's scenario (largest ratio 0.847) no channel widens,
+  so the variant flies it exactly as ppc_nn (a test checks it bit for bit), though its inputs
+  saturate there too.
+* Flexible bound (after Yong et al.): ``rho_bar_i = rho_i + w_i``; loop 1's transform and its
+  virtual law (22) use rho_bar where ppc_nn uses rho, and ``d rho_bar_i/dt = rho_dot_i -
+  lambda_i w_i``: the drive's part of dw/dt is left out of the virtual law's feed-forward (OURS).
+  Why: the drive jumps with the excess, and through the command filter's derivative (tau_c =
+  0.01 s) a jump in x2d became a collective demand that fed the excess back with a gain above
+  one (measured: the loop diverged). What is left out only ever decreases V_Y = varpi^T varpi / 2
+  (widening the bound moves varpi towards 0: ``-r e (drive) / rho_bar`` has the sign of -varpi).
+* ``widen_gain`` = 4 (OURS, tuned): with 1 and 2 the height error came within 0.6 % of the
+  widened bound at z_d = 12 and 14 m; with 4 its largest ratio is 0.905 and 0.933 (the
+  initial 14 / 15).
 
-Discretisation (OURS, as ppc_nn's): the excess of a command is held with it over the period
-(zero-order hold), so the auxiliary system is stepped exactly (``blocks.discretise.zoh2``) from
-the last update to this one under the excess computed at the last update, before loop 1 uses the
-bound.
+Not claimed: a proof that the error stays inside rho_bar for every saturation; the tests
+measure it at z_d = 12 and 14 m.
 
 Diagnostics: ppc_nn's, with ``rho_*`` the paper's rho(t) and ``ratio_*`` = |e| / rho_bar (the
 bound this controller keeps), plus ``widen_z_m``, ``widen_phi_rad``, ``widen_theta_rad``,
 ``widen_psi_rad`` (w_i), ``sat_excess_rad`` (4: Delta of collective, pedal, a_d, b_d, before the
-dead zone) and ``saturated`` (some excess beyond the dead zone at this update). Telemetry:
+dead zone) and ``saturated`` (some input beyond its dead zone at this update, gated or not). Telemetry:
 HELI_PPF_STATE's extension field ``bound_widening``.
 
 Compiled as ppc_nn (``_compiled``): the per-tick math is ``ppc_sat_member``, one helicopter over
@@ -95,7 +107,7 @@ from .ppc_nn import (BLF_CLIP, DIAG as PPC_DIAG, N_TMP, CompiledFlappingControll
                      check_positive, h_inv, h_t, paper_frame, state_layout, tracking_error)
 
 WIDEN_FLOOR_FRAC = 1e-4
-"""|xi1| below this fraction of the channel's rho_inf, with no excess driving it, is set to zero
+"""A widening below this fraction of the channel's rho_inf, with no excess driving it, is set to 0
 (OURS: the exponential return then ends, and the widening is reported zero, in finite time)."""
 N_AUX = 8  # per member after ppc_nn's state: w (4), the last update's a1 (4)
 
@@ -104,9 +116,10 @@ N_AUX = 8  # per member after ppc_nn's state: w (4), the last update's a1 (4)
 class PpcNnSatGains(PpcNnGains):
     """ppc_nn's constants (spec 4.5) and the flexible bound's (OURS)."""
 
-    widen_gain: float = 1.0  # w_i = widen_gain |xi1_i|
+    widen_gain: float = 4.0  # gamma_i = widen_gain / k2_i
     widen_deadband_frac: float = 0.01  # excess below this fraction of the limit: no widening
     widen_return_factor: float = 1.0  # the widening returns at this times K_A
+    widen_ratio_gate: float = 0.9  # the excess widens only while |e| / rho_bar >= this
 
 
 DIAG = cp.DiagLayout([*((k, 0 if isinstance(v, int) else v.stop - v.start)
@@ -168,8 +181,8 @@ def store_excess(z, o_aux, p, d, excess, g_v, sphi, cphi, sth, cth):
     a1 = (a2[0], a2[1] + sphi * tth * a2[2] + cphi * tth * a2[3], cphi * a2[2] - sphi * a2[3],
           (sphi * a2[2] + cphi * a2[3]) / cth)  # H a2: body -> Euler accelerations
     saturated = False
-    for i in range(4):
-        z[o_aux + 4 + i] = a1[i]
+    for i in range(4):  # the drive acts only in the "dangerous" region, |e| / rho_bar >= gate
+        z[o_aux + 4 + i] = a1[i] if d[D_RATIO + i] >= p.widen_ratio_gate else 0.0
         d[D_EXCESS + i] = excess[i]
         saturated = saturated or dz[i] != 0.0
     d[D_SATURATED] = saturated
@@ -391,7 +404,7 @@ class PpcNnSatController(CompiledFlappingController):
             "beta_b_rad", "blf_weight", "nn_nodes", "nn_width", "cmd_filter_tau_s",
             "nn_gain_vr", "nn_gain_pq", "nn_gain_ab", "nn_sigma_vr", "nn_sigma_pq",
             "nn_sigma_ab", "do_gain_vr_ps", "do_gain_pq_ps", "do_gain_ab_ps", "widen_gain",
-            "widen_deadband_frac", "widen_return_factor"),
+            "widen_deadband_frac", "widen_return_factor", "widen_ratio_gate"),
             allow_zero=("nn_gain_vr", "nn_gain_pq", "nn_gain_ab", "nn_sigma_vr", "nn_sigma_pq",
                         "nn_sigma_ab", "do_gain_vr_ps", "do_gain_pq_ps", "do_gain_ab_ps",
                         "widen_gain", "widen_deadband_frac"))

@@ -45,6 +45,8 @@
       <field type="float[2]" name="flap_d" units="rad">Desired flapping a_d, b_d.</field>
       <field type="float[2]" name="blf_margin" units="rad">Barrier margins alpha_b - |e_a|, beta_b - |e_b|.</field>
       <field type="float[3]" name="nn_norm">Norms of the RBF weight matrices (Vr, pq, ab loops).</field>
+      <extensions/>
+      <field type="float[4]" name="bound_widening">Widening of each bound while the inputs saturate (saturation-aware variant ppc_nn_sat; same order and units): the controller keeps the error inside bound + bound_widening. NaN for a controller without one.</field>
     </message>
     <message id="52702" name="HELI_SAFETY_STATE">
       <description>Safe references and constraint margins (Ma, Chen, Wu 2023), per HELI_CONSTRAINED_STATE channel; NaN where a channel is unconstrained.</description>

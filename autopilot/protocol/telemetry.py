@@ -32,7 +32,8 @@ Choices documented here:
   nonzero: ASCII "HELI" in the upper 32 bits, the system id in the lower.
 * Dialect diagnostics: HELI_PPF_STATE from the 2018 controllers' keys
   (``autopilot/control/ppc_nn.py``: err_*, rho_*, flap_d_rad, blf_margin_rad, nn_norm_*;
-  the backstepping baseline has no rho_*: bounds NaN),
+  the backstepping baseline has no rho_*: bounds NaN; ``ppc_nn_sat.py`` adds widen_*, sent in
+  the extension field ``bound_widening``, NaN for the others),
   HELI_SAFETY_STATE from the safe tracker's (``safe_sodo.py``: pos_s_ned_m, euler_s_rad,
   flap_s_rad, spa_case_*, margin_<channel>; safe_sodo_sat's predicted_crossing_s into the
   extension field predicted_crossing, NaN otherwise) with bounds from ``snapshot.reference.bounds``,
@@ -371,11 +372,13 @@ def heli_rotor_state(snap: Snapshot, ctx: TelemetryContext):
 _PPF_ERR = ("err_z_m", "err_phi_rad", "err_theta_rad", "err_psi_rad")
 _PPF_RHO = ("rho_z_m", "rho_phi_rad", "rho_theta_rad", "rho_psi_rad")
 _PPF_NN = ("nn_norm_vr", "nn_norm_pq", "nn_norm_ab")
+_PPF_WIDEN = ("widen_z_m", "widen_phi_rad", "widen_theta_rad", "widen_psi_rad")  # ppc_nn_sat
 
 
 def heli_ppf_state(snap: Snapshot, ctx: TelemetryContext):
     """The 2018 controllers' tracking errors, prescribed bounds (NaN for a controller without
-    them, the backstepping baseline), desired flapping and barrier margins."""
+    them, the backstepping baseline), desired flapping and barrier margins, and (extension
+    field) the saturation-aware variant's bound widening (NaN for the others)."""
     g = snap.diag
     if not all(k in g for k in _PPF_ERR):
         return None
@@ -384,7 +387,8 @@ def heli_ppf_state(snap: Snapshot, ctx: TelemetryContext):
         bound=[_f(g[k]) if k in g else math.nan for k in _PPF_RHO],
         flap_d=_vec(g.get("flap_d_rad", []), 2),
         blf_margin=_vec(g.get("blf_margin_rad", []), 2),
-        nn_norm=[_f(g[k]) if k in g else math.nan for k in _PPF_NN])
+        nn_norm=[_f(g[k]) if k in g else math.nan for k in _PPF_NN],
+        bound_widening=[_f(g[k]) if k in g else math.nan for k in _PPF_WIDEN])
 
 
 _SAFE_REF = ("pos_s_ned_m", "euler_s_rad", "flap_s_rad")
