@@ -15,7 +15,8 @@ needs more climb than the saturated collective gives: ppc_nn's height error leav
 Literature followed:
 
 * K. Yong, M. Chen, Y. Shi, Q. Wu, "Flexible performance-based robust control for a class of
-  nonlinear systems with input saturation", Automatica 122, 2020 (109268): the idea of a
+  nonlinear systems with input saturation", Automatica 122, 2020 (article 109268; volume and
+  number from memory): the idea of a
   *flexible* performance function, an auxiliary system driven by the saturation excess
   Delta u = sat(u) - u that enlarges the prescribed bound while the input saturates and lets it
   return to the prescribed one afterwards. We could not read that paper (no stored copy; the
@@ -77,8 +78,8 @@ measure it at z_d = 12 and 14 m.
 Diagnostics: ppc_nn's, with ``rho_*`` the paper's rho(t) and ``ratio_*`` = |e| / rho_bar (the
 bound this controller keeps), plus ``widen_z_m``, ``widen_phi_rad``, ``widen_theta_rad``,
 ``widen_psi_rad`` (w_i), ``sat_excess_rad`` (4: Delta of collective, pedal, a_d, b_d, before the
-dead zone) and ``saturated`` (some input beyond its dead zone at this update, gated or not). Telemetry:
-HELI_PPF_STATE's extension field ``bound_widening``.
+dead zone) and ``saturated`` (some input beyond its dead zone at this update, gated or not).
+Telemetry: HELI_PPF_STATE's extension field ``bound_widening``.
 
 Compiled as ppc_nn (``_compiled``): the per-tick math is ``ppc_sat_member``, one helicopter over
 flat arrays, a batch runs it per member, so a batch member equals the single controller bit for
