@@ -57,6 +57,40 @@ def test_kernels_of_one_factory_load_their_own_code_from_the_cache_in_a_fresh_pr
     assert second["out"]["ppc_nn"] != second["out"]["backstepping"]
 
 
+SCRIPT_EACH = r"""
+import json, sys
+from autopilot.control.registry import make_controller
+from sitl_plant.closed_loop import run_closed_loop
+from sitl_plant.scenario import load_scenario
+
+out = {}
+for controller in sys.argv[1:]:
+    sc = load_scenario("cja2018_flapping")
+    res = run_closed_loop(sc.make_plant(), make_controller(controller, sc.model.name),
+                          sc.trajectory, 0.02, sc.control_period_us)
+    out[controller] = res.u_cmd.tolist()
+print(json.dumps(out))
+"""
+
+
+def test_kernels_of_one_factory_compiled_in_separate_processes_keep_their_own_code(tmp_path):
+    # GIVEN two controllers whose kernels (the same factories, the same argument types but
+    # for their gains records) were compiled into the cache each by a process of its own:
+    # numba named both machine codes by the factory's qualified name and a per-process counter
+    env = dict(os.environ, HELI_SITL_CACHE=str(tmp_path), HELI_SITL_NUMBA_CACHE="1")
+
+    def run(*controllers):
+        done = subprocess.run([sys.executable, "-c", SCRIPT_EACH, *controllers], cwd=ROOT,
+                              env=env, check=True, capture_output=True, text=True, timeout=900)
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    alone = {**run("ppc_nn"), **run("ppc_nn_sat")}
+    # WHEN one process loads both from the cache THEN each runs its own code (before the
+    # identity was in the kernels' names the second gave constant, wrong commands)
+    assert run("ppc_nn", "ppc_nn_sat") == alone
+    assert run("ppc_nn_sat", "ppc_nn") == alone
+
+
 def test_the_cache_of_changed_sources_is_another_directory(tmp_path, monkeypatch):
     pkg = tmp_path / "autopilot"
     pkg.mkdir()
