@@ -10,6 +10,7 @@ while the input saturates, reports the widening and lets it return to zero. Each
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 
 import numpy as np
 import pytest
@@ -218,3 +219,60 @@ def test_batch_members_equal_single_controllers(threads, monkeypatch):
             widened = widened or diag_i.values["widen_z_m"] > 0.0
             plants[i].step(cmd_i.u, sc.control_period_us)
     assert widened
+
+
+# The reference runs, recorded with the code of main at 2c5d049 (before ppc_nn_sat's member was
+# folded into ppc_nn's), numba 0.68.1, numpy 2.4.6, Python 3.11.7, x86-64: the commands at a few
+# steps as exact hex floats, and the SHA-256 of the whole run's commands and plant states
+# (u_cmd (10000, 4), x (10000, 10), little-endian float64). Computed by running that code, not
+# by the code under test. Another libm or CPU may round exp/tanh/sin differently in the last
+# bit; then these tests show it (the steps' values tell by how much).
+REFERENCE = {
+    ("ppc_nn", 10.0): dict(
+        u_sha256="f99601af71f3e7e4199379249b1f05505d7955f5573408a3197ca2e992ff172c",
+        x_sha256="c4907b45bc2e1f99c92ca0cd4b9fd4431041fd796fc218ac878a9b62e1728d9a",
+        steps={
+            0: ("-0x1.6c63c31ca8de2p-3", "-0x1.1aef176a653f3p-7", "0x1.3368a3c951112p-2",
+                "0x1.f0a886fb0ef0ep-6"),
+            1: ("-0x1.bc6d05fb304fdp-4", "0x1.6305751825a61p-3", "0x1.335bb0e40c2c4p-2",
+                "0x1.d11d71d56149ap-6"),
+            100: ("-0x1.c9eb7e7b2e594p-6", "-0x1.29ba3267fae42p-4", "0x1.2f2fbfd9052cfp-2",
+                  "0x1.04c01c2607535p-5"),
+            1000: ("0x1.c068dd0cdd6e3p-11", "-0x1.4c13c885ed749p-7", "0x1.bc76e52b759e4p-4",
+                   "0x1.b1ef293c8f343p-7"),
+            9999: ("-0x1.ee42c348bdc07p-10", "0x1.b616c3e34fef8p-11", "0x1.b4a7203c9bdbfp-4",
+                   "0x1.ef07c6ab7c464p-7")}),
+    ("ppc_nn_sat", 12.0): dict(
+        u_sha256="c635a3989e2871911495e5e4cddcfe307e43757efe2f197970daa5a9c442ddd8",
+        x_sha256="1bb36953b086fe207862b499149513d6b03eea6be9aaaa45657ee91f3e153de3",
+        steps={
+            0: ("-0x1.6c63c31ca8de2p-3", "-0x1.1aef176a653f3p-7", "0x1.3372231745ed9p-2",
+                "0x1.f0becab41f91ap-6"),
+            1: ("-0x1.bc6d05fb1704fp-4", "0x1.63057517f3cc1p-3", "0x1.33580915cca8ep-2",
+                "0x1.d114d45728474p-6"),
+            100: ("-0x1.c9ec2b1a6ef2ep-6", "-0x1.29ba14389711ap-4", "0x1.13a87ad967c6ep-2",
+                  "0x1.c814f0017488fp-6"),
+            1000: ("0x1.be7ae89074e2cp-11", "-0x1.4bf7547f1d3c4p-7", "0x1.35479fc748c11p-3",
+                   "0x1.415eb706f16b1p-6"),
+            9999: ("-0x1.ee42af57c5f48p-10", "0x1.b6169e388b607p-11", "0x1.b4a73162d664ap-4",
+                   "0x1.ef07dc3d2feadp-7")}),
+}
+
+
+def sha256(a: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(a, dtype="<f8").tobytes()).hexdigest()
+
+
+@pytest.mark.parametrize("case", [("ppc_nn", 10.0), ("ppc_nn_sat", 12.0)],
+                         ids=["ppc_nn_10m", "ppc_nn_sat_12m"])
+def test_runs_equal_the_recorded_reference_bit_for_bit(case, request):
+    # GIVEN the paper's controller on its scenario, or the variant on the 12 m step
+    res = request.getfixturevalue({("ppc_nn", 10.0): "paper_10",
+                                   ("ppc_nn_sat", 12.0): "sat_12"}[case])
+    ref = REFERENCE[case]
+    # THEN its commands at the recorded steps are those of the recorded code, to the bit
+    for k, hexes in ref["steps"].items():
+        assert tuple(float(v).hex() for v in res.u_cmd[k]) == hexes, k
+    # AND so are the whole run's commands and plant states
+    assert sha256(res.u_cmd) == ref["u_sha256"]
+    assert sha256(res.x) == ref["x_sha256"]
