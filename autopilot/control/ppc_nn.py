@@ -65,13 +65,17 @@ Batch-aware: every state and reference field may carry leading batch axes ``(...
 batch shape is fixed at ``reset`` by the state. The nominal model is the flight software's own
 copy; its defaults equal the plant's defaults (spec section 2, RECONSTRUCTED).
 
-Compiled (OURS, implementation): the per-tick math above is written once, in ``ppc_member``, a
-numba-compiled function of one helicopter over flat float64 arrays (the blocks' jit-callable
-kernels do the blocks' math); a batch runs it on each member in a ``prange`` loop, so a batch
-member equals the single controller bit for bit. ``PpcNnController`` is the thin wrapper that
-keeps the contract (checks, packing, ``Diag``).
+Compiled (OURS, implementation): the per-tick math above is written once, in the member that
+``make_ppc_member`` makes, a numba-compiled function of one helicopter over flat float64 arrays
+(the blocks' jit-callable kernels do the blocks' math); a batch runs it on each member in a
+``prange`` loop, so a batch member equals the single controller bit for bit.
+``PpcNnController`` is the thin wrapper that keeps the contract (checks, packing, ``Diag``).
+The member has two seams, loop 1's bound and a look at the inputs' saturation excess: this
+controller's ``ppc_member`` passes the paper's rho(t) unchanged and ignores the excess, so its
+arithmetic is the paper's laws above and nothing else; the variant ``ppc_nn_sat`` (OURS, its own
+file) passes its saturation-widened bound through the same seams.
 
-One file (about 590 lines) because it is one paper's controller and its baseline, which share
+One file (about 640 lines) because it is one paper's controller and its baseline, which share
 the cascade; its blocks live in ``blocks/``.
 """
 
@@ -83,6 +87,7 @@ import numpy as np
 from numba.extending import register_jitable
 
 from . import _compiled as cp
+from ._jit_cache import jit
 from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, X_POS, X_VEL
 from .base import ActuatorCmd, Diag, Reference, VehicleState
 from .nominal import FlappingNominalModel
@@ -271,190 +276,230 @@ def advance_observer(z, o_xi, o_x0, o_f0, i, x1, f1, gain, dt_s, coef, first):
     return do_estimate_kernel(z[o_xi + i], x1, gain)
 
 
-@register_jitable
-def ppc_member(t_rel_s, dt_s, first, xin, ref, bnd, p, centres, z, u, d):
-    """One update of one helicopter (the module docstring's laws, in its order).
+@jit
+def paper_bound(z, o_ext, p, d, i, rho, rho_dot, dt_s, first):
+    """The bound loop 1 keeps on channel i: the paper's, rho(t) itself (spec 4.1)."""
+    return rho, rho_dot
 
-    t_rel_s: time since reset (the PPF's origin) [s]; dt_s: the clipped step [s]; first: the
-    first update after reset (integrates nothing, filters start at their inputs); xin (14,),
-    ref (18,): packed measured state and reference (NED); bnd: unused (no bounds);
-    p: gains record; centres (N, 4): RBF
-    centres (the first q columns are the q-input centres); z: the state vector (``state_layout``),
-    updated in place; u (4,), d (N_DIAG,): command and diagnostics, written.
 
-    Each network and observer is advanced from the last update to this one just before its
-    output is used, once the signals at this sample that drive it are known (the loop errors,
-    the bases, the network outputs); its values at this sample are stored for the next step.
+@jit
+def ignore_saturation(z, o_ext, p, d, excess, g_v, sphi, cphi, sth, cth):
+    """The paper's controller does nothing with its inputs' saturation excess."""
+    return None
+
+
+def make_ppc_member(ppf_bound, on_saturation):
+    """The per-tick function of one helicopter (the module docstring's laws, in their order),
+    with two seams, compiled functions (``jit``), so that the saturation-aware variant
+    ``ppc_nn_sat`` runs this same math (why a factory: one copy of the laws):
+
+    * ``ppf_bound(z, o_ext, p, d, i, rho, rho_dot, dt_s, first) -> (rho_bar, rho_bar_dot)``:
+      the bound loop 1's transform and virtual law (22) use on channel i, from the paper's rho(t)
+      and its rate (already reported as ``rho_*``);
+    * ``on_saturation(z, o_ext, p, d, excess, g_v, sphi, cphi, sth, cth)``: told this update's
+      saturation excess (collective, pedal, a_d, b_d: Tr(u) - u) once the desired flapping is
+      known, with g_v = Zcol cos(phi) cos(theta) / m and the attitude's sines and cosines.
+
+    Both may keep a state of their own in ``z[o_ext:]`` (``o_ext``: the end of
+    ``state_layout``) and write diagnostics after ppc_nn's. The paper's controller is
+    ``ppc_member`` = this with ``paper_bound`` and ``ignore_saturation``: its arithmetic is
+    that of the member before the variant shared it, bit for bit (a closed-loop test holds its
+    run to numbers recorded then).
     """
-    n = centres.shape[0]
-    o_w, o_dr, o_xi, o_x0, o_f0, o_u, o_x2c, o_x3c, o_s, o_tmp, _ = state_layout(n)
-    w = z[o_w:o_w + 6 * n].reshape((3, n, 2))
-    drive = z[o_dr:o_dr + 6 * n].reshape((3, n, 2))
-    s = z[o_s:o_s + 3 * n].reshape((3, n))
-    tmp = z[o_tmp:o_tmp + N_TMP]
-    nn_gain = (p.nn_gain_vr, p.nn_gain_pq, p.nn_gain_ab)
-    nn_sigma = (p.nn_sigma_vr, p.nn_sigma_pq, p.nn_sigma_ab)
-    do_gain = (p.do_gain_vr_ps, p.do_gain_pq_ps, p.do_gain_ab_ps)
-    # the exact steps' coefficients (blocks.discretise), one per network and per observer
-    w_coef = (zoh1_coefficients_kernel(nn_gain[0] * nn_sigma[0], dt_s),
-              zoh1_coefficients_kernel(nn_gain[1] * nn_sigma[1], dt_s),
-              zoh1_coefficients_kernel(nn_gain[2] * nn_sigma[2], dt_s))
-    do_coef = (zoh1_coefficients_kernel(do_gain[0], dt_s),
-               zoh1_coefficients_kernel(do_gain[1], dt_s),
-               zoh1_coefficients_kernel(do_gain[2], dt_s))
-    u_last = z[o_u:o_u + 4]  # the command held over the elapsed period (lat, lon, col, ped)
 
-    x1, x2, x3, x1d, dx1d = paper_frame(xin, ref)
-    err = tracking_error(x1, x1d)
-    sphi, cphi = np.sin(x1[1]), np.cos(x1[1])
-    sth, cth = np.sin(x1[2]), np.cos(x1[2])
+    @register_jitable
+    def member(t_rel_s, dt_s, first, xin, ref, bnd, p, centres, z, u, d):
+        """One update of one helicopter (one function of ~180 lines, as the paper's cascade:
+        each loop uses the intermediate signals of the loops before it).
 
-    # loop 1: prescribed performance, virtual law (22)
-    y, rv = tmp[0:4], tmp[4:8]
-    ppf_clipped = False
-    for i in range(4):
-        rho, rho_dot = performance_bound_kernel(t_rel_s, p.rho0[i], p.rho_inf[i],
-                                                p.ppf_decay_per_s)
-        varpi, r_fac, clipped = transform_error_kernel(err[i], rho)
-        ppf_clipped = ppf_clipped or clipped
-        y[i] = dx1d[i] + err[i] * (rho_dot / rho) - p.k_a_ps[i] * varpi / r_fac
-        rv[i] = r_fac * varpi
-        d[D_ERR + i] = err[i]
-        d[D_RHO + i] = rho
-        d[D_RATIO + i] = np.abs(err[i]) / rho
-        d[D_VARPI + i] = varpi
-    x2d = h_inv(sphi, cphi, sth, cth, y)
-    coupling = h_t(sphi, cphi, sth, cth, rv)  # c = M1^T varpi = H^T R varpi
+        t_rel_s: time since reset (the PPF's origin) [s]; dt_s: the clipped step [s]; first: the
+        first update after reset (integrates nothing, filters start at their inputs); xin (14,),
+        ref (18,): packed measured state and reference (NED); bnd: unused (no bounds); p: gains
+        record; centres (N, 4): RBF centres (the first q columns are the q-input centres); z:
+        the state vector (``state_layout``, then the seams' own), updated in place; u (4,), d
+        (N_DIAG, then the seams' own): command and diagnostics, written.
 
-    # command filter for dx2d/dt
-    x2c = z[o_x2c:o_x2c + 4]
-    x2d_dot = tmp[8:12]
-    for i in range(4):
-        if first:
-            x2c[i], x2d_dot[i] = x2d[i], 0.0
-        else:
-            x2c[i], x2d_dot[i] = filter_step_kernel(x2c[i], x2d[i], p.filter_gain_per_s, dt_s)
-    e2 = (x2[0] - x2d[0], x2[1] - x2d[1], x2[2] - x2d[2], x2[3] - x2d[3])
+        Each network and observer is advanced from the last update to this one just before its
+        output is used, once the signals at this sample that drive it are known (the loop errors,
+        the bases, the network outputs); its values at this sample are stored for the next step.
+        """
+        n = centres.shape[0]
+        o_w, o_dr, o_xi, o_x0, o_f0, o_u, o_x2c, o_x3c, o_s, o_tmp, o_ext = state_layout(n)
+        w = z[o_w:o_w + 6 * n].reshape((3, n, 2))
+        drive = z[o_dr:o_dr + 6 * n].reshape((3, n, 2))
+        s = z[o_s:o_s + 3 * n].reshape((3, n))
+        tmp = z[o_tmp:o_tmp + N_TMP]
+        nn_gain = (p.nn_gain_vr, p.nn_gain_pq, p.nn_gain_ab)
+        nn_sigma = (p.nn_sigma_vr, p.nn_sigma_pq, p.nn_sigma_ab)
+        do_gain = (p.do_gain_vr_ps, p.do_gain_pq_ps, p.do_gain_ab_ps)
+        # the exact steps' coefficients (blocks.discretise), one per network and per observer
+        w_coef = (zoh1_coefficients_kernel(nn_gain[0] * nn_sigma[0], dt_s),
+                  zoh1_coefficients_kernel(nn_gain[1] * nn_sigma[1], dt_s),
+                  zoh1_coefficients_kernel(nn_gain[2] * nn_sigma[2], dt_s))
+        do_coef = (zoh1_coefficients_kernel(do_gain[0], dt_s),
+                   zoh1_coefficients_kernel(do_gain[1], dt_s),
+                   zoh1_coefficients_kernel(do_gain[2], dt_s))
+        u_last = z[o_u:o_u + 4]  # the command held over the elapsed period (lat, lon, col, ped)
 
-    # loop 2a: (v, r) -> collective, pedal (31), saturated about trim
-    nn = tmp[12:18]  # W^T S of [vr, pq, ab]
-    z_vr = (x2[0], x2[3])
-    e_vr = (e2[0], e2[3])
-    rbf_basis_into(z_vr, centres[:, :2], p.nn_width, s[0])
-    adapt_weights(w[0], drive[0], s[0], e_vr, nn_gain[0], w_coef[0], first)  # law (33)
-    rbf_output_into(w[0], s[0], nn[0:2])
-    g_v = p.nom_zcol_per_mass * cphi * cth
-    f1_v = -p.nom_g_mps2 + g_v * u_last[2] + nn[0]  # f_nom here under the last command
-    f1_r = p.nom_n_col * u_last[2] + p.nom_n_ped * u_last[3] + nn[1]
-    dhat_vr = (advance_observer(z, o_xi, o_x0, o_f0, 0, z_vr[0], f1_v, do_gain[0], dt_s,
-                                do_coef[0], first),
-               advance_observer(z, o_xi, o_x0, o_f0, 1, z_vr[1], f1_r, do_gain[0], dt_s,
-                                do_coef[0], first))  # observer (35)
-    w_v = (p.nom_g_mps2 - p.k_vr_ps[0] * e_vr[0] - nn[0] - dhat_vr[0] + x2d_dot[0]
-           - coupling[0])
-    w_r = (-0.0 - p.k_vr_ps[1] * e_vr[1] - nn[1] - dhat_vr[1] + x2d_dot[3] - coupling[3])
-    u_col = w_v / g_v
-    d_col = p.nom_col_trim_rad + smooth_saturation_kernel(u_col - p.nom_col_trim_rad,
-                                                          p.col_limit_rad)
-    u_ped = (w_r - p.nom_n_col * d_col) / p.nom_n_ped
-    d_ped = p.nom_ped_trim_rad + smooth_saturation_kernel(u_ped - p.nom_ped_trim_rad,
-                                                          p.ped_limit_rad)
+        x1, x2, x3, x1d, dx1d = paper_frame(xin, ref)
+        err = tracking_error(x1, x1d)
+        sphi, cphi = np.sin(x1[1]), np.cos(x1[1])
+        sth, cth = np.sin(x1[2]), np.cos(x1[2])
 
-    # loop 2b: (p, q) -> desired flapping (32), tanh-saturated to abar = bbar
-    pq = (x2[1], x2[2])
-    e_pq = (e2[1], e2[2])
-    rbf_basis_into((x2[1], x2[2], x2[3]), centres[:, :3], p.nn_width, s[1])
-    adapt_weights(w[1], drive[1], s[1], e_pq, nn_gain[1], w_coef[1], first)  # law (34)
-    rbf_output_into(w[1], s[1], nn[2:4])
-    bpq = p.nom_b_pq
-    f_pq = (x3[0] * bpq[0, 0] + x3[1] * bpq[0, 1] + nn[2],  # input-free: f_nom here
-            x3[0] * bpq[1, 0] + x3[1] * bpq[1, 1] + nn[3])
-    dhat_pq = (advance_observer(z, o_xi, o_x0, o_f0, 2, pq[0], f_pq[0], do_gain[1], dt_s,
-                                do_coef[1], first),
-               advance_observer(z, o_xi, o_x0, o_f0, 3, pq[1], f_pq[1], do_gain[1], dt_s,
-                                do_coef[1], first))  # observer (36)
-    v_pq = (-p.k_pq_ps[0] * e_pq[0] - nn[2] - dhat_pq[0] + x2d_dot[1] - coupling[1],
-            -p.k_pq_ps[1] * e_pq[1] - nn[3] - dhat_pq[1] + x2d_dot[2] - coupling[2])
-    bpi = p.nom_b_pq_inv
-    u_pq = (v_pq[0] * bpi[0, 0] + v_pq[1] * bpi[0, 1], v_pq[0] * bpi[1, 0] + v_pq[1] * bpi[1, 1])
-    x3d = (smooth_saturation_kernel(u_pq[0], p.flap_cmd_limit_rad),
-           smooth_saturation_kernel(u_pq[1], p.flap_cmd_limit_rad))
+        # loop 1: prescribed performance (the bound from ``ppf_bound``), virtual law (22)
+        y, rv = tmp[0:4], tmp[4:8]
+        ppf_clipped = False
+        for i in range(4):
+            rho, rho_dot = performance_bound_kernel(t_rel_s, p.rho0[i], p.rho_inf[i],
+                                                    p.ppf_decay_per_s)
+            d[D_RHO + i] = rho
+            rho, rho_dot = ppf_bound(z, o_ext, p, d, i, rho, rho_dot, dt_s, first)
+            varpi, r_fac, clipped = transform_error_kernel(err[i], rho)
+            ppf_clipped = ppf_clipped or clipped
+            y[i] = dx1d[i] + err[i] * (rho_dot / rho) - p.k_a_ps[i] * varpi / r_fac
+            rv[i] = r_fac * varpi
+            d[D_ERR + i] = err[i]
+            d[D_RATIO + i] = np.abs(err[i]) / rho
+            d[D_VARPI + i] = varpi
+        x2d = h_inv(sphi, cphi, sth, cth, y)
+        coupling = h_t(sphi, cphi, sth, cth, rv)  # c = M1^T varpi = H^T R varpi
 
-    # command filter for dx3d/dt
-    x3c = z[o_x3c:o_x3c + 2]
-    x3d_dot = tmp[22:24]
-    for i in range(2):
-        if first:
-            x3c[i], x3d_dot[i] = x3d[i], 0.0
-        else:
-            x3c[i], x3d_dot[i] = filter_step_kernel(x3c[i], x3d[i], p.filter_gain_per_s, dt_s)
+        # command filter for dx2d/dt
+        x2c = z[o_x2c:o_x2c + 4]
+        x2d_dot = tmp[8:12]
+        for i in range(4):
+            if first:
+                x2c[i], x2d_dot[i] = x2d[i], 0.0
+            else:
+                x2c[i], x2d_dot[i] = filter_step_kernel(x2c[i], x2d[i], p.filter_gain_per_s, dt_s)
+        e2 = (x2[0] - x2d[0], x2[1] - x2d[1], x2[2] - x2d[2], x2[3] - x2d[3])
 
-    # loop 3: flapping with the log-type BLF (43)
-    e3 = (x3[0] - x3d[0], x3[1] - x3d[1])
-    bound = (p.alpha_b_rad, p.beta_b_rad)
-    nu, gap = tmp[18:20], tmp[20:22]
-    blf_clipped = False
-    for i in range(2):
-        lim = BLF_CLIP * bound[i]
-        blf_clipped = blf_clipped or np.abs(e3[i]) > lim
-        _, nu[i], gap[i], _ = barrier_kernel(np.minimum(np.maximum(e3[i], -lim), lim), bound[i])
-        d[D_BLF_M + i] = barrier_margin_kernel(e3[i], bound[i])
-    rbf_basis_into((x3[0], x3[1], pq[0], pq[1]), centres, p.nn_width, s[2])
-    adapt_weights(w[2], drive[2], s[2], (p.blf_weight * nu[0], p.blf_weight * nu[1]),
-                  nn_gain[2], w_coef[2], first)  # law (44)
-    rbf_output_into(w[2], s[2], nn[4:6])
-    f3 = (-x2[2] - p.nom_inv_tau * x3[0], -x2[1] - p.nom_inv_tau * x3[1])
-    bab = p.nom_b_ab
-    f1_ab = (f3[0] + (u_last[0] * bab[0, 0] + u_last[1] * bab[0, 1]) + nn[4],
-             f3[1] + (u_last[0] * bab[1, 0] + u_last[1] * bab[1, 1]) + nn[5])
-    dhat_ab = (advance_observer(z, o_xi, o_x0, o_f0, 4, x3[0], f1_ab[0], do_gain[2], dt_s,
-                                do_coef[2], first),
-               advance_observer(z, o_xi, o_x0, o_f0, 5, x3[1], f1_ab[1], do_gain[2], dt_s,
-                                do_coef[2], first))  # observer (45)
-    bt = (e_pq[0] * bpq[0, 0] + e_pq[1] * bpq[1, 0], e_pq[0] * bpq[0, 1] + e_pq[1] * bpq[1, 1])
-    v_ab = (-f3[0] - p.k_ab_ps[0] * e3[0] - nn[4] - dhat_ab[0] + x3d_dot[0]
-            - gap[0] * bt[0] / p.blf_weight,
-            -f3[1] - p.k_ab_ps[1] * e3[1] - nn[5] - dhat_ab[1] + x3d_dot[1]
-            - gap[1] * bt[1] / p.blf_weight)
-    bai = p.nom_b_ab_inv
-    cyc = (v_ab[0] * bai[0, 0] + v_ab[1] * bai[0, 1], v_ab[0] * bai[1, 0] + v_ab[1] * bai[1, 1])
+        # loop 2a: (v, r) -> collective, pedal (31), saturated about trim
+        nn = tmp[12:18]  # W^T S of [vr, pq, ab]
+        z_vr = (x2[0], x2[3])
+        e_vr = (e2[0], e2[3])
+        rbf_basis_into(z_vr, centres[:, :2], p.nn_width, s[0])
+        adapt_weights(w[0], drive[0], s[0], e_vr, nn_gain[0], w_coef[0], first)  # law (33)
+        rbf_output_into(w[0], s[0], nn[0:2])
+        g_v = p.nom_zcol_per_mass * cphi * cth
+        f1_v = -p.nom_g_mps2 + g_v * u_last[2] + nn[0]  # f_nom here under the last command
+        f1_r = p.nom_n_col * u_last[2] + p.nom_n_ped * u_last[3] + nn[1]
+        dhat_vr = (advance_observer(z, o_xi, o_x0, o_f0, 0, z_vr[0], f1_v, do_gain[0], dt_s,
+                                    do_coef[0], first),
+                   advance_observer(z, o_xi, o_x0, o_f0, 1, z_vr[1], f1_r, do_gain[0], dt_s,
+                                    do_coef[0], first))  # observer (35)
+        w_v = (p.nom_g_mps2 - p.k_vr_ps[0] * e_vr[0] - nn[0] - dhat_vr[0] + x2d_dot[0]
+               - coupling[0])
+        w_r = (-0.0 - p.k_vr_ps[1] * e_vr[1] - nn[1] - dhat_vr[1] + x2d_dot[3] - coupling[3])
+        u_col = w_v / g_v
+        d_col = p.nom_col_trim_rad + smooth_saturation_kernel(u_col - p.nom_col_trim_rad,
+                                                              p.col_limit_rad)
+        u_ped = (w_r - p.nom_n_col * d_col) / p.nom_n_ped
+        d_ped = p.nom_ped_trim_rad + smooth_saturation_kernel(u_ped - p.nom_ped_trim_rad,
+                                                              p.ped_limit_rad)
 
-    # the start of the observers' next step: this sample's states and f_nom under this command
-    f0 = (-p.nom_g_mps2 + g_v * d_col + nn[0],
-          p.nom_n_col * d_col + p.nom_n_ped * d_ped + nn[1],
-          f_pq[0], f_pq[1],
-          f3[0] + (cyc[0] * bab[0, 0] + cyc[1] * bab[0, 1]) + nn[4],
-          f3[1] + (cyc[0] * bab[1, 0] + cyc[1] * bab[1, 1]) + nn[5])
-    x_obs = (z_vr[0], z_vr[1], pq[0], pq[1], x3[0], x3[1])
-    for i in range(6):
-        z[o_x0 + i], z[o_f0 + i] = x_obs[i], f0[i]
-    for k in range(3):
-        norm2 = 0.0
-        for j in range(n):
-            for m in range(2):
-                norm2 += w[k, j, m] * w[k, j, m]
-        d[D_NN_NORM + k] = np.sqrt(norm2)
+        # loop 2b: (p, q) -> desired flapping (32), tanh-saturated to abar = bbar
+        pq = (x2[1], x2[2])
+        e_pq = (e2[1], e2[2])
+        rbf_basis_into((x2[1], x2[2], x2[3]), centres[:, :3], p.nn_width, s[1])
+        adapt_weights(w[1], drive[1], s[1], e_pq, nn_gain[1], w_coef[1], first)  # law (34)
+        rbf_output_into(w[1], s[1], nn[2:4])
+        bpq = p.nom_b_pq
+        f_pq = (x3[0] * bpq[0, 0] + x3[1] * bpq[0, 1] + nn[2],  # input-free: f_nom here
+                x3[0] * bpq[1, 0] + x3[1] * bpq[1, 1] + nn[3])
+        dhat_pq = (advance_observer(z, o_xi, o_x0, o_f0, 2, pq[0], f_pq[0], do_gain[1], dt_s,
+                                    do_coef[1], first),
+                   advance_observer(z, o_xi, o_x0, o_f0, 3, pq[1], f_pq[1], do_gain[1], dt_s,
+                                    do_coef[1], first))  # observer (36)
+        v_pq = (-p.k_pq_ps[0] * e_pq[0] - nn[2] - dhat_pq[0] + x2d_dot[1] - coupling[1],
+                -p.k_pq_ps[1] * e_pq[1] - nn[3] - dhat_pq[1] + x2d_dot[2] - coupling[2])
+        bpi = p.nom_b_pq_inv
+        u_pq = (v_pq[0] * bpi[0, 0] + v_pq[1] * bpi[0, 1],
+                v_pq[0] * bpi[1, 0] + v_pq[1] * bpi[1, 1])
+        x3d = (smooth_saturation_kernel(u_pq[0], p.flap_cmd_limit_rad),
+               smooth_saturation_kernel(u_pq[1], p.flap_cmd_limit_rad))
+        on_saturation(z, o_ext, p, d, (d_col - u_col, d_ped - u_ped, x3d[0] - u_pq[0],
+                                       x3d[1] - u_pq[1]), g_v, sphi, cphi, sth, cth)
 
-    u[0], u[1], u[2], u[3] = cyc[0], cyc[1], d_col, d_ped
-    for i in range(4):
-        u_last[i] = u[i]
-    d[D_PPF_CLIP] = ppf_clipped
-    d[D_VEL_D] = x2d[0]
-    d[D_E_VEL] = e2[0]
-    for i in range(3):
-        d[D_OMEGA_D + i] = x2d[1 + i]
-        d[D_E_OMEGA + i] = e2[1 + i]
-    d[D_COL_U], d[D_PED_U] = u_col, u_ped
-    for i in range(2):
-        d[D_FLAP_DU + i] = u_pq[i]
-        d[D_FLAP_D + i] = x3d[i]
-        d[D_FLAP_E + i] = e3[i]
-        d[D_DHAT + i] = dhat_vr[i]
-        d[D_DHAT + 2 + i] = dhat_pq[i]
-        d[D_DHAT + 4 + i] = dhat_ab[i]
-    for i in range(6):
-        d[D_NN + i] = nn[i]
-    d[D_BLF_CLIP] = blf_clipped
+        # command filter for dx3d/dt
+        x3c = z[o_x3c:o_x3c + 2]
+        x3d_dot = tmp[22:24]
+        for i in range(2):
+            if first:
+                x3c[i], x3d_dot[i] = x3d[i], 0.0
+            else:
+                x3c[i], x3d_dot[i] = filter_step_kernel(x3c[i], x3d[i], p.filter_gain_per_s, dt_s)
+
+        # loop 3: flapping with the log-type BLF (43)
+        e3 = (x3[0] - x3d[0], x3[1] - x3d[1])
+        bound = (p.alpha_b_rad, p.beta_b_rad)
+        nu, gap = tmp[18:20], tmp[20:22]
+        blf_clipped = False
+        for i in range(2):
+            lim = BLF_CLIP * bound[i]
+            blf_clipped = blf_clipped or np.abs(e3[i]) > lim
+            _, nu[i], gap[i], _ = barrier_kernel(np.minimum(np.maximum(e3[i], -lim), lim), bound[i])
+            d[D_BLF_M + i] = barrier_margin_kernel(e3[i], bound[i])
+        rbf_basis_into((x3[0], x3[1], pq[0], pq[1]), centres, p.nn_width, s[2])
+        adapt_weights(w[2], drive[2], s[2], (p.blf_weight * nu[0], p.blf_weight * nu[1]),
+                      nn_gain[2], w_coef[2], first)  # law (44)
+        rbf_output_into(w[2], s[2], nn[4:6])
+        f3 = (-x2[2] - p.nom_inv_tau * x3[0], -x2[1] - p.nom_inv_tau * x3[1])
+        bab = p.nom_b_ab
+        f1_ab = (f3[0] + (u_last[0] * bab[0, 0] + u_last[1] * bab[0, 1]) + nn[4],
+                 f3[1] + (u_last[0] * bab[1, 0] + u_last[1] * bab[1, 1]) + nn[5])
+        dhat_ab = (advance_observer(z, o_xi, o_x0, o_f0, 4, x3[0], f1_ab[0], do_gain[2], dt_s,
+                                    do_coef[2], first),
+                   advance_observer(z, o_xi, o_x0, o_f0, 5, x3[1], f1_ab[1], do_gain[2], dt_s,
+                                    do_coef[2], first))  # observer (45)
+        bt = (e_pq[0] * bpq[0, 0] + e_pq[1] * bpq[1, 0], e_pq[0] * bpq[0, 1] + e_pq[1] * bpq[1, 1])
+        v_ab = (-f3[0] - p.k_ab_ps[0] * e3[0] - nn[4] - dhat_ab[0] + x3d_dot[0]
+                - gap[0] * bt[0] / p.blf_weight,
+                -f3[1] - p.k_ab_ps[1] * e3[1] - nn[5] - dhat_ab[1] + x3d_dot[1]
+                - gap[1] * bt[1] / p.blf_weight)
+        bai = p.nom_b_ab_inv
+        cyc = (v_ab[0] * bai[0, 0] + v_ab[1] * bai[0, 1], v_ab[0] * bai[1, 0] + v_ab[1] * bai[1, 1])
+
+        # the start of the observers' next step: this sample's states and f_nom under this command
+        f0 = (-p.nom_g_mps2 + g_v * d_col + nn[0],
+              p.nom_n_col * d_col + p.nom_n_ped * d_ped + nn[1],
+              f_pq[0], f_pq[1],
+              f3[0] + (cyc[0] * bab[0, 0] + cyc[1] * bab[0, 1]) + nn[4],
+              f3[1] + (cyc[0] * bab[1, 0] + cyc[1] * bab[1, 1]) + nn[5])
+        x_obs = (z_vr[0], z_vr[1], pq[0], pq[1], x3[0], x3[1])
+        for i in range(6):
+            z[o_x0 + i], z[o_f0 + i] = x_obs[i], f0[i]
+        for k in range(3):
+            norm2 = 0.0
+            for j in range(n):
+                for m in range(2):
+                    norm2 += w[k, j, m] * w[k, j, m]
+            d[D_NN_NORM + k] = np.sqrt(norm2)
+
+        u[0], u[1], u[2], u[3] = cyc[0], cyc[1], d_col, d_ped
+        for i in range(4):
+            u_last[i] = u[i]
+        d[D_PPF_CLIP] = ppf_clipped
+        d[D_VEL_D] = x2d[0]
+        d[D_E_VEL] = e2[0]
+        for i in range(3):
+            d[D_OMEGA_D + i] = x2d[1 + i]
+            d[D_E_OMEGA + i] = e2[1 + i]
+        d[D_COL_U], d[D_PED_U] = u_col, u_ped
+        for i in range(2):
+            d[D_FLAP_DU + i] = u_pq[i]
+            d[D_FLAP_D + i] = x3d[i]
+            d[D_FLAP_E + i] = e3[i]
+            d[D_DHAT + i] = dhat_vr[i]
+            d[D_DHAT + 2 + i] = dhat_pq[i]
+            d[D_DHAT + 4 + i] = dhat_ab[i]
+        for i in range(6):
+            d[D_NN + i] = nn[i]
+        d[D_BLF_CLIP] = blf_clipped
+
+    return member
+
+ppc_member = make_ppc_member(paper_bound, ignore_saturation)
 
 
 def check_positive(who: str, gains, names: tuple[str, ...], allow_zero: tuple[str, ...] = ()):
@@ -558,9 +603,14 @@ class PpcNnController(CompiledFlappingController):
     _who = "PpcNnController"
 
     def __init__(self, gains: PpcNnGains | None = None):
-        self.gains = g = gains or PpcNnGains()
+        self._build(gains or PpcNnGains(), ppc_member, DIAG, {})
+
+    def _build(self, g: PpcNnGains, member, diag: cp.DiagLayout, extra: dict) -> None:
+        """Check the gains ``g``, pack them with the nominal matrices and ``extra`` (a
+        variant's own record fields) into the record ``member`` reads, and set up."""
+        self.gains = g
         # NN and observer gains may be 0 (switches the network / observer off, for ablations)
-        check_positive("PpcNnGains", g, (
+        check_positive(type(g).__name__, g, (
             "mass_kg", "flap_tau_s", "z_col_n_per_rad", "k_a_ps", "k_vr_ps", "k_pq_ps",
             "k_ab_ps", "flap_cmd_limit_rad", "col_limit_rad", "ped_limit_rad", "alpha_b_rad",
             "beta_b_rad", "blf_weight", "nn_nodes", "nn_width", "cmd_filter_tau_s",
@@ -574,9 +624,9 @@ class PpcNnController(CompiledFlappingController):
         nom = NominalMatrices(g)
         values = cp.dataclass_values(g)
         values.update(rho0=rho0, rho_inf=rho_inf, filter_gain_per_s=1.0 / g.cmd_filter_tau_s,
-                      **nom.record_values())
-        self._setup(ppc_member, cp.gains_record(values),
-                    diagonal_centres(g.nn_nodes, 4, g.nn_centre_lo, g.nn_centre_hi), DIAG)
+                      **extra, **nom.record_values())
+        self._setup(member, cp.gains_record(values),
+                    diagonal_centres(g.nn_nodes, 4, g.nn_centre_lo, g.nn_centre_hi), diag)
 
     def _initial_state(self, xin: np.ndarray) -> np.ndarray:
         """W = 0, zero observer estimates (xi(0) = -Lambda x(0)); filters start at the first
