@@ -110,10 +110,26 @@ batch_shape_of = cp.batch_shape_of
 
 
 @dataclass(frozen=True)
-class PpcNnGains(FlappingNominalModel):
+class RbfNetworkGains:
+    """The constants of the (p, q) and flapping networks, laws (34) and (44), and of every
+    network's basis (spec 4.4, 4.5, RECONSTRUCTED); the 6-DOF controller's networks take them
+    over (``ppc_nn_6dof``)."""
+
+    nn_gain_pq: float = 2.0  # Gamma_pq (scalar x I)
+    nn_gain_ab: float = 0.5
+    nn_sigma_pq: float = 0.5
+    nn_sigma_ab: float = 0.5
+    nn_nodes: int = 11
+    nn_centre_lo: float = -2.0
+    nn_centre_hi: float = 2.0
+    nn_width: float = 2.0
+
+
+@dataclass(frozen=True)
+class PpcNnGains(FlappingNominalModel, RbfNetworkGains):
     """Design constants of spec section 4.5 (FOUND: rho0, rho_inf, l, beta_b; the rest
-    RECONSTRUCTED) on top of the nominal model. Channel order of K_A and the PPF is
-    (z, phi, theta, psi)."""
+    RECONSTRUCTED) on top of the nominal model, and the networks' (``RbfNetworkGains``).
+    Channel order of K_A and the PPF is (z, phi, theta, psi)."""
 
     rho0_z_m: float = 15.0
     rho0_att_rad: tuple[float, float, float] = (15.0, 15.0, 15.0)
@@ -131,15 +147,7 @@ class PpcNnGains(FlappingNominalModel):
     beta_b_rad: float = 0.2  # BLF bound on e_b
     blf_weight: float = 1.0  # l_ab
     nn_gain_vr: float = 2.0  # Gamma_Vr (scalar x I)
-    nn_gain_pq: float = 2.0
-    nn_gain_ab: float = 0.5
     nn_sigma_vr: float = 0.5
-    nn_sigma_pq: float = 0.5
-    nn_sigma_ab: float = 0.5
-    nn_nodes: int = 11
-    nn_centre_lo: float = -2.0
-    nn_centre_hi: float = 2.0
-    nn_width: float = 2.0
     do_gain_vr_ps: float = 10.0  # Lambda_Vr (scalar x I)
     do_gain_pq_ps: float = 10.0
     do_gain_ab_ps: float = 20.0

@@ -105,7 +105,7 @@ from .blocks.prescribed import performance_bound_kernel, transform_error_kernel
 from .blocks.rbf import diagonal_centres, rbf_basis_into, rbf_output_into
 from .blocks.saturation import smooth_saturation_kernel
 from .nominal import SixDofNominalModel, rotor_torque_kernel
-from .ppc_nn import BLF_CLIP, adapt_weights, advance_observer, check_positive
+from .ppc_nn import BLF_CLIP, RbfNetworkGains, adapt_weights, advance_observer, check_positive
 from .safe_sodo import (STATE_CHANNELS, check_safe_sodo, dsc_filter, observer_nominal,
                         protect_group, rotate)
 
@@ -117,7 +117,7 @@ _OBS_X = (X_VEL, X_VEL + 1, X_VEL + 2, X_OMEGA, X_OMEGA + 1, X_OMEGA + 2, X_FLAP
 
 
 @dataclass(frozen=True)
-class PpcNn6DofGains(SixDofNominalModel):
+class PpcNn6DofGains(SixDofNominalModel, RbfNetworkGains):
     """Gains on top of the 6-DOF nominal model (all OURS, chosen for the medium600 model; the
     outer-loop values are the 2023 reconstruction's, the NN constants the 2018 one's)."""
 
@@ -153,15 +153,7 @@ class PpcNn6DofGains(SixDofNominalModel):
     flap_blf_fraction: float = 0.45  # BLF bound: this x half-width
     flap_default_bound_rad: float = 0.2  # +- bound when the reference has none
     blf_weight: float = 1.0  # l_ab
-    # RBF networks (2018 spec 4.4) and DOs (2018 (35), (36), (45))
-    nn_gain_pq: float = 2.0
-    nn_gain_ab: float = 0.5
-    nn_sigma_pq: float = 0.5
-    nn_sigma_ab: float = 0.5
-    nn_nodes: int = 11
-    nn_centre_lo: float = -2.0
-    nn_centre_hi: float = 2.0
-    nn_width: float = 2.0
+    # RBF networks: the 2018 ones' (RbfNetworkGains); DOs (2018 (35), (36), (45))
     do_gain_vel_ps: float = 6.0
     do_gain_omega_ps: float = 10.0
     do_gain_flap_ps: float = 20.0
