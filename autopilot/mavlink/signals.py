@@ -130,6 +130,13 @@ _KINDS: dict[str, tuple[type, tuple[str, ...], dict[str, float]]] = {
 _POSITIVE = {"width_s", "tau_s", "period_s", "omega_f_radps"}
 
 
+def term_parameters(kind: str) -> dict[str, float | None]:
+    """A term kind's parameters: required ones map to None, optional ones to their default
+    (KeyError for an unknown kind)."""
+    _, required, optional = _KINDS[kind]
+    return {**{k: None for k in required}, **optional}
+
+
 def signal_from_spec(terms: Any, where: str = "signal") -> SignalSum:
     """Build a channel from its data description (a number, or a list of term tables).
 

@@ -6,7 +6,7 @@ in worker processes or on Dask, ``results`` keeps Parquet chunks, ``report`` sum
 
 from .results import ResultsError, open_results
 from .runner import RunSummary, evaluate_samples, run_campaign, run_chunk
-from .spec import Campaign, CampaignError, load_campaign
+from .spec import Campaign, CampaignError, load_campaign, load_campaigns
 
 __all__ = ["Campaign", "CampaignError", "ResultsError", "RunSummary", "evaluate_samples",
-           "load_campaign", "open_results", "run_campaign", "run_chunk"]
+           "load_campaign", "load_campaigns", "open_results", "run_campaign", "run_chunk"]

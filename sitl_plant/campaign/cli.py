@@ -1,11 +1,15 @@
 """``heli-campaign``: Monte Carlo campaigns from the command line.
 
     heli-campaign run CAMPAIGN.toml [--out DIR] [--workers N | --scheduler tcp://HOST:PORT]
+                                    [--samples N] [--set NAME]
     heli-campaign report DIR [--no-plots] [--no-worst]
     heli-campaign rerun-sample DIR SAMPLE [--controller NAME] [--rrd FILE]
     heli-campaign sitl CAMPAIGN.toml --samples 0,1 [--controller NAME] [--instance N]
 
 ``run`` resumes an interrupted campaign in the same directory (finished chunks are skipped).
+A file of several scenarios (``[[set]]`` tables) runs each set into ``DIR/<set>``, and
+``report DIR`` reports each set and all of them together; ``--samples N`` flies N samples per
+set instead of the file's (a small configuration of the same campaign, another directory).
 ``rerun-sample`` flies one sample alone and prints its row next to the stored one. ``sitl``
 flies samples through the full SITL stack (plant and autopilot processes over MAVLink, in
 lockstep) and compares their metrics with the in-process loop.
@@ -17,31 +21,43 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from .results import ResultsError, open_results
-from .spec import CampaignError, load_campaign
+from .spec import CampaignError, load_campaign, load_campaigns
 
 
 def _run(args) -> int:
     from .runner import run_campaign
 
-    c = load_campaign(args.campaign)
-    out = args.out or c.output
-    print(f"campaign {c.name}: {c.samples} samples x {len(c.controllers)} controllers "
-          f"({', '.join(c.controllers)}) on {c.scenario_name}, {c.n_chunks} chunks -> {out}")
-    s = run_campaign(c, out, workers=args.workers, scheduler=args.scheduler,
-                     progress=not args.quiet)
-    print(f"{s.backend}: ran {s.chunks_run} chunks ({s.chunks_skipped} already done), "
-          f"{s.rows_written} rows, {s.error_rows} errors, {s.wall_s:.1f} s wall, "
-          f"{100 * s.outside_fraction:.0f} % outside the simulation")
+    cs = load_campaigns(args.campaign)
+    if args.set:
+        names = [c.set_name for c in cs]
+        if args.set not in names:
+            raise CampaignError(f"--set {args.set!r}: the file's sets are {names}")
+        cs = [c for c in cs if c.set_name == args.set]
+    if args.samples is not None:
+        if args.samples < 1:
+            raise CampaignError(f"--samples {args.samples}: expected at least 1")
+        cs = [replace(c, samples=args.samples) for c in cs]
+    for c in cs:
+        out = (Path(args.out) / c.set_name if c.set_name else Path(args.out)) if args.out \
+            else c.output
+        print(f"campaign {c.name}: {c.samples} samples x {len(c.controllers)} controllers "
+              f"({', '.join(c.controllers)}) on {c.scenario_name}, {c.n_chunks} chunks -> {out}")
+        s = run_campaign(c, out, workers=args.workers, scheduler=args.scheduler,
+                         progress=not args.quiet)
+        print(f"{s.backend}: ran {s.chunks_run} chunks ({s.chunks_skipped} already done), "
+              f"{s.rows_written} rows, {s.error_rows} errors, {s.wall_s:.1f} s wall, "
+              f"{100 * s.outside_fraction:.0f} % outside the simulation")
     return 0
 
 
 def _report(args) -> int:
-    from .report import write_report
+    from .report import write_reports
 
-    s = write_report(args.dir, plots=not args.no_plots, worst=not args.no_worst)
+    s = write_reports(args.dir, plots=not args.no_plots, worst=not args.no_worst)
     print(s["text"])
     print("wrote " + ", ".join(s["files"]))
     return 0
@@ -111,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="local worker processes (default 0: vectorized in this process)")
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://HOST:8786")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--samples", type=int, help="samples per set instead of the file's")
+    p.add_argument("--set", help="run only this set of a [[set]] file")
     p.set_defaults(fn=_run)
     p = sub.add_parser("report", help="summary table, plots and worst samples")
     p.add_argument("dir", help="campaign output directory")

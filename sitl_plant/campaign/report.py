@@ -1,13 +1,20 @@
 """A campaign's summary: a table per controller, PNG plots, and the worst samples replayed.
 
 ``summarise`` gives, per controller, the violation probability (any constrained state outside
-its bounds at any control instant) with its 95 % Wilson interval, quantiles of the minimum margin
-of each constrained state and of the tracking errors, and, when the disturbance scale varies, the
-violation probability per scale. ``write_report`` writes that table (``report.txt``,
-``report.json``) and the plots: ``margins.png`` (margin histograms per constrained state),
-``violation_vs_scale.png`` and ``worst.png`` (each controller's worst sample, the sample whose
-state came nearest to or went furthest past a bound, replayed with every signal by
-``run_closed_loop``); ``worst.rrd`` holds those replays as a Rerun recording.
+its bounds at any control instant) and the probability of losing the aircraft (a row whose
+status is one of ``simulate.LOSS_STATUSES``: roll or pitch beyond the campaign's limit, the
+ground in flight, a non-finite state, a bad command, the controller raising), each with its
+95 % Wilson interval, the loss reasons, quantiles of the minimum margin of each constrained
+state, of the largest tilt and of the tracking errors, and, when the disturbance scale varies,
+all of these per scale (the worst margins: the smallest minimum margin of each channel). Rows
+with status ERROR (a sample that could not be built) count in neither. ``write_report``
+writes that table (``report.txt``, ``report.json``) and the plots: ``margins.png`` (margin
+histograms per constrained state), ``violation_vs_scale.png`` (violation and loss probability)
+and ``worst.png`` (each controller's worst sample, the sample whose state came nearest to or
+went furthest past a bound, replayed with every signal by ``run_closed_loop``); ``worst.rrd``
+holds those replays as a Rerun recording. A directory of several sets (``[[set]]``) gets each
+set's report in its own directory and the sets' tables together at the top
+(``write_reports``).
 """
 
 from __future__ import annotations
@@ -23,7 +30,9 @@ from ..files import save_figure
 from ..recording import save_rrd
 from ..scenario import scenario_from_data
 from .results import open_results
+from .results import MANIFEST
 from .sampling import draw_sample, sample_scenario
+from .simulate import LOSS_STATUSES
 from .spec import Campaign
 
 Z95 = 1.959963984540054
@@ -31,14 +40,16 @@ UNCONSTRAINED_HALF_WIDTH = 1.0e3  # a "bound" this far away marks a channel as f
 
 
 def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion k / n (0, 1 for n = 0)."""
+    """Wilson score interval of a binomial proportion k / n (0, 1 for n = 0); E. B. Wilson,
+    "Probable inference, the law of succession, and statistical inference", JASA 22, 1927."""
     if n == 0:
         return 0.0, 1.0
     p = k / n
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # exactly 0 (1) at k = 0 (n), and around p, where rounding would leave them a hair off
+    return (0.0 if k == 0 else min(p, centre - half)), (1.0 if k == n else max(p, centre + half))
 
 
 def constrained_channels(c: Campaign) -> list[str]:
@@ -82,17 +93,26 @@ def summarise(c: Campaign, table) -> dict:
     out = {"campaign": c.name, "samples": c.samples, "channels": channels, "controllers": {}}
     viol_all = np.array([bool(v) if v is not None else False
                          for v in cols.get("violated", [None] * len(ctrl))])
+    lost_all = np.isin(status, list(LOSS_STATUSES))
+    margin_cols = {ch: np.array(cols[f"min_margin_{ch}"], dtype=float) for ch in channels}
+    tilt_all = np.array(cols.get("max_tilt_deg", [math.nan] * len(ctrl)), dtype=float)
     for name in c.controllers:
         sel = ctrl == name
         ok = sel & (status != "ERROR")
         viol = viol_all & ok
+        lost = lost_all & ok
         lo, hi = wilson(int(viol.sum()), int(ok.sum()))
         entry = {"rows": int(sel.sum()), "errors": int((sel & (status == "ERROR")).sum()),
                  "not_completed": int((ok & (status != "COMPLETED")).sum()),
                  "violations": int(viol.sum()), "p_violation": float(viol.sum() / max(ok.sum(), 1)),
                  "p_violation_ci95": [lo, hi], "min_margin": {}, "rms_err": {},
                  "max_bound_ratio": _q(np.array(cols["max_bound_ratio"], dtype=float)[ok])
-                 if "max_bound_ratio" in cols else {}}
+                 if "max_bound_ratio" in cols else {},
+                 "losses": int(lost.sum()), "p_loss": float(lost.sum() / max(ok.sum(), 1)),
+                 "p_loss_ci95": list(wilson(int(lost.sum()), int(ok.sum()))),
+                 "loss_reasons": {str(r): int((lost & (status == r)).sum())
+                                  for r in sorted(set(status[lost]))},
+                 "max_tilt_deg": _q(tilt_all[ok])}
         for ch in channels:
             entry["min_margin"][ch] = _q(np.array(cols[f"min_margin_{ch}"], dtype=float)[ok])
         for ch in refs:
@@ -101,9 +121,13 @@ def summarise(c: Campaign, table) -> dict:
             scale = np.array(cols["scale"], dtype=float)
             by = {}
             for label, at in _scale_bins(scale, ok):
-                k, n = int((viol & at).sum()), int(at.sum())
+                k, n, m = int((viol & at).sum()), int(at.sum()), int((lost & at).sum())
                 by[label] = {"n": n, "violations": k, "p_violation": k / n,
-                             "ci95": list(wilson(k, n))}
+                             "ci95": list(wilson(k, n)), "losses": m, "p_loss": m / n,
+                             "loss_ci95": list(wilson(m, n)),
+                             "worst_margin": {ch: _q(v[at])["min"]
+                                              for ch, v in margin_cols.items()},
+                             "max_tilt_deg": _q(tilt_all[at])["max"]}
             entry["by_scale"] = by
         out["controllers"][name] = entry
     return out
@@ -116,7 +140,11 @@ def format_summary(s: dict) -> str:
         lines += ["", f"controller {name}: {e['rows']} rows, {e['errors']} errors, "
                       f"{e['not_completed']} stopped early",
                   f"  P(violation) = {e['p_violation']:.3f}  ({e['violations']} of "
-                  f"{e['rows'] - e['errors']}; 95 % CI {lo:.3f} .. {hi:.3f})"]
+                  f"{e['rows'] - e['errors']}; 95 % CI {lo:.3f} .. {hi:.3f})",
+                  f"  P(loss)      = {e['p_loss']:.3f}  ({e['losses']} of "
+                  f"{e['rows'] - e['errors']}; 95 % CI {e['p_loss_ci95'][0]:.3f} .. "
+                  f"{e['p_loss_ci95'][1]:.3f})"
+                  + (f"  reasons: {e['loss_reasons']}" if e["loss_reasons"] else "")]
         head = f"  {'quantity':28s}" + "".join(f"{q:>11s}" for q in ("min", "p5", "p50", "p95",
                                                                      "max"))
         lines.append(head)
@@ -124,14 +152,27 @@ def format_summary(s: dict) -> str:
         rows += [(f"rms error {ch}", q) for ch, q in e["rms_err"].items()]
         if e["max_bound_ratio"]:
             rows.append(("max |x - mid| / half-width", e["max_bound_ratio"]))
+        rows.append(("max roll/pitch [deg]", e["max_tilt_deg"]))
         for label, q in rows:
             lines.append(f"  {label:28s}" + "".join(f"{q[k]:11.4f}" for k in
                                                     ("min", "p5", "p50", "p95", "max")))
-        for scale, b in e.get("by_scale", {}).items():
-            lines.append(f"  scale {scale:>6s}: P(violation) = {b['p_violation']:.3f} "
-                         f"({b['violations']}/{b['n']}; 95 % CI {b['ci95'][0]:.3f} .. "
-                         f"{b['ci95'][1]:.3f})")
+        by = e.get("by_scale", {})
+        if by:
+            chans = list(next(iter(by.values()))["worst_margin"])
+            lines.append(f"  {'scale':>6s} {'n':>4s}  {'P(violation) [95 % CI]':24s} "
+                         f"{'P(loss) [95 % CI]':24s}" + "".join(f"{'worst ' + ch:>17s}"
+                                                                 for ch in chans)
+                         + f"{'max tilt':>10s}")
+        for scale, b in by.items():
+            lines.append(f"  {scale:>6s} {b['n']:4d}  {_p_ci(b['p_violation'], b['ci95']):24s} "
+                         f"{_p_ci(b['p_loss'], b['loss_ci95']):24s}"
+                         + "".join(f"{b['worst_margin'][ch]:17.4f}" for ch in chans)
+                         + f"{b['max_tilt_deg']:10.2f}")
     return "\n".join(lines)
+
+
+def _p_ci(p: float, ci) -> str:
+    return f"{p:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
 
 
 def worst_samples(c: Campaign, table) -> dict[str, int]:
@@ -177,6 +218,34 @@ def write_report(out_dir: str | Path, plots: bool = True, worst: bool = True) ->
     return s
 
 
+def set_dirs(out_dir: str | Path) -> list[Path]:
+    """The campaign directories under ``out_dir``: itself if it holds one campaign, else its
+    subdirectories that do (the sets of a ``[[set]]`` file), in name order."""
+    out = Path(out_dir)
+    if (out / MANIFEST).is_file():
+        return [out]
+    return sorted(d for d in out.iterdir() if (d / MANIFEST).is_file()) if out.is_dir() else []
+
+
+def write_reports(out_dir: str | Path, plots: bool = True, worst: bool = True) -> dict:
+    """``write_report`` for a campaign directory, or for each set under it and, at its top,
+    ``report.txt``/``report.json`` of every set's summary; the summary (with ``text``,
+    ``files`` and, for sets, ``sets``: set directory name -> summary)."""
+    out = Path(out_dir)
+    dirs = set_dirs(out)
+    if dirs == [out] or not dirs:
+        return write_report(out, plots, worst)  # (no campaign at all: its error)
+    sets = {d.name: write_report(d, plots, worst) for d in dirs}
+    text = "\n\n".join(f"== set {name} ==\n{s['text']}" for name, s in sets.items())
+    (out / "report.txt").write_text(text + "\n")
+    (out / "report.json").write_text(json.dumps(
+        {name: {k: v for k, v in s.items() if k not in ("text", "files")}
+         for name, s in sets.items()}, indent=1))
+    files = [str(out / "report.txt"), str(out / "report.json")]
+    files += [f for s in sets.values() for f in s["files"]]
+    return {"sets": sets, "text": text, "files": files}
+
+
 def _plots(c: Campaign, table, s: dict, out: Path, worst: bool) -> list[Path]:
     import matplotlib
 
@@ -210,19 +279,22 @@ def _plots(c: Campaign, table, s: dict, out: Path, worst: bool) -> list[Path]:
         files.append(out / "margins.png")
         save_figure(fig, files[-1])
     if any("by_scale" in e and len(e["by_scale"]) > 1 for e in s["controllers"].values()):
-        fig, ax = plt.subplots(figsize=(6.5, 4.0))
-        for name, e in s["controllers"].items():
-            sc = np.array([float(k) for k in e["by_scale"]])
-            p = np.array([b["p_violation"] for b in e["by_scale"].values()])
-            ci = np.array([b["ci95"] for b in e["by_scale"].values()])
-            ax.errorbar(sc, p, yerr=np.clip([p - ci[:, 0], ci[:, 1] - p], 0.0, None), marker="o", capsize=3,
-                        label=name)
-        ax.set_xlabel("disturbance scale")
-        ax.set_ylabel("P(constraint violated)")
-        ax.set_ylim(-0.05, 1.05)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        ax.set_title(f"{c.name}: violation probability (95 % Wilson intervals)", fontsize=10)
+        fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.0))
+        for ax, (key, ci_key, what) in zip(axes, (("p_violation", "ci95", "constraint violated"),
+                                                  ("p_loss", "loss_ci95", "aircraft lost"))):
+            for name, e in s["controllers"].items():
+                sc = np.array([float(k) for k in e["by_scale"]])
+                p = np.array([b[key] for b in e["by_scale"].values()])
+                ci = np.array([b[ci_key] for b in e["by_scale"].values()])
+                ax.errorbar(sc, p, yerr=np.clip([p - ci[:, 0], ci[:, 1] - p], 0.0, None),
+                            marker="o", capsize=3, label=name)
+            ax.set_xlabel("disturbance scale")
+            ax.set_ylabel(f"P({what})")
+            ax.set_ylim(-0.05, 1.05)
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=8)
+        fig.suptitle(f"{c.name}: violation and loss probability (95 % Wilson intervals)",
+                     fontsize=10)
         fig.tight_layout()
         files.append(out / "violation_vs_scale.png")
         save_figure(fig, files[-1])

@@ -69,7 +69,10 @@ class ResultStore:
         return done
 
     def write_chunk(self, chunk: int, rows: list[dict]) -> Path:
-        table = pa.Table.from_pylist(rows)
+        # every row's columns (pyarrow takes them from the first row alone, and the first may
+        # be a failure's row, without metrics)
+        names = list(dict.fromkeys(k for r in rows for k in r))
+        table = pa.Table.from_pylist([{k: r.get(k) for k in names} for r in rows])
         path = self.chunk_path(chunk)
         write_atomic(path, lambda f: pq.write_table(table, f))
         return path

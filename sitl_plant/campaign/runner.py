@@ -51,7 +51,7 @@ def evaluate_samples(c: Campaign, indices, controllers=None) -> tuple[list[dict]
         t0 = time.perf_counter()
         try:
             rows = evaluate([built[k][1] for k in ok], ctrl, duration, c.metrics.transient_s,
-                            c.metrics.settling_band) if ok else []
+                            c.metrics.settling_band, c.loss) if ok else []
         except Exception as exc:
             msg = "".join(traceback.format_exception_only(exc)).strip()
             rows = [{"status": "ERROR", "message": msg} for _ in ok]

@@ -4,8 +4,9 @@ Sample ``i`` draws from its own generator, ``SeedSequence(campaign_seed, spawn_k
 ``i``-th child of ``SeedSequence(campaign_seed).spawn``), so any sample can be drawn alone, in
 any process, and gives the same values. The draws are applied to the scenario's TOML data
 (``sample_scenario_data``): the true plant's parameters, the uncertainty scale, every
-disturbance's amplitude, an extra seeded gust profile, the initial state, and the scenario seed
-that drives every random profile. The same data, written as TOML (``to_toml``), is what the SITL
+disturbance's amplitude, an extra seeded gust profile, the initial state, the reshaped bounds
+and varied references (``variants``), and the scenario seed that drives every random
+profile. The same data, written as TOML (``to_toml``), is what the SITL
 mode's plant process loads, so in-process and SITL samples fly the same plant.
 """
 
@@ -19,17 +20,20 @@ import numpy as np
 
 from ..scenario import Scenario, scenario_from_data
 from .spec import Campaign, Dist
+from .variants import apply_variations, check_flyable, column
 
 # per disturbance profile: the parameters that scale with its amplitude
 _AMPLITUDE_KEYS = {"none": (), "constant": ("value",), "sinusoid": ("amplitude", "offset"),
                    "step": ("before", "after"), "gusts": ("rms",)}
 _PAPER_PROFILES = ("cja2018", "ma2023")  # amplitude through their 'scale' parameter
+FLYABLE_CHECK_S = 0.02  # a reshaped corridor must stay open at every such instant
 
 
 @dataclass(frozen=True)
 class Sample:
     """What sample ``index`` drew: ``values`` by column name (``scale``, ``param_<name>`` as a
-    relative error, ``unc_scale``, ``x0_<state>`` as an offset) and the scenario seed."""
+    relative error, ``unc_scale``, ``x0_<state>`` as an offset, ``shape_<channel>_<key>`` and
+    ``ref_<channel>_<key>``, see ``variants.column``) and the scenario seed."""
 
     index: int
     values: dict[str, float]
@@ -52,7 +56,7 @@ def _draw(d: Dist, rng: np.random.Generator, index: int) -> float:
 
 def draw_sample(c: Campaign, index: int) -> Sample:
     """Sample ``index``'s values, in a fixed order (parameters, uncertainty, scale, initial
-    state, then the scenario seed) from its own generator."""
+    state, shape, reference, then the scenario seed) from its own generator."""
     if not 0 <= index < c.samples:
         raise ValueError(f"sample {index} is outside the campaign's 0..{c.samples - 1}")
     rng = sample_rng(c.seed, index)
@@ -62,6 +66,9 @@ def draw_sample(c: Campaign, index: int) -> Sample:
     if c.disturbance_scale is not None:
         values["scale"] = _draw(c.disturbance_scale, rng, index)
     values.update({f"x0_{k}": _draw(d, rng, index) for k, d in c.initial_state.items()})
+    for kind, table in (("shape", c.shape), ("reference", c.reference)):
+        values.update({column(kind, ch, key): _draw(var.dist, rng, index)
+                       for ch, keys in table.items() for key, var in keys.items()})
     return Sample(index, values, int(rng.integers(0, 2**31 - 1)))
 
 
@@ -71,8 +78,9 @@ def _scaled(value, s: float):
 
 def sample_scenario_data(c: Campaign, sample: Sample, nominal: Scenario) -> dict:
     """The scenario TOML data of ``sample`` (``nominal``: the campaign's scenario, unsampled)."""
-    data = copy.deepcopy(c.scenario_data)
     v = sample.values
+    data = (apply_variations(c.scenario_data, c.shape, c.reference, v)
+            if c.shape or c.reference else copy.deepcopy(c.scenario_data))
     sc = data["scenario"]
     sc["seed"] = sample.scenario_seed
     if c.duration_s is not None:
@@ -103,10 +111,14 @@ def sample_scenario_data(c: Campaign, sample: Sample, nominal: Scenario) -> dict
 
 def sample_scenario(c: Campaign, sample: Sample, nominal: Scenario) -> tuple[Scenario, dict]:
     """The scenario ``sample`` flies, and its TOML data. Initial-state offsets are added to
-    the state the sampled plant starts in (its trim where the scenario sets no value)."""
+    the state the sampled plant starts in (its trim where the scenario sets no value). A
+    reshaped corridor that closes is refused (ValueError)."""
     data = sample_scenario_data(c, sample, nominal)
     where = f"{c.source}: sample {sample.index}"
     sc = scenario_from_data(data, where)
+    if c.shape:
+        check_flyable(sc.trajectory, list(c.shape), c.duration_s or sc.duration_s,
+                      FLYABLE_CHECK_S, where)
     if c.initial_state:
         init = data["plant"].setdefault("initial_state", {})
         for k in c.initial_state:

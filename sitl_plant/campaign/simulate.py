@@ -3,10 +3,14 @@
 The in-process closed loop (``sitl_plant.closed_loop``) steps one plant whose members share
 parameters and disturbance and records every sample. A campaign needs neither: here each member
 has its own true parameters, actuator limits (they follow the mass) and disturbance profile, and
-only the metrics are accumulated, online, so memory does not grow with the horizon. The loop is
-the same as ``run_closed_loop``'s (command from the state, check, record, step under the held
-command); a member that stops (non-finite state, roll or pitch at 90 deg, bad command) is frozen
-at its last state and recorded no more, the others go on.
+only the metrics are accumulated, online, so memory does not grow with the horizon, and each
+member may fly its own reference and bounds (a campaign's reshaped caves; members that share
+one are evaluated once). The loop is the same as ``run_closed_loop``'s (command from the
+state, check, record, step under the held command); a member that stops is frozen at its last
+state and recorded no more, the others go on. A member stops when the aircraft is lost
+(``LOSS_STATUSES``): a non-finite state, roll or pitch at 90 deg, a bad command, the
+controller raising, and the campaign's ``Loss`` criteria (``LossCheck``: roll or pitch beyond
+60 deg, the ground reached in flight); its row says why and when.
 
 Every member is evaluated through the same compiled functions as a run alone (the plant's RK4
 step per member, the controller's member function), and the metrics are element-wise, so a
@@ -24,16 +28,70 @@ from typing import Callable
 import numba
 import numpy as np
 
-from autopilot.control.base import VehicleState
+from autopilot.control.base import Bounds, Reference, VehicleState
 from autopilot.control.registry import make_controller
 
 from ..closed_loop import VEHICLE_CHANNELS, ExitStatus, RunResult
+from ..ground import HOP_M, GroundContact
 from ..integrate import compile_stepper, substep_times_s
 from ..scenario import Scenario
+from .spec import Loss
 
 DIST_BLOCK = 250  # control periods of disturbance samples computed per profile call
 DEFAULT_BAND = {"pos_n_m": 0.5, "pos_e_m": 0.5, "pos_d_m": 0.5, "phi_rad": 0.05,
                 "theta_rad": 0.05, "psi_rad": 0.05}
+TILT_LIMIT, GROUND_CONTACT = "TILT_LIMIT", "GROUND_CONTACT"  # statuses of the Loss criteria
+LOSS_STATUSES = frozenset({ExitStatus.NONFINITE_STATE.name, ExitStatus.ATTITUDE_LIMIT.name,
+                           ExitStatus.CONTROLLER_ERROR.name, ExitStatus.BAD_COMMAND.name,
+                           TILT_LIMIT, GROUND_CONTACT})
+"""Row statuses that mean the aircraft was lost (a campaign's P(loss))."""
+
+
+class LossCheck:
+    """The campaign's ``Loss`` criteria on a batch's states after each control period:
+    ``check(ned)`` gives the members beyond ``max_tilt_deg`` in roll or pitch, and those at
+    the ground in flight. The ground is ``ground.GroundContact``'s (down 0, or the start height
+    if lower); a member is in flight once it was more than ``ground.HOP_M`` above it (from the
+    start, for the cave; after the climb begins, for the 2018 run from z = 0)."""
+
+    def __init__(self, scs: list[Scenario], loss: Loss):
+        self.max_tilt_rad = np.radians(loss.max_tilt_deg)
+        self.ground = loss.ground_contact
+        if self.ground:
+            i = scs[0].model.state_names.index("pos_d_m")
+            self.ground_d_m = np.array([GroundContact.for_start(sc.model, sc.kernel_params(),
+                                                                sc.x0).ground_d_m for sc in scs])
+            self.airborne = np.array([sc.x0[i] for sc in scs]) < self.ground_d_m - HOP_M
+
+    def check(self, ned: dict) -> tuple[np.ndarray, np.ndarray]:
+        tilted = np.abs(ned["euler_rad"][:, :2]).max(axis=1) > self.max_tilt_rad
+        if not self.ground:
+            return tilted, np.zeros_like(tilted)
+        d = ned["pos_ned_m"][:, 2]
+        self.airborne |= d < self.ground_d_m - HOP_M
+        return tilted, self.airborne & (d >= self.ground_d_m)
+
+    def message(self, t_s: float, ned: dict, i: int, status: str) -> str:
+        if status == TILT_LIMIT:
+            phi, theta = np.degrees(ned["euler_rad"][i, :2])
+            return (f"t = {t_s:.4f} s: roll {phi:.1f} deg, pitch {theta:.1f} deg (limit "
+                    f"{np.degrees(self.max_tilt_rad):g} deg)")
+        return (f"t = {t_s:.4f} s: down {ned['pos_ned_m'][i, 2]:.3f} m at the ground "
+                f"({self.ground_d_m[i]:g} m) in flight")
+
+
+def stacked_reference(trajs, t_s: float) -> Reference:
+    """The references of members with their own trajectories, ``(B, ...)`` per field."""
+    refs = [tr.at(t_s) for tr in trajs]
+    stack = lambda obj, f: np.stack([getattr(o, f) for o in obj])  # noqa: E731
+    bounds = None
+    if refs[0].bounds is not None:
+        bs = [r.bounds for r in refs]
+        bounds = Bounds(bs[0].names, *(stack(bs, f) for f in ("lo", "hi", "lo_rate",
+                                                               "hi_rate")))
+    return Reference(*(stack(refs, f) for f in ("pos_ned_m", "vel_ned_mps", "acc_ned_mps2",
+                                                "euler_rad", "euler_rate_radps",
+                                                "euler_acc_radps2")), bounds=bounds)
 
 
 @lru_cache(maxsize=None)
@@ -71,7 +129,8 @@ class Metrics:
     bound); per referenced channel: RMS and max |error| after ``transient_s``, and the settling
     time (first instant after which |error| stays inside its band; NaN if it never does); per
     input: RMS of the command's deviation from the trim; where the controller reports prescribed
-    performance errors and bounds (``err_*``, ``rho_*``), the largest |err| / rho.
+    performance errors and bounds (``err_*``, ``rho_*``), the largest |err| / rho; the largest
+    roll or pitch (the margin to a tilt loss). The reference and bounds may be per member.
     """
 
     def __init__(self, batch: int, bound_names, ref_names, input_names, u_trim: np.ndarray,
@@ -94,6 +153,7 @@ class Metrics:
         self.effort = np.zeros((batch, m))
         self.steps = np.zeros(batch)
         self.err_rho = np.full(batch, np.nan)
+        self.max_tilt = np.zeros(batch)
 
     def update(self, t_s: float, ned: dict, ref, u: np.ndarray, diag: dict,
                active: np.ndarray) -> None:
@@ -109,7 +169,7 @@ class Metrics:
             ratio = np.abs(v - 0.5 * (b.lo + b.hi)) / (0.5 * (b.hi - b.lo))
             self.bound_ratio[a] = np.maximum(self.bound_ratio[a], ratio[a].max(axis=1))
         if self.ref_names:
-            refv = np.concatenate([ref.pos_ned_m, ref.euler_rad])[self.ref_idx]
+            refv = np.concatenate([ref.pos_ned_m, ref.euler_rad], axis=-1)[..., self.ref_idx]
             err = np.abs(np.stack([ned[f][:, i] for f, i in self.ref_ch], axis=1) - refv)
             if t_s >= self.transient_s:
                 self.sum_sq[a] += err[a] ** 2
@@ -122,6 +182,8 @@ class Metrics:
             self.settle[a] = s
         self.effort[a] += (u[a] - self.u_trim[a]) ** 2
         self.steps[a] += 1
+        tilt = np.abs(ned["euler_rad"][:, :2]).max(axis=1)
+        self.max_tilt[a] = np.maximum(self.max_tilt[a], tilt[a])
         ratios = [np.abs(v) / diag[f"rho_{k[4:]}"] for k, v in diag.items()
                   if k.startswith("err_") and f"rho_{k[4:]}" in diag]
         if ratios:  # diag values here are (B, k)
@@ -148,6 +210,7 @@ class Metrics:
             for j, n in enumerate(self.input_names):
                 row[f"effort_rms_{n}"] = float(np.sqrt(self.effort[i, j] / max(self.steps[i], 1)))
             row["max_err_rho_ratio"] = float(self.err_rho[i])
+            row["max_tilt_deg"] = float(np.degrees(self.max_tilt[i]))
             out.append(row)
         return out
 
@@ -167,12 +230,15 @@ def _disturbance_block(scs: list[Scenario], t_us: int, period_us: int, h_s: floa
 
 
 def simulate(scs: list[Scenario], controller: str, duration_s: float, transient_s: float,
-             bands: dict[str, float]) -> list[dict]:
-    """Fly ``scs`` (one scenario per member, same model, reference and rates) as one batch
-    under a fresh ``controller``; a row of metrics per member, with its exit status. Raises
-    what the controller raises (see ``evaluate``)."""
+             bands: dict[str, float], loss: Loss | None = None) -> list[dict]:
+    """Fly ``scs`` (one scenario per member, same model and rates; references and bounds
+    shared or each its own) as one batch under a fresh ``controller``; a row of metrics per
+    member, with its exit status. A controller that cannot be made, or raises, raises
+    ``ControllerFailure`` (see ``evaluate``)."""
     sc0 = scs[0]
     model, traj = sc0.model, sc0.trajectory
+    trajs = [sc.trajectory for sc in scs]
+    shared = all(tr == traj for tr in trajs[1:])
     period_us, dt_us = sc0.control_period_us, sc0.plant_dt_us
     n_sub, h_s = period_us // dt_us, dt_us * 1e-6
     kp0 = sc0.kernel_params()
@@ -184,16 +250,21 @@ def simulate(scs: list[Scenario], controller: str, duration_s: float, transient_
     u_trim = np.stack([np.broadcast_to(sc.u0, (model.n_input,)) for sc in scs]).astype(float)
     u_act = np.clip(u_trim, lo, hi)
     step = member_stepper(model.rates, type(kp0))
-    ctrl = make_controller(controller, model.name)
     B = len(scs)
     n_steps = int(round(duration_s * 1e6 / period_us))
     acc = Metrics(B, tuple(traj.bounds), tuple(traj.channels), model.input_names, u_trim,
                   period_us * 1e-6, transient_s, bands)
-    status = [ExitStatus.COMPLETED] * B
+    lost = LossCheck(scs, loss or Loss())
+    status = [ExitStatus.COMPLETED.name] * B
     message = [""] * B
+    stop_s = np.full(B, np.nan)
     active = np.ones(B, dtype=bool)
     ned = model.to_vehicle_ned(x)
-    ctrl.reset(0.0, VehicleState(**ned))
+    try:
+        ctrl = make_controller(controller, model.name)
+        ctrl.reset(0.0, VehicleState(**ned))
+    except Exception as exc:
+        raise ControllerFailure(f"t = 0 s: {controller} could not start: {exc!r}") from exc
     t_us = 0
     dist = None
     for k in range(n_steps):
@@ -201,16 +272,17 @@ def simulate(scs: list[Scenario], controller: str, duration_s: float, transient_
             dist = _disturbance_block(scs, t_us, period_us, h_s, n_sub,
                                       min(DIST_BLOCK, n_steps - k))
         t_s = t_us * 1e-6
-        ref = traj.at(t_s)
+        ref = traj.at(t_s) if shared else stacked_reference(trajs, t_s)
         try:
             cmd, diag = ctrl.update(t_s, VehicleState(**ned), ref)
+            u = np.asarray(cmd.u, dtype=float).reshape(B, model.n_input)
         except Exception as exc:
             raise ControllerFailure(f"t = {t_s:.4f} s: {exc!r}") from exc
-        u = np.asarray(cmd.u, dtype=float).reshape(B, model.n_input)
         bad = active & ~np.isfinite(u).all(axis=1)
         for i in np.nonzero(bad)[0]:
-            status[i] = ExitStatus.BAD_COMMAND
+            status[i] = ExitStatus.BAD_COMMAND.name
             message[i] = f"t = {t_s:.4f} s: command {u[i]!r}"
+            stop_s[i] = t_s
         active &= ~bad
         acc.update(t_s, ned, ref, u, {n: np.reshape(v, (B, -1)) for n, v in diag.values.items()
                                       if n.startswith(("err_", "rho_"))}, active)
@@ -218,15 +290,22 @@ def simulate(scs: list[Scenario], controller: str, duration_s: float, transient_
         x_new, u_new = step(t_s, x, u_hold, u_act, lo, hi, rate, dist[k % DIST_BLOCK], p, h_s,
                             n_sub)
         t_us += period_us
+        t_new = t_us * 1e-6
         finite = np.isfinite(x_new).all(axis=1)
-        euler = model.to_vehicle_ned(x_new)["euler_rad"][:, :2]
-        tilted = finite & (np.abs(np.where(finite[:, None], euler, 0.0)).max(axis=1)
-                           >= 0.5 * np.pi - 1e-3)
-        for i in np.nonzero(active & ~finite)[0]:
-            status[i], message[i] = ExitStatus.NONFINITE_STATE, f"t = {t_us * 1e-6:.4f} s"
-        for i in np.nonzero(active & tilted)[0]:
-            status[i], message[i] = ExitStatus.ATTITUDE_LIMIT, f"t = {t_us * 1e-6:.4f} s"
-        active &= finite & ~tilted
+        ned_new = model.to_vehicle_ned(np.where(finite[:, None], x_new, x))
+        euler = ned_new["euler_rad"][:, :2]
+        singular = finite & (np.abs(euler).max(axis=1) >= 0.5 * np.pi - 1e-3)
+        tilted, grounded = lost.check(ned_new)
+        tilted &= finite & ~singular
+        grounded &= finite & ~singular & ~tilted
+        for mask, name in ((~finite, ExitStatus.NONFINITE_STATE.name),
+                           (singular, ExitStatus.ATTITUDE_LIMIT.name), (tilted, TILT_LIMIT),
+                           (grounded, GROUND_CONTACT)):
+            for i in np.nonzero(active & mask)[0]:
+                status[i], stop_s[i] = name, t_new
+                message[i] = (lost.message(t_new, ned_new, i, name)
+                              if name in (TILT_LIMIT, GROUND_CONTACT) else f"t = {t_new:.4f} s")
+        active &= finite & ~singular & ~tilted & ~grounded
         x = np.where(active[:, None], x_new, x)
         u_act = np.where(active[:, None], u_new, u_act)
         ned = model.to_vehicle_ned(x)
@@ -234,26 +313,38 @@ def simulate(scs: list[Scenario], controller: str, duration_s: float, transient_
             break
     rows = acc.rows()
     for i, row in enumerate(rows):
-        row["status"], row["message"] = status[i].name, message[i]
+        row["status"], row["message"] = status[i], message[i]
+        row["lost"], row["stop_s"] = status[i] in LOSS_STATUSES, float(stop_s[i])
     return rows
 
 
 def metrics_of_run(res: RunResult, sc: Scenario, transient_s: float,
-                   bands: dict[str, float]) -> dict:
+                   bands: dict[str, float], loss: Loss | None = None) -> dict:
     """The same metrics for a recorded single run of ``run_closed_loop`` (e.g. a worst sample
-    replayed with every signal), fed sample by sample as ``simulate`` does."""
+    replayed with every signal), fed sample by sample as ``simulate`` does, and stopped where
+    ``simulate`` would stop it by the ``Loss`` criteria."""
     traj = sc.trajectory
     acc = Metrics(1, tuple(traj.bounds), tuple(traj.channels), sc.model.input_names,
                   np.broadcast_to(sc.u0, (1, sc.model.n_input)), sc.control_period_us * 1e-6,
                   transient_s, bands)
+    lost = LossCheck([sc], loss or Loss())
     active = np.ones(1, dtype=bool)
     keys = [k for k in res.diag if k.startswith(("err_", "rho_"))]
+    status, message, stop_s = res.exit.name, res.message, np.nan
     for k in range(len(res.t_s)):
         ned = {f: v[k][None] for f, v in res.ned.items()}
-        acc.update(float(res.t_s[k]), ned, traj.at(float(res.t_s[k])), res.u_cmd[k][None],
+        t_s = float(res.t_s[k])
+        if k > 0:
+            tilted, grounded = lost.check(ned)
+            name = TILT_LIMIT if tilted[0] else GROUND_CONTACT if grounded[0] else None
+            if name is not None:
+                status, message, stop_s = name, lost.message(t_s, ned, 0, name), t_s
+                break
+        acc.update(t_s, ned, traj.at(t_s), res.u_cmd[k][None],
                    {n: np.reshape(res.diag[n][k], (1, -1)) for n in keys}, active)
     row = acc.rows()[0]
-    row["status"], row["message"] = res.exit.name, res.message
+    row["status"], row["message"] = status, message
+    row["lost"], row["stop_s"] = status in LOSS_STATUSES, float(stop_s)
     return row
 
 
@@ -262,21 +353,23 @@ class ControllerFailure(RuntimeError):
 
 
 def evaluate(scs: list[Scenario], controller: str, duration_s: float, transient_s: float,
-             bands: dict[str, float]) -> list[dict]:
+             bands: dict[str, float], loss: Loss | None = None) -> list[dict]:
     """``simulate`` the batch; if the controller raises for it, fly each member alone, where
-    the exception is that member's CONTROLLER_ERROR (as in ``run_closed_loop``)."""
+    the exception is that member's CONTROLLER_ERROR (as in ``run_closed_loop``): a lost
+    aircraft, recorded in its row, not an error of the batch."""
     def alone(sc):
         try:
-            return simulate([sc], controller, duration_s, transient_s, bands)
+            return simulate([sc], controller, duration_s, transient_s, bands, loss)
         except ControllerFailure as exc:
-            return [{"status": ExitStatus.CONTROLLER_ERROR.name, "message": str(exc)}]
+            return [{"status": ExitStatus.CONTROLLER_ERROR.name, "message": str(exc),
+                     "lost": True}]
 
     wall0 = time.perf_counter()
     if len(scs) == 1:
         rows = alone(scs[0])
     else:
         try:
-            rows = simulate(scs, controller, duration_s, transient_s, bands)
+            rows = simulate(scs, controller, duration_s, transient_s, bands, loss)
         except ControllerFailure:
             rows = [row for sc in scs for row in alone(sc)]
     wall = (time.perf_counter() - wall0) / len(scs)

@@ -35,6 +35,27 @@ Format (see ``campaigns/smoke.toml``)::
     [metrics]
     transient_s = 5.0              # RMS errors are taken after this
     settling_band = { pos_d_m = 0.2 }   # per referenced channel (default 5 % of its range, or 0.1)
+
+    [shape.pos_d_m]                # reshaped bounds, per sample (``variants``): a corridor's
+    gap = { dist = "uniform", lo = -0.33, hi = 0.0 }             # height/width, relative
+    center_s = { dist = "uniform", lo = -5, hi = 5, change = "add" }  # any term parameter
+    [reference.pos_e_m]            # varied reference terms, the same way
+    amplitude = { dist = "uniform", lo = -0.2, hi = 0.2 }
+
+    [loss]                         # when the aircraft is lost (the member stops, its row says why)
+    max_tilt_deg = 60.0            # roll or pitch beyond this (default 60)
+    ground_contact = true          # down position at the ground after being airborne (default)
+
+``controllers = "all"`` takes every controller the registry has for the scenario's model.
+
+Several scenarios in one file: ``[[set]]`` tables, each with ``name``, ``scenario``,
+``controllers`` and optionally ``samples``, ``seed``, ``duration_s`` and its own ``params``,
+``uncertainty_scale``, ``disturbance``, ``initial_state``, ``metrics``, ``shape``,
+``reference``, ``loss`` tables; a table at the top level is every set's default (a set's own
+table of the same name replaces it whole). ``load_campaigns`` gives one ``Campaign`` per set,
+named ``<name>.<set>``, writing to ``<output>/<set>``, with the seed ``seed + i`` for the
+i-th set unless it gives its own; ``load_campaign`` loads files without sets (see
+``campaigns/robustness.toml``).
 """
 
 from __future__ import annotations
@@ -52,6 +73,7 @@ from autopilot.mavlink.scenario_file import read_toml
 from autopilot.spec_check import check_keys, number
 
 from ..scenario import SCENARIO_DIR, ScenarioError, load_scenario
+from .variants import GAP, Variation, check_variation
 
 DISTRIBUTIONS = {"uniform": ("lo", "hi"), "normal": ("mean", "std"), "grid": ("values",),
                  "fixed": ("value",)}
@@ -90,6 +112,16 @@ class Metrics:
 
 
 @dataclass(frozen=True)
+class Loss:
+    """When a member counts as a lost aircraft and stops (besides a non-finite state, a bad
+    command and a controller error, always losses): roll or pitch beyond ``max_tilt_deg``;
+    with ``ground_contact``, the ground reached in flight (``simulate.LossCheck``)."""
+
+    max_tilt_deg: float = 60.0
+    ground_contact: bool = True
+
+
+@dataclass(frozen=True)
 class Campaign:
     """A loaded, validated campaign (see the module docstring)."""
 
@@ -110,6 +142,10 @@ class Campaign:
     initial_state: dict[str, Dist]
     metrics: Metrics
     description: str = ""
+    shape: dict[str, dict[str, Variation]] = field(default_factory=dict)
+    reference: dict[str, dict[str, Variation]] = field(default_factory=dict)
+    loss: Loss = field(default_factory=Loss)
+    set_name: str = ""  # the [[set]] it came from, or "" (a file without sets)
 
     @property
     def n_chunks(self) -> int:
@@ -122,7 +158,7 @@ class Campaign:
     def fingerprint(self) -> str:
         """What makes two campaigns' results the same (everything but the output path)."""
         def plain(v):
-            if isinstance(v, (Dist, Gusts, Metrics)):
+            if isinstance(v, (Dist, Gusts, Metrics, Variation, Loss)):
                 return {f.name: plain(getattr(v, f.name)) for f in fields(v)}
             if isinstance(v, dict):
                 return {k: plain(x) for k, x in v.items()}
@@ -130,7 +166,7 @@ class Campaign:
                 return [plain(x) for x in v]
             return v
         keep = {f.name: plain(getattr(self, f.name)) for f in fields(self)
-                if f.name not in ("source", "output", "description")}
+                if f.name not in ("source", "output", "description", "set_name")}
         return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -193,20 +229,132 @@ def _scenario_file(name: str, campaign_path: Path, where: str) -> Path:
     return path
 
 
-def load_campaign(path: str | Path) -> Campaign:
-    """Load and validate a campaign file (see the module docstring)."""
-    path = Path(path)
+SET_KEYS = ({"name", "scenario", "controllers"}, {"samples", "seed", "duration_s"})
+TABLES = ("params", "uncertainty_scale", "disturbance", "initial_state", "metrics", "shape",
+          "reference", "loss")
+
+
+def _read(path: Path) -> dict:
     if not path.is_file():
         _fail(f"{path}: no such campaign file")
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise CampaignError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_campaign(path: str | Path) -> Campaign:
+    """Load and validate a campaign file without ``[[set]]`` tables (see the module
+    docstring; ``load_campaigns`` loads either kind)."""
+    path = Path(path)
+    data = _read(path)
+    if "set" in data:
+        names = [s.get("name") for s in data["set"]] if isinstance(data["set"], list) else []
+        _fail(f"{path}: holds several scenarios ([[set]] {names}): load it with "
+              f"load_campaigns")
+    return _campaign_from_data(data, path, "")
+
+
+def load_campaigns(path: str | Path) -> list[Campaign]:
+    """The campaigns of a file: one per ``[[set]]`` table, or the file's one campaign."""
+    path = Path(path)
+    data = _read(path)
+    if "set" not in data:
+        return [_campaign_from_data(data, path, "")]
     src = str(path)
-    _keys(data, src, {"campaign"}, {"params", "uncertainty_scale", "disturbance",
-                                    "initial_state", "metrics"})
+    _keys(data, src, {"campaign", "set"}, set(TABLES))
+    top = data["campaign"]
+    _keys(top, f"{src}: campaign", {"name"},
+          {"samples", "seed", "chunk_size", "output", "description"})
+    sets = data["set"]
+    if not isinstance(sets, list) or not sets:
+        _fail(f"{src}: set: expected [[set]] tables, got {sets!r}")
+    out, seen = [], set()
+    for i, st in enumerate(sets):
+        label = f"set[{i}]"
+        _keys(st, f"{src}: {label}", SET_KEYS[0], SET_KEYS[1] | set(TABLES))
+        name = st["name"]
+        if not isinstance(name, str) or not name or not name.replace("_", "").isalnum():
+            _fail(f"{src}: {label}.name: expected a name of letters, digits and '_', got "
+                  f"{name!r}")
+        if name in seen:
+            _fail(f"{src}: {label}.name: set {name!r} is named twice")
+        seen.add(name)
+        if "samples" not in st and "samples" not in top:
+            _fail(f"{src}: {label}: missing key(s) ['samples'] (here or in [campaign])")
+        camp = {**{k: v for k, v in top.items() if k != "output"},
+                "seed": top.get("seed", 0) + i,  # sets draw independently
+                **{k: st[k] for k in ("scenario", "controllers", "samples", "seed",
+                                      "duration_s") if k in st},
+                "name": f"{top['name']}.{name}",
+                "output": f"{top.get('output', 'campaign_out/' + str(top['name']))}/{name}"}
+        one = {"campaign": camp, **{k: data[k] for k in TABLES if k in data},
+               **{k: st[k] for k in TABLES if k in st}}
+        out.append(_campaign_from_data(one, path, f"{label} ({name}): ", set_name=name))
+    return out
+
+
+def _controllers(ctrls, model_name: str, w: str) -> tuple[str, ...]:
+    known = controller_names(model_name)
+    if ctrls == "all":
+        return tuple(known)
+    if not isinstance(ctrls, list) or not ctrls or not all(isinstance(x, str) for x in ctrls):
+        _fail(f"{w}.controllers: expected \"all\" or a non-empty list of controller names, "
+              f"got {ctrls!r}")
+    for i, ctrl in enumerate(ctrls):
+        if ctrl not in known:
+            _fail(f"{w}.controllers[{i}]: no controller {ctrl!r} for model {model_name!r}; "
+                  f"available: {known}")
+    if len(set(ctrls)) != len(ctrls):
+        _fail(f"{w}.controllers: a controller is listed twice: {ctrls}")
+    return tuple(ctrls)
+
+
+def _variations(data: dict, kind: str, names, scenario_data: dict, w: str
+                ) -> dict[str, dict[str, Variation]]:
+    """``[shape.<ch>]`` / ``[reference.<ch>]``: per channel, per key a draw and its change."""
+    tab = data.get(kind, {})
+    _keys(tab, f"{w}{kind}", set(), set(names))
+    out = {}
+    for ch, keys in tab.items():
+        wc = f"{w}{kind}.{ch}"
+        if not isinstance(keys, dict) or not keys:
+            _fail(f"{wc}: expected a table of term parameters, each a distribution")
+        out[ch] = {}
+        for key, d in keys.items():
+            if not isinstance(d, dict):
+                _fail(f"{wc}.{key}: expected a distribution table, got {d!r}")
+            change = d.get("change", "relative")
+            try:
+                check_variation(kind, ch, key, change, scenario_data, f"{wc}.{key}")
+            except ValueError as exc:
+                raise CampaignError(str(exc)) from None
+            if kind == "reference" and key == GAP:
+                _fail(f"{wc}.gap: 'gap' reshapes bounds ([shape.<channel>]), not references")
+            out[ch][key] = Variation(_dist({k: v for k, v in d.items() if k != "change"},
+                                           f"{wc}.{key}"), change)
+    return out
+
+
+def _loss(data: dict, w: str) -> Loss:
+    tab = data.get("loss", {})
+    _keys(tab, f"{w}loss", set(), {"max_tilt_deg", "ground_contact"})
+    tilt = _num(tab.get("max_tilt_deg", Loss.max_tilt_deg), f"{w}loss.max_tilt_deg", True)
+    if tilt >= 90.0:
+        _fail(f"{w}loss.max_tilt_deg: expected less than 90 deg (the Euler singularity, "
+              f"always a loss), got {tilt}")
+    ground = tab.get("ground_contact", True)
+    if not isinstance(ground, bool):
+        _fail(f"{w}loss.ground_contact: expected true or false, got {ground!r}")
+    return Loss(tilt, ground)
+
+
+def _campaign_from_data(data: dict, path: Path, label: str, set_name: str = "") -> Campaign:
+    """One campaign from its file's data (``label`` places a set's keys in messages)."""
+    src = str(path)
+    _keys(data, src, {"campaign"}, set(TABLES))
     c = data["campaign"]
-    w = f"{src}: campaign"
+    w = f"{src}: {label}campaign"
     _keys(c, w, {"name", "scenario", "controllers", "samples"},
           {"seed", "duration_s", "chunk_size", "output", "description"})
     name = c["name"]
@@ -221,17 +369,9 @@ def load_campaign(path: str | Path) -> Campaign:
         raise CampaignError(f"{w}.scenario: {exc}") from None
     scenario_data = read_toml(scenario_path)  # the loaded file's data, for per-sample variants
     model = sc.model
+    src = f"{src}: {label}".rstrip(": ") if label else src
 
-    ctrls = c["controllers"]
-    if not isinstance(ctrls, list) or not ctrls or not all(isinstance(x, str) for x in ctrls):
-        _fail(f"{w}.controllers: expected a non-empty list of controller names, got {ctrls!r}")
-    known = controller_names(model.name)
-    for i, ctrl in enumerate(ctrls):
-        if ctrl not in known:
-            _fail(f"{w}.controllers[{i}]: no controller {ctrl!r} for model {model.name!r}; "
-                  f"available: {known}")
-    if len(set(ctrls)) != len(ctrls):
-        _fail(f"{w}.controllers: a controller is listed twice: {ctrls}")
+    ctrls = _controllers(c["controllers"], model.name, w)
     samples = _int(c["samples"], f"{w}.samples", 1)
     seed = _int(c.get("seed", 0), f"{w}.seed", 0)
     chunk_size = _int(c.get("chunk_size", 16), f"{w}.chunk_size", 1)
@@ -302,17 +442,22 @@ def load_campaign(path: str | Path) -> Campaign:
                        for k, v in band.items()})
     if not math.isfinite(metrics.transient_s) or metrics.transient_s < 0:
         _fail(f"{wm}.transient_s: expected a non-negative number")
+    shape = _variations(data, "shape", sc.trajectory.bounds, scenario_data, f"{src}: ")
+    reference = _variations(data, "reference", sc.trajectory.channels, scenario_data,
+                            f"{src}: ")
     return Campaign(name=name, source=src, scenario_name=sc.name, scenario_data=scenario_data,
-                    controllers=tuple(ctrls), samples=samples, seed=seed,
+                    controllers=ctrls, samples=samples, seed=seed,
                     duration_s=duration_s, chunk_size=chunk_size, output=output,
                     params=params, uncertainty_scale=unc, disturbance_scale=scale, gusts=gusts,
-                    initial_state=init, metrics=metrics, description=str(c.get("description", "")))
+                    initial_state=init, metrics=metrics, description=str(c.get("description", "")),
+                    shape=shape, reference=reference, loss=_loss(data, f"{src}: "),
+                    set_name=set_name)
 
 
 def campaign_to_json(c: Campaign) -> str:
     """The campaign as JSON (saved beside its results, so reports and reruns need no file)."""
     def plain(v):
-        if isinstance(v, (Dist, Gusts, Metrics)):
+        if isinstance(v, (Dist, Gusts, Metrics, Variation, Loss)):
             return {f.name: plain(getattr(v, f.name)) for f in fields(v)}
         if isinstance(v, dict):
             return {k: plain(x) for k, x in v.items()}
@@ -334,4 +479,8 @@ def campaign_from_json(text: str) -> Campaign:
         d["gusts"] = Gusts(tuple(d["gusts"]["rms"]), d["gusts"]["corner_radps"],
                            d["gusts"]["n_modes"])
     d["metrics"] = Metrics(**d["metrics"])
+    for kind in ("shape", "reference"):
+        d[kind] = {ch: {k: Variation(dist(v["dist"]), v["change"]) for k, v in keys.items()}
+                   for ch, keys in d.get(kind, {}).items()}
+    d["loss"] = Loss(**d.get("loss", {}))
     return Campaign(**d)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sitl_plant.campaign.sampling import draw_sample, sample_scenario, to_toml
-from sitl_plant.campaign.spec import CampaignError, load_campaign
+from sitl_plant.campaign.spec import CampaignError, load_campaign, load_campaigns
 from sitl_plant.scenario import load_scenario
 
 from .conftest import CAMPAIGNS
@@ -58,8 +58,8 @@ def test_bad_campaign_values_are_refused(tmp_path, old, new, expect):
 
 def test_the_shipped_campaigns_load():
     for path in sorted(CAMPAIGNS.glob("*.toml")):
-        c = load_campaign(path)
-        assert c.samples > 0 and c.controllers
+        for c in load_campaigns(path):  # one, or one per [[set]]
+            assert c.samples > 0 and c.controllers
 
 
 def test_a_sample_draws_the_same_alone_and_depends_only_on_seed_and_index():
