@@ -29,8 +29,7 @@ from ..closed_loop import run_closed_loop
 from ..files import save_figure
 from ..recording import save_rrd
 from ..scenario import scenario_from_data
-from .results import open_results
-from .results import MANIFEST
+from .results import MANIFEST, ResultsError, open_results
 from .sampling import draw_sample, sample_scenario
 from .simulate import LOSS_STATUSES
 from .spec import Campaign
@@ -90,7 +89,8 @@ def summarise(c: Campaign, table) -> dict:
     status = np.array(cols["status"])
     channels = constrained_channels(c)
     refs = sorted({k[len("rms_err_"):] for k in cols if k.startswith("rms_err_")})
-    out = {"campaign": c.name, "samples": c.samples, "channels": channels, "controllers": {}}
+    out = {"campaign": c.name, "samples": c.samples, "finished": len(set(cols["sample"])),
+           "channels": channels, "controllers": {}}
     viol_all = np.array([bool(v) if v is not None else False
                          for v in cols.get("violated", [None] * len(ctrl))])
     lost_all = np.isin(status, list(LOSS_STATUSES))
@@ -134,7 +134,8 @@ def summarise(c: Campaign, table) -> dict:
 
 
 def format_summary(s: dict) -> str:
-    lines = [f"campaign {s['campaign']}: {s['samples']} samples"]
+    done = "" if s["finished"] == s["samples"] else f" ({s['finished']} finished so far)"
+    lines = [f"campaign {s['campaign']}: {s['samples']} samples{done}"]
     for name, e in s["controllers"].items():
         lo, hi = e["p_violation_ci95"]
         lines += ["", f"controller {name}: {e['rows']} rows, {e['errors']} errors, "
@@ -235,8 +236,16 @@ def write_reports(out_dir: str | Path, plots: bool = True, worst: bool = True) -
     dirs = set_dirs(out)
     if dirs == [out] or not dirs:
         return write_report(out, plots, worst)  # (no campaign at all: its error)
-    sets = {d.name: write_report(d, plots, worst) for d in dirs}
+    sets, pending = {}, []
+    for d in dirs:
+        try:
+            sets[d.name] = write_report(d, plots, worst)
+        except ResultsError:  # a set not started yet: the others are reported
+            pending.append(d.name)
+    if not sets:
+        raise ResultsError(f"{out}: no set has a finished chunk yet")
     text = "\n\n".join(f"== set {name} ==\n{s['text']}" for name, s in sets.items())
+    text += "".join(f"\n\n== set {name} ==\nno finished chunk yet" for name in pending)
     (out / "report.txt").write_text(text + "\n")
     (out / "report.json").write_text(json.dumps(
         {name: {k: v for k, v in s.items() if k not in ("text", "files")}

@@ -354,7 +354,8 @@ def _campaign_from_data(data: dict, path: Path, label: str, set_name: str = "") 
     src = str(path)
     _keys(data, src, {"campaign"}, set(TABLES))
     c = data["campaign"]
-    w = f"{src}: {label}campaign"
+    # a set's keys are the set's (or, for chunk_size/output/description, [campaign]'s)
+    w = f"{src}: {label.rstrip(': ')}" if label else f"{src}: campaign"
     _keys(c, w, {"name", "scenario", "controllers", "samples"},
           {"seed", "duration_s", "chunk_size", "output", "description"})
     name = c["name"]
