@@ -38,6 +38,7 @@ from . import failsafe as fs
 from .clock import Clock, MonotonicClock
 from .mavlink.codec import dialect as d
 from .mavlink.codec import make_codec, parse
+from .mavlink.conventions import ARM_FORCE_MAGIC
 from .mavlink.frames import ned_from_geodetic
 from .mavlink.ports import Ports
 from .mavlink.signing import UNSIGNED_ALLOWED, enable_signing
@@ -59,7 +60,6 @@ from .vehicle import Vehicle, idle_command
 
 log = logging.getLogger("autopilot")
 
-ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM p2: force arm / kill
 GCS_DATAGRAMS_PER_PASS = 16  # per link and loop pass: a flood waits in the kernel buffer
 GCS_BUDGET_S = 0.001  # ... and at most this much wall time of ground traffic per pass, so a
 # flood cannot slow the control loop (the kernel drops what overflows its buffer)
@@ -188,7 +188,6 @@ class AutopilotNode:
         self._last_heartbeat_s = -math.inf
         self._watchdog_stop = threading.Event()
         self.failsafe = fs.FailsafeState()
-        self._failsafe_params = (-1, fs.FailsafeParams())  # (store version, params)
         self._failsafe_seen: tuple = ()
         self._next_failsafe_s = -math.inf
         self._gcs_heartbeat_s: float | None = None  # wall time of the last GCS heartbeat
@@ -280,31 +279,25 @@ class AutopilotNode:
         return self.vehicle.mission_start(first, last)
 
     # ------------------------------------------------------------------ plans and params
-    @staticmethod
-    def _guidance_items(items) -> list[msn.MissionItem]:
-        """Protocol records (MAVLink units) -> guidance items (SI), converted once here."""
-        return [msn.MissionItem.from_fields(i.seq, i.frame, i.command, i.param1, i.param2,
-                                            i.param3, i.param4, i.x, i.y, i.z, i.autocontinue,
-                                            i.mission_type) for i in items]
-
     def _plan_check(self, mission_type: int, items) -> str:
-        problem = msn.validate_items(self._guidance_items(items), mission_type,
-                                     self.vehicle.origin)
+        """The server has checked the plan rules; what is left is whether this vehicle can
+        fly it (``mission.flight_problem``)."""
+        problem = msn.flight_problem(items, self.vehicle.origin)
         if problem is not None:
             return problem.reason
-        if mission_type == msn.MAV_MISSION_TYPE_MISSION and items and not self.vehicle.has_position:
+        if mission_type == msn.MISSION and items and not self.vehicle.has_position:
             return (f"the {self.vehicle.model_name} model has no horizontal position: "
                     f"missions cannot be flown")
         return ""
 
     def _plan_changed(self, mission_type: int, items) -> None:
-        converted = self._guidance_items(items)
-        if mission_type == msn.MAV_MISSION_TYPE_FENCE:
-            result, reason = self.vehicle.set_fence(converted)
+        items = list(items)
+        if mission_type == msn.FENCE:
+            result, reason = self.vehicle.set_fence(items)
         else:
             if self.opt.identity == "ardupilot":  # ArduPilot's convention: seq 0 is home
-                converted = msn.with_home_item_skipped(converted)
-            result, reason = self.vehicle.set_mission(converted)
+                items = msn.with_home_item_skipped(items)
+            result, reason = self.vehicle.set_mission(items)
         if result != d.MAV_RESULT_ACCEPTED:
             self._statustext(d.MAV_SEVERITY_WARNING, reason)
 
@@ -498,9 +491,7 @@ class AutopilotNode:
             offboard_lost=v.offboard_lost and v.mode is Mode.HOLD,
             fence_breach=v.fence_breach, constraint_breach=v.constraint_breach,
             controller_errors=v.controller_errors + self.tick_errors)
-        if self._failsafe_params[0] != self.store.version:
-            self._failsafe_params = (self.store.version, fs.FailsafeParams.from_params(self.store))
-        decision = fs.evaluate(self.failsafe, health, self._failsafe_params[1], now_s)
+        decision = fs.evaluate(self.failsafe, health, v.params.view(fs.FailsafeParams), now_s)
         self.failsafe = decision.state
         v.failsafe_flags = int(decision.active)
         for severity, text in decision.events:

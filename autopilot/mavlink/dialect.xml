@@ -45,6 +45,8 @@
       <field type="float[2]" name="flap_d" units="rad">Desired flapping a_d, b_d.</field>
       <field type="float[2]" name="blf_margin" units="rad">Barrier margins alpha_b - |e_a|, beta_b - |e_b|.</field>
       <field type="float[3]" name="nn_norm">Norms of the RBF weight matrices (Vr, pq, ab loops).</field>
+      <extensions/>
+      <field type="float[4]" name="bound_widening">Widening of each bound while the inputs saturate (saturation-aware variant ppc_nn_sat; same order and units): the controller keeps the error inside bound + bound_widening. NaN for a controller without one.</field>
     </message>
     <message id="52702" name="HELI_SAFETY_STATE">
       <description>Safe references and constraint margins (Ma, Chen, Wu 2023), per HELI_CONSTRAINED_STATE channel; NaN where a channel is unconstrained.</description>
@@ -54,6 +56,8 @@
       <field type="float[8]" name="upper">Upper bound x_u(t).</field>
       <field type="float[8]" name="margin">Distance of the measured state to its nearer bound (negative: violated).</field>
       <field type="uint8_t[8]" name="spa_case">SPA case: 1 upper violation predicted, 2 lower, 3 normal, 0 not protected.</field>
+      <extensions/>
+      <field type="float[8]" name="predicted_crossing" units="s">Time until the controller predicts the channel crosses a bound it cannot hold (0: outside now); NaN where none is predicted or the controller does not predict.</field>
     </message>
     <message id="52703" name="HELI_DIST_ESTIMATE">
       <description>A disturbance observer's estimate and its rate.</description>

@@ -32,9 +32,11 @@ Choices documented here:
   nonzero: ASCII "HELI" in the upper 32 bits, the system id in the lower.
 * Dialect diagnostics: HELI_PPF_STATE from the 2018 controllers' keys
   (``autopilot/control/ppc_nn.py``: err_*, rho_*, flap_d_rad, blf_margin_rad, nn_norm_*;
-  the backstepping baseline has no rho_*: bounds NaN),
+  the backstepping baseline has no rho_*: bounds NaN; ``ppc_nn_sat.py`` adds widen_*, sent in
+  the extension field ``bound_widening``, NaN for the others),
   HELI_SAFETY_STATE from the safe tracker's (``safe_sodo.py``: pos_s_ned_m, euler_s_rad,
-  flap_s_rad, spa_case_*, margin_<channel>) with bounds from ``snapshot.reference.bounds``,
+  flap_s_rad, spa_case_*, margin_<channel>; safe_sodo_sat's predicted_crossing_s into the
+  extension field predicted_crossing, NaN otherwise) with bounds from ``snapshot.reference.bounds``,
   and for any controller flying with bounds (margins from the measured state),
   HELI_DIST_ESTIMATE one message per observer loop found (safe_sodo dhat1/2/3 and their
   rates; ppc_nn dhat_vr/pq/ab, laid out as the dialect's HELI_DIST_LOOP says).
@@ -61,6 +63,7 @@ from ..failsafe import Flag
 from ..mavlink.modes import MODE_TABLE, Mode, ROW, custom_mode
 from ..mavlink.codec import dialect as d
 from ..mavlink.frames import geodetic_from_ned, unit_quat_from_euler
+from ..mavlink.signals import BOUND_CHANNELS
 from ..snapshot import Snapshot
 
 IDENTITIES = ("generic", "px4", "ardupilot")
@@ -82,10 +85,8 @@ SENSORS = (d.MAV_SYS_STATUS_SENSOR_3D_GYRO | d.MAV_SYS_STATUS_SENSOR_3D_ACCEL
 BATTERY_CELLS, BATTERY_CELL_V, BATTERY_REMAINING_PCT = 6, 4.0, 100
 GPS_SATELLITES, GPS_DOP, GPS_H_ACC_M, GPS_V_ACC_M = 12, 0.8, 0.5, 0.8
 
-CONSTRAINED_CHANNELS = ("pos_n_m", "pos_e_m", "pos_d_m", "phi_rad", "theta_rad", "psi_rad",
-                        "flap_a_rad", "flap_b_rad")
-"""``Bounds.names`` of the dialect's HELI_CONSTRAINED_STATE channels, in array order (the same
-names and order as ``control/safe_sodo.py`` STATE_CHANNELS)."""
+CONSTRAINED_CHANNELS = BOUND_CHANNELS
+"""``Bounds.names`` of the dialect's HELI_CONSTRAINED_STATE channels, in array order."""
 
 _CONSTRAINED_INDEX = {ch: i for i, ch in enumerate(CONSTRAINED_CHANNELS)}
 ACTUATOR_DIAG_KEY = "actuator_u"
@@ -370,11 +371,13 @@ def heli_rotor_state(snap: Snapshot, ctx: TelemetryContext):
 _PPF_ERR = ("err_z_m", "err_phi_rad", "err_theta_rad", "err_psi_rad")
 _PPF_RHO = ("rho_z_m", "rho_phi_rad", "rho_theta_rad", "rho_psi_rad")
 _PPF_NN = ("nn_norm_vr", "nn_norm_pq", "nn_norm_ab")
+_PPF_WIDEN = ("widen_z_m", "widen_phi_rad", "widen_theta_rad", "widen_psi_rad")  # ppc_nn_sat
 
 
 def heli_ppf_state(snap: Snapshot, ctx: TelemetryContext):
     """The 2018 controllers' tracking errors, prescribed bounds (NaN for a controller without
-    them, the backstepping baseline), desired flapping and barrier margins."""
+    them, the backstepping baseline), desired flapping and barrier margins, and (extension
+    field) the saturation-aware variant's bound widening (NaN for the others)."""
     g = snap.diag
     if not all(k in g for k in _PPF_ERR):
         return None
@@ -383,7 +386,8 @@ def heli_ppf_state(snap: Snapshot, ctx: TelemetryContext):
         bound=[_f(g[k]) if k in g else math.nan for k in _PPF_RHO],
         flap_d=_vec(g.get("flap_d_rad", []), 2),
         blf_margin=_vec(g.get("blf_margin_rad", []), 2),
-        nn_norm=[_f(g[k]) if k in g else math.nan for k in _PPF_NN])
+        nn_norm=[_f(g[k]) if k in g else math.nan for k in _PPF_NN],
+        bound_widening=[_f(g[k]) if k in g else math.nan for k in _PPF_WIDEN])
 
 
 _SAFE_REF = ("pos_s_ned_m", "euler_s_rad", "flap_s_rad")
@@ -428,9 +432,12 @@ def heli_safety_state(snap: Snapshot, ctx: TelemetryContext):
                   for ch in CONSTRAINED_CHANNELS]
     else:
         margin = [min(x - lo, hi - x) for x, lo, hi in zip(_measured(snap), lower, upper)]
+    crossing = [nan] * 8  # safe_sodo_sat's warning (MAVLink 2 extension field); < 0: none
+    if "predicted_crossing_s" in g:
+        crossing = [c if c >= 0.0 else nan for c in _vec(g["predicted_crossing_s"], 8)]
     return d.MAVLink_heli_safety_state_message(time_usec=int(snap.t_us), safe_ref=safe,
                                                lower=lower, upper=upper, margin=margin,
-                                               spa_case=case)
+                                               spa_case=case, predicted_crossing=crossing)
 
 
 def heli_dist_estimate(snap: Snapshot, ctx: TelemetryContext) -> list:

@@ -30,7 +30,7 @@ for scenario, controller in [("cja2018_flapping", "ppc_nn"), ("cja2018_flapping"
     plant.step(sc.u0 + 0.01, sc.control_period_us)  # the stepper alone, from Python
     cmd, _ = ctrl.update(plant.t_s, plant.vehicle_state(), sc.trajectory.at(plant.t_s))
     out[controller] = [res.x.tolist(), res.u_cmd.tolist(), plant.x.tolist(), cmd.u.tolist()]
-    kernels = [plant._stepper.one, ctrl._kernels.one]
+    kernels = [plant.stepper.one, ctrl._kernels.one]
     hits[controller] = [sum(k.stats.cache_hits.values()) for k in kernels]
 print(json.dumps({"out": out, "hits": hits}))
 """
@@ -57,20 +57,66 @@ def test_kernels_of_one_factory_load_their_own_code_from_the_cache_in_a_fresh_pr
     assert second["out"]["ppc_nn"] != second["out"]["backstepping"]
 
 
+SCRIPT_EACH = r"""
+import json, sys
+from autopilot.control.registry import make_controller
+from sitl_plant.closed_loop import run_closed_loop
+from sitl_plant.scenario import load_scenario
+
+out = {}
+for controller in sys.argv[1:]:
+    sc = load_scenario("cja2018_flapping")
+    res = run_closed_loop(sc.make_plant(), make_controller(controller, sc.model.name),
+                          sc.trajectory, 0.02, sc.control_period_us)
+    out[controller] = res.u_cmd.tolist()
+print(json.dumps(out))
+"""
+
+
+def test_kernels_of_one_factory_compiled_in_separate_processes_keep_their_own_code(tmp_path):
+    # GIVEN two controllers whose kernels (the same factories, the same argument types but
+    # for their gains records) were compiled into the cache each by a process of its own:
+    # numba named both machine codes by the factory's qualified name and a per-process counter
+    env = dict(os.environ, HELI_SITL_CACHE=str(tmp_path), HELI_SITL_NUMBA_CACHE="1")
+
+    def run(*controllers):
+        done = subprocess.run([sys.executable, "-c", SCRIPT_EACH, *controllers], cwd=ROOT,
+                              env=env, check=True, capture_output=True, text=True, timeout=900)
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    alone = {**run("ppc_nn"), **run("ppc_nn_sat")}
+    # WHEN one process loads both from the cache THEN each runs its own code (before the
+    # identity was in the kernels' names the second gave constant, wrong commands)
+    assert run("ppc_nn", "ppc_nn_sat") == alone
+    assert run("ppc_nn_sat", "ppc_nn") == alone
+
+
 def test_the_cache_of_changed_sources_is_another_directory(tmp_path, monkeypatch):
     pkg = tmp_path / "autopilot"
     pkg.mkdir()
     (pkg / "kernel.py").write_text("def f(x):\n    return x + 1\n")
     monkeypatch.setattr(_jit_cache, "_ROOT", tmp_path)
-    monkeypatch.setattr(_jit_cache, "_PACKAGES", (pkg,))
     _jit_cache.fingerprint.cache_clear()
     try:
-        before = _jit_cache.fingerprint()
+        before = _jit_cache.fingerprint(frozenset({pkg}))
         (pkg / "kernel.py").write_text("def f(x):\n    return x + 2\n")
         _jit_cache.fingerprint.cache_clear()
-        assert _jit_cache.fingerprint() != before
+        assert _jit_cache.fingerprint(frozenset({pkg})) != before
     finally:
         _jit_cache.fingerprint.cache_clear()
+
+
+def test_a_controller_kernel_is_keyed_by_autopilot_alone_the_simulators_by_both():
+    # so that an edit of the simulator does not recompile the controllers
+    from sitl_plant.integrate import compile_stepper
+    from sitl_plant.models import get_model
+    from autopilot.control.registry import make_controller
+
+    autopilot, sitl_plant = (ROOT / "autopilot", ROOT / "sitl_plant")
+    ctrl = make_controller("safe_sodo", "six_dof")
+    assert ctrl._kernels.one._heli_packages == {autopilot}
+    stepper = compile_stepper(get_model("six_dof").rates).one
+    assert stepper._heli_packages == {autopilot, sitl_plant}
 
 
 def test_only_kernels_made_wholly_of_project_code_are_cached():
