@@ -47,7 +47,7 @@ def test_a_bad_campaign_names_the_file_and_the_key(tmp_path, extra, expect):
 
 
 @pytest.mark.parametrize("old,new,expect", [
-    ('controllers = ["safe_sodo"]', 'controllers = ["ppc_nn"]', "no controller 'ppc_nn' for model 'six_dof'"),
+    ('controllers = ["safe_sodo"]', 'controllers = ["backstepping"]', "no controller 'backstepping' for model 'six_dof'"),
     ('samples = 4', 'samples = 0', "campaign.samples: expected an integer >= 1"),
     ('scenario = "ma2023_cave"', 'scenario = "nowhere"', "no scenario 'nowhere'"),
 ])
