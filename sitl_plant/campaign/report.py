@@ -34,21 +34,19 @@ from .sampling import draw_sample, sample_scenario
 from .simulate import LOSS_STATUSES
 from .spec import Campaign
 
-Z95 = 1.959963984540054
 UNCONSTRAINED_HALF_WIDTH = 1.0e3  # a "bound" this far away marks a channel as free (cave X)
 
 
-def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion k / n (0, 1 for n = 0); E. B. Wilson,
-    "Probable inference, the law of succession, and statistical inference", JASA 22, 1927."""
+def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion k / n (0, 1 for n = 0): scipy's
+    ``binomtest(k, n).proportion_ci(method="wilson")``; E. B. Wilson, "Probable inference, the
+    law of succession, and statistical inference", JASA 22, 1927."""
     if n == 0:
         return 0.0, 1.0
-    p = k / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    # exactly 0 (1) at k = 0 (n), and around p, where rounding would leave them a hair off
-    return (0.0 if k == 0 else min(p, centre - half)), (1.0 if k == n else max(p, centre + half))
+    from scipy.stats import binomtest  # here: scipy.stats takes ~0.5 s to import
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 def constrained_channels(c: Campaign) -> list[str]:

@@ -185,3 +185,14 @@ def test_the_2023_comparison_proposed_holds_the_bounds_where_no_spa_does_not(der
     assert nospa["min_margin"]["pos_d_m"]["max"] == pytest.approx(-1.50, abs=0.15)
     # and RBP stays inside, but close to the bound (spec 0.067 m)
     assert rbp["violations"] == 0 and rbp["min_margin"]["pos_d_m"]["min"] < 0.2
+
+
+def test_wilson_intervals_are_newcombes_published_values():
+    # R. G. Newcombe, "Two-sided confidence intervals for the single proportion", Statistics in
+    # Medicine 17, 1998: its worked examples, method 3 (Wilson score), to 4 decimals
+    from sitl_plant.campaign.report import wilson
+
+    for (k, n), expected in {(81, 263): (0.2553, 0.3662), (15, 148): (0.0624, 0.1605),
+                             (0, 20): (0.0, 0.1611), (1, 29): (0.0061, 0.1718)}.items():
+        assert [round(v, 4) for v in wilson(k, n)] == list(expected)
+    assert wilson(0, 0) == (0.0, 1.0) and wilson(0, 7)[0] == 0.0 and wilson(7, 7)[1] == 1.0
