@@ -38,22 +38,20 @@ from . import failsafe as fs
 from .clock import Clock, MonotonicClock
 from .mavlink.codec import dialect as d
 from .mavlink.codec import make_codec, parse
-from .mavlink.conventions import ARM_FORCE_MAGIC
-from .mavlink.frames import ned_from_geodetic
 from .mavlink.ports import Ports
 from .mavlink.signing import UNSIGNED_ALLOWED, enable_signing
 from .params import ParamStore, check
 from .protocol import telemetry
-from .protocol.commands import Command, CommandDispatcher
+from .protocol.commands import CommandDispatcher
 from .protocol.hil import HilClient, HilFrame
 from .protocol.mission_server import MissionServer, MissionStore
 from .protocol.param_server import ParamServer
+from .protocol.setpoints import frame_problem
 from .protocol.streams import StreamScheduler
 from .protocol.telemetry import TelemetryContext
+from .protocol.vehicle_commands import register_vehicle_commands
 from .guidance import mission as msn
-from .mavlink.modes import (MODE_TABLE, Mode, mode_from_custom, mode_from_px4_main_sub,
-                                   mode_from_standard)
-from .guidance.modes import make_mode
+from .mavlink.modes import MODE_TABLE, Mode
 from .tlog import Tlog
 from .udp import UdpLink, wait_readable
 from .vehicle import Vehicle, idle_command
@@ -68,7 +66,10 @@ HEARTBEAT_MIN_GAP_S = 0.05  # a change is sent at once, but not more often than 
 LOCKSTEP_SPIN_S = 0.002  # after an answer, poll this long for the next state before sleeping
 FAILSAFE_EVERY_S = 0.01  # wall time between failsafe evaluations (and at once on a change)
 WARN_EVERY_S = 1.0  # the same refusal STATUSTEXT at most this often (a NaN setpoint stream)
-FLOAT32_MAX = 3.4e38  # HIL_ACTUATOR_CONTROLS carries float32
+HEARTBEAT_PERIOD_S = 1.0  # wall time between HEARTBEATs (MAVLink's 1 Hz)
+WATCHDOG_POLL_S = 0.25  # the heartbeat watchdog looks this often ...
+WATCHDOG_GAP_S = 1.5  # ... and beats when the loop sent none for this long (MAVSDK: 3 s)
+HIL_PEER_TIMEOUT_S = 1e9  # the plant stays the HIL peer (it is fixed, never forgotten)
 REFERENCE_WAIT_S = 3.0  # wall time a tick waits for a streamed reference sample (HELI_REFERENCE)
 # before the stream counts as lost (a ground station that stopped without its END sample)
 
@@ -164,7 +165,8 @@ class AutopilotNode:
                                     modes=tuple(r.mode for r in MODE_TABLE
                                                 if vehicle.has_position or not r.needs_position))
         self.stats = LoopStats()
-        self.hil_udp = UdpLink("HIL", (ports.host, 0), (ports.host, ports.hil), peer_timeout_s=1e9)
+        self.hil_udp = UdpLink("HIL", (ports.host, 0), (ports.host, ports.hil), 
+                               peer_timeout_s=HIL_PEER_TIMEOUT_S)
         # the lockstep flag says "this autopilot answers every state", true in every mode
         self.hil = HilClient(send=self._send_hil, codec=self.codec, lockstep=True)
         self.mission_stores: dict[int, MissionStore] = {}
@@ -212,71 +214,10 @@ class AutopilotNode:
             on_change=self._plan_changed, vehicle_check=self._plan_check,
             set_current=self._set_current,
             mission_current=lambda: telemetry.mission_current(self.vehicle.snapshot(), self.ctx))
-        self._register_commands(link)
+        register_vehicle_commands(link.commands, self.vehicle, self.opt.identity,
+                                  link.missions.do_set_mission_current)
         return link
 
-    def _register_commands(self, link: GcsLink) -> None:
-        v, reg = self.vehicle, link.commands.register
-        reg(d.MAV_CMD_COMPONENT_ARM_DISARM, self._cmd_arm, {"p1": (0, 1)})
-        reg(d.MAV_CMD_NAV_TAKEOFF, self._cmd_takeoff, {"p7": (-1000.0, 10000.0)})
-        reg(d.MAV_CMD_NAV_LAND, lambda now, c: v.land())
-        reg(d.MAV_CMD_NAV_RETURN_TO_LAUNCH, lambda now, c: v.return_to_launch())
-        reg(d.MAV_CMD_DO_SET_MODE, self._cmd_set_mode)
-        reg(d.MAV_CMD_DO_SET_STANDARD_MODE, self._cmd_set_standard_mode)
-        reg(d.MAV_CMD_DO_REPOSITION, self._cmd_reposition, forms=("int",))
-        reg(d.MAV_CMD_MISSION_START, self._cmd_mission_start)
-        reg(d.MAV_CMD_DO_SET_MISSION_CURRENT, link.missions.do_set_mission_current)
-
-    # ------------------------------------------------------------------ command handlers
-    def _cmd_arm(self, now_s: float, c: Command):
-        force = c.p2 is not None and int(c.p2) == ARM_FORCE_MAGIC
-        return self.vehicle.arm(force) if c.p1 == 1 else self.vehicle.disarm(force)
-
-    def _cmd_takeoff(self, now_s: float, c: Command):
-        # param7: altitude above home [m] (ArduPilot's and MAVSDK's generic convention); unset
-        # (NaN, as MAVSDK sends for PX4) means the MIS_TAKEOFF_ALT parameter
-        return self.vehicle.takeoff(c.p7)
-
-    def _cmd_set_mode(self, now_s: float, c: Command):
-        if c.p1 is None or not int(c.p1) & d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return d.MAV_RESULT_DENIED, "DO_SET_MODE: only custom modes are supported"
-        if self.opt.identity == "ardupilot":
-            mode = mode_from_custom(int(c.p2 or 0), "ardupilot")
-        else:
-            mode = mode_from_px4_main_sub(int(c.p2 or 0), int(c.p3 or 0))
-        if mode is None:
-            return d.MAV_RESULT_DENIED, f"DO_SET_MODE: no mode {c.p2}/{c.p3} in the mode table"
-        if self.opt.identity == "ardupilot" and mode is Mode.OFFBOARD:
-            # ArduCopter's GUIDED: accepted without setpoints, holds until they come
-            return self.vehicle.set_mode(mode, make_mode(Mode.OFFBOARD, guided=True))
-        return self.vehicle.set_mode(mode)
-
-    def _cmd_set_standard_mode(self, now_s: float, c: Command):
-        mode = mode_from_standard(int(c.p1 or 0))
-        if mode is None:
-            return d.MAV_RESULT_DENIED, f"standard mode {c.p1} is not offered"
-        return self.vehicle.set_mode(mode)
-
-    def _cmd_reposition(self, now_s: float, c: Command):
-        o = self.vehicle.origin
-        if c.x is None or c.y is None:
-            ned = np.array([math.nan, math.nan, math.nan])
-        else:
-            ned = ned_from_geodetic(c.x * 1e-7, c.y * 1e-7, 0.0, o.lat_deg, o.lon_deg, 0.0)
-        if c.p7 is not None:
-            if c.frame in (d.MAV_FRAME_GLOBAL_RELATIVE_ALT, d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-                ned[2] = self.vehicle.home_ned_m[2] - c.p7
-            else:
-                ned[2] = o.alt_amsl_m - c.p7
-        else:
-            ned[2] = math.nan
-        speed = c.p1 if c.p1 is not None and c.p1 > 0 else None
-        return self.vehicle.reposition(ned, c.p4, speed)
-
-    def _cmd_mission_start(self, now_s: float, c: Command):
-        first = int(c.p1) if c.p1 is not None else 0
-        last = int(c.p2) if c.p2 is not None and c.p2 >= 0 else -1
-        return self.vehicle.mission_start(first, last)
 
     # ------------------------------------------------------------------ plans and params
     def _plan_check(self, mission_type: int, items) -> str:
@@ -380,11 +321,8 @@ class AutopilotNode:
         if due:
             self._last_tick_t_us = frame.t_us
             try:
-                cmd = self.vehicle.tick(frame.t_us, frame.state)
-                u = np.asarray(cmd.u, dtype=float)
-                if not np.abs(u).max() < FLOAT32_MAX:  # (False for NaN too)
-                    raise ValueError(f"command {u!r} is not a finite float32")
-                self._last_cmd = cmd
+                # (finite and within float32: the tick's guarantee, Vehicle's one check)
+                self._last_cmd = self.vehicle.tick(frame.t_us, frame.state)
             except Exception as exc:  # noqa: BLE001 - the loop never dies from a tick
                 self.stats.handler_errors += 1
                 self.tick_errors += 1  # the controller failsafe (failsafe.py) lands
@@ -485,7 +423,7 @@ class AutopilotNode:
         if self.opt.speedup is not None:
             hil_silence = max(0.0, hil_silence - self.stats.period_us * 1e-6 / self.opt.speedup)
         health = fs.Health(
-            armed=v.armed, airborne=v._airborne(),
+            armed=v.armed, airborne=v.airborne(),
             gcs_silence_s=None if self._gcs_heartbeat_s is None else now_s - self._gcs_heartbeat_s,
             hil_silence_s=None if math.isinf(hil_silence) else hil_silence,
             offboard_lost=v.offboard_lost and v.mode is Mode.HOLD,
@@ -493,7 +431,7 @@ class AutopilotNode:
             controller_errors=v.controller_errors + self.tick_errors)
         decision = fs.evaluate(self.failsafe, health, v.params.view(fs.FailsafeParams), now_s)
         self.failsafe = decision.state
-        v.failsafe_flags = int(decision.active)
+        v.set_failsafe_flags(int(decision.active))
         for severity, text in decision.events:
             self._statustext(severity, text)
         if decision.enter is not None:
@@ -511,7 +449,7 @@ class AutopilotNode:
                   "CTL_ERRORS": float(st.handler_errors + self.vehicle.controller_errors)}
         for name, value in values.items():
             self._broadcast(d.MAVLink_named_value_float_message(
-                t_us // 1000 % (2 ** 32), name.encode("ascii"), float(value)))
+                t_us // 1000 % 2 ** 32, name.encode("ascii"), float(value)))
 
     def _on_gcs_datagram(self, now_s: float, link: GcsLink, data: bytes, addr) -> None:
         msgs, bad = parse(self.gcs_rx_codec, data)
@@ -572,9 +510,9 @@ class AutopilotNode:
             link.streams.on_request_data_stream(msg)
 
     def _position_target(self, msg) -> None:
-        if msg.coordinate_frame not in (d.MAV_FRAME_LOCAL_NED, d.MAV_FRAME_LOCAL_OFFSET_NED):
-            self._warn_limited("setpoint", f"setpoint refused: frame {msg.coordinate_frame} "
-                                           f"unsupported (use MAV_FRAME_LOCAL_NED)")
+        problem = frame_problem(msg.coordinate_frame)
+        if problem:
+            self._warn_limited("setpoint", problem)
             return
         result, reason = self.vehicle.offboard_position_target(
             self.vehicle.t_s, msg.type_mask, [msg.x, msg.y, msg.z], [msg.vx, msg.vy, msg.vz],
@@ -604,9 +542,9 @@ class AutopilotNode:
         kernels held one tick for 4-9 s; any slow tick): MAVSDK drops a system after 3 s
         without one, so a slow tick must not look like a lost vehicle. Sends from the last
         published snapshot; the loop's own heartbeats make it idle otherwise."""
-        while not self._watchdog_stop.wait(0.25):
+        while not self._watchdog_stop.wait(WATCHDOG_POLL_S):
             now = self.clock.now_s()
-            if now - self._last_heartbeat_s < 1.5:
+            if now - self._last_heartbeat_s < WATCHDOG_GAP_S:
                 continue
             try:
                 data = self._pack(telemetry.heartbeat(self._snapshot, self.ctx))
@@ -633,7 +571,7 @@ class AutopilotNode:
                                              - self._last_heartbeat_s >= HEARTBEAT_MIN_GAP_S):
             self._heartbeat(now)
             self._heartbeat_said = said
-            self._next_heartbeat_s = now + 1.0
+            self._next_heartbeat_s = now + HEARTBEAT_PERIOD_S
         timeout = max(0.0, min(self._next_heartbeat_s - now, max_wait_s))
         # in lockstep the plant's next state follows our answer within a fraction of a ms
         spin = LOCKSTEP_SPIN_S if self.opt.speedup is None and self._answered_at_s is not None \

@@ -13,18 +13,9 @@ Conventions and choices (OURS):
 * Time: controller time is ``t_us * 1e-6``; the shaper steps by the difference of successive
   ticks (clipped to [0, 0.05] s). The controller is built once (``make_controller``) and reset
   at each arming.
-* Ground: the local frame's origin is on flat ground (down = 0 is the ground under home); "on
-  the ground" for the pre-arm check means within ``GROUND_TOL_M`` of that height and slower
-  than ``GROUND_SPEED_TOL_MPS``.
-* Disarmed output (``idle_command``): all inputs zero for both models, which is zero main- and
-  tail-rotor thrust and centred cyclic for ``six_dof`` and zero collective (no rotor lift in the
-  model), centred cyclic and pedal for ``flapping_attitude``.
-* Rotor run-up (as ArduPilot's heli RSC run-up): for H_RSC_RUNUP_TIME seconds after arming the
-  vehicle ramps its output open loop from idle to the nominal hover trim (``trim_command``,
-  from the autopilot's own nominal model), then resets the controller and starts the mode.
-  Why: the controllers' disturbance observers see the commanded input as the applied one; a
-  step from idle to hover thrust, which the actuators slew over ~0.2 s, winds them up (safe_sodo
-  diverges from a zero-thrust start). Commands during run-up are accepted and take effect after.
+* Arming (``guidance/arming.py``: the pre-arm checks, home, the mode armed into, the idle,
+  trim and ground-idle outputs, the rotor run-up's ramp): ``arm`` applies its rules. Commands
+  during the run-up are accepted and take effect after it.
 * Landed (as ArduPilot's land_complete and PX4's land detector): an armed vehicle on the
   ground stays there in every mode that does not ask to climb (the rules are
   ``guidance/land_detector.py``: armed on the ground, or touched down, until a target above
@@ -40,8 +31,11 @@ Conventions and choices (OURS):
   reference keeps going down until it detects the landing), the controller is reset at every
   tick. ``ground_resets`` counts these resets and the landed ones. Known limit: safe_sodo
   still loses attitude at lift-off in gusts (see the report / the xfail test).
-* Controller failure: an exception, or a non-finite or mis-shaped command, never escapes
-  ``tick``. It is counted and reported; the last good command is sent for this tick, the
+* Controller failure: an exception, or a non-finite, beyond-float32 or mis-shaped command,
+  never escapes ``tick``. The rule is the HIL link's (``hil.command_problem``: finite float32)
+  and is applied here, to each controller output, because only the vehicle can act on a bad
+  command; every other command ``tick`` returns is built from the nominal model (idle, run-up,
+  ground idle). The node sends what ``tick`` returns unchecked. It is counted and reported; the last good command is sent for this tick, the
   controller is reset at the current state, and the vehicle switches to LAND if airborne (or
   disarms if on the ground). Repeated failures in LAND keep the last good command (LAND is the
   safest thing the guidance can do; the GCS sees the ERROR texts and the failure count).
@@ -57,6 +51,12 @@ Conventions and choices (OURS):
   in OFFBOARD at t = 0).
 * The altitude/attitude model (``flapping_attitude``) has no horizontal position: the modes
   that need one (the mode table's ``needs_position``) are refused with DENIED and a reason.
+* Offboard setpoints (SET_POSITION_TARGET_LOCAL_NED, SET_ATTITUDE_TARGET, HELI_REFERENCE) are
+  checked and converted by ``protocol/setpoints.py``; the vehicle stores what it returns. The
+  MAVLink commands are decoded by ``protocol/vehicle_commands.py`` into the command methods.
+* What other modules read or change goes through public methods and properties (``airborne``,
+  ``set_failsafe_flags``, ``runup_active``, ``flight_mode``); no module outside this one
+  touches a ``_`` attribute (tests/contract/test_vehicle_privacy.py).
 
 Parameters are read through ``param_views.ParamReader`` (names, defaults, ranges and rules
 are the table's, ``autopilot/params.py``); ``params`` may be any mapping (the node's parameter
@@ -73,91 +73,42 @@ from typing import Any, Mapping
 import numpy as np
 
 from autopilot.control.base import ActuatorCmd, Bounds, Diag, Reference, VehicleState
-from autopilot.control.nominal import FlappingNominalModel, SixDofNominalModel
 from autopilot.control.registry import make_controller
 from autopilot.crossing_warning import CrossingWarner
 from autopilot.failsafe import constraint_breach
 from autopilot.guidance import mission as msn
 from autopilot.guidance.geofence import Fence, FenceError
+from autopilot.guidance import arming
+from autopilot.guidance.arming import INPUT_NAMES, ground_idle_command, idle_command
 from autopilot.guidance.land_detector import GROUND_CONTACT_M, LandDetector
+from autopilot.mavlink.codec import dialect as d
 from autopilot.mavlink.modes import ROW, Mode
 from autopilot.guidance.modes import (
-    PT_VX_IGNORE,
-    PT_VY_IGNORE,
-    PT_VZ_IGNORE,
-    PT_X_IGNORE,
-    PT_Y_IGNORE,
-    PT_YAW_IGNORE,
-    PT_YAW_RATE_IGNORE,
-    PT_Z_IGNORE,
     SEV_ERROR,
     SEV_INFO,
     SEV_WARNING,
-    AttitudeSetpoint,
     FlightMode,
     Hold,
     ModeContext,
     ModeParams,
-    PositionSetpoint,
     SetpointSource,
     make_mode,
 )
 from autopilot.guidance.reference import Trajectory
-from autopilot.guidance.reference_stream import sample_from_fields
 from autopilot.guidance.setpoint_filter import SetpointShaper, ShaperLimits
-from autopilot.mavlink.conventions import SPEED_MAX_MPS as SETPOINT_SPEED_MAX_MPS
-from autopilot.mavlink.frames import euler_from_quat_wxyz
 from autopilot.param_views import ParamReader
+from autopilot.protocol import setpoints
+from autopilot.protocol.hil import command_problem
 from autopilot.snapshot import GeoOrigin, Snapshot
 
-# MAV_RESULT
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
-# MAV_LANDED_STATE
-LANDED_UNDEFINED, ON_GROUND, IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 0, 1, 2, 3, 4
-# MISSION_STATE
-MISSION_NO_MISSION, MISSION_NOT_STARTED, MISSION_ACTIVE, MISSION_PAUSED, MISSION_COMPLETE = \
-    1, 2, 3, 4, 5
-# ATTITUDE_TARGET_TYPEMASK
-AT_THROTTLE_IGNORE, AT_ATTITUDE_IGNORE = 64, 128
+# MAV_RESULT, short names for the command methods' answers (the values are the dialect's)
+ACCEPTED, DENIED, FAILED = d.MAV_RESULT_ACCEPTED, d.MAV_RESULT_DENIED, d.MAV_RESULT_FAILED
 
-GROUND_TOL_M = 1.0
-GROUND_SPEED_TOL_MPS = 0.5
 AIRBORNE_M = 0.5  # above home height: in the air (landed-state report)
-RUNUP_FRACTION = 0.8  # run-up ends at this fraction of hover trim: firmly on the ground
-
-
-INPUT_NAMES = {"six_dof": ("t_mr_n", "t_tr_n", "cyc_a", "cyc_b"),
-               "flapping_attitude": ("delta_lat_rad", "delta_lon_rad", "delta_col_rad",
-                                     "delta_ped_rad")}
-
-
-def idle_command(model_name: str) -> ActuatorCmd:
-    """The disarmed output (see the module docstring): all zero."""
-    names = INPUT_NAMES[model_name]
-    return ActuatorCmd(np.zeros(len(names)), names)
-
-
-def trim_command(model_name: str) -> ActuatorCmd:
-    """The nominal hover trim of the autopilot's own model copy (the run-up's end point):
-    six_dof: T_mr = m g, T_tr = Q_mr(m g) / L_tr, cyclic centred; flapping_attitude:
-    collective m g / Z_col, pedal cancelling its yaw coupling, cyclic centred."""
-    names = INPUT_NAMES[model_name]
-    if model_name == "six_dof":
-        m = SixDofNominalModel()
-        t_mr = m.mass_kg * m.g_mps2
-        u = np.array([t_mr, float(m.rotor_torque_nm(t_mr)) / m.l_tr_m, 0.0, 0.0])
-    else:
-        f = FlappingNominalModel()
-        col = f.mass_kg * f.g_mps2 / f.z_col_n_per_rad
-        u = np.array([0.0, 0.0, col, -f.n_col_radps2_per_rad * col / f.n_ped_radps2_per_rad])
-    return ActuatorCmd(u, names)
-
-
-def ground_idle_command(model_name: str) -> ActuatorCmd:
-    """The landed output (and the run-up's end point): the hover trim times
-    ``RUNUP_FRACTION``, rotor turning, thrust below the weight, cyclic centred."""
-    trim = trim_command(model_name)
-    return ActuatorCmd(trim.u * RUNUP_FRACTION, trim.names)
+DT_MAX_S = 0.05  # the shaper's step at most this (a pause in the states is not a jump)
+CLIMBING_MPS = 0.1  # ground contact: not climbing faster than this (NED vz > -this)
+TAKEOFF_ALT_MAX_M = 1000.0  # a takeoff altitude above home at most this
+BAD_STATE_REPORTS = (1, 10, 100, 1000)  # the non-finite state counts that are reported
 
 
 class Vehicle:
@@ -207,7 +158,7 @@ class Vehicle:
         self.fence_breach: str | None = None  # words, while outside the fence
         self.constraint_breach: str | None = None  # words, while outside the bounds
         self.offboard_lost = False  # OFFBOARD fell back to HOLD for lack of setpoints
-        self.failsafe_flags = 0  # set by the node (failsafe.Flag), reported in telemetry
+        self.failsafe_flags = 0  # failsafe.Flag bits (set_failsafe_flags), reported in telemetry
         self.sequencer: msn.MissionSequencer | None = None
         self._mission_finished = False
         self._events: deque[tuple[int, str]] = deque(maxlen=64)
@@ -249,7 +200,8 @@ class Vehicle:
         self._reached.clear()
         return out
 
-    def _airborne(self) -> bool:
+    def airborne(self) -> bool:
+        """Higher than ``AIRBORNE_M`` above home (the failsafes and the landed state read it)."""
         return (self.state is not None
                 and float(self.state.pos_ned_m[2]) < self.home_ned_m[2] - AIRBORNE_M)
 
@@ -294,12 +246,12 @@ class Vehicle:
         """Advance to ``t_us`` with the measured ``state``; the command to hold until the next
         tick (the idle command while disarmed; see the module docstring)."""
         t_s = int(t_us) * 1e-6
-        dt_s = 0.0 if self._t_prev_s is None else min(max(t_s - self._t_prev_s, 0.0), 0.05)
+        dt_s = 0.0 if self._t_prev_s is None else min(max(t_s - self._t_prev_s, 0.0), DT_MAX_S)
         self._t_prev_s = t_s
         self.t_us = int(t_us)
         if not state.is_finite():
             self.bad_states += 1
-            if self.bad_states in (1, 10, 100, 1000):
+            if self.bad_states in BAD_STATE_REPORTS:
                 self._emit(SEV_ERROR, f"non-finite vehicle state ({self.bad_states} so far)")
             return self._last_cmd if self.armed else idle_command(self.model_name)
         self.state = state
@@ -312,9 +264,8 @@ class Vehicle:
             return idle_command(self.model_name)
         if self._runup_end_s is not None:
             if t_s < self._runup_end_s:
-                frac = (t_s - self._armed_at_s) / max(self._runup_end_s - self._armed_at_s, 1e-9)
-                u = trim_command(self.model_name).u * (RUNUP_FRACTION * min(max(frac, 0.0), 1.0))
-                self._last_cmd = ActuatorCmd(u, INPUT_NAMES[self.model_name])
+                self._last_cmd = arming.runup_command(self.model_name, t_s, self._armed_at_s,
+                                                      self._runup_end_s)
                 return self._last_cmd
             self._start_flight(t_s, state)
         self._refresh_limits()
@@ -404,15 +355,17 @@ class Vehicle:
     def _ground_contact(self, state: VehicleState, ref: Reference) -> bool:
         ground_d = self.home_ned_m[2]
         return bool(state.pos_ned_m[2] > ground_d - GROUND_CONTACT_M
-                    and state.vel_ned_mps[2] > -0.1
+                    and state.vel_ned_mps[2] > -CLIMBING_MPS
                     and ref.pos_ned_m[2] > ground_d - GROUND_CONTACT_M)
 
     def _run_controller(self, t_s: float, state: VehicleState, ref: Reference) -> ActuatorCmd:
         try:
             cmd, diag = self.controller.update(t_s, state, ref)
             u = np.asarray(cmd.u, dtype=float)
-            if u.shape != (len(INPUT_NAMES[self.model_name]),) or not np.all(np.isfinite(u)):
-                raise ValueError(f"bad command {u!r}")
+            # the rule of a command on its way out (hil.command_problem; module docstring)
+            problem = command_problem(u)
+            if u.shape != (len(INPUT_NAMES[self.model_name]),) or problem:
+                raise ValueError(problem or f"bad command {u!r}: not the model's inputs")
         except Exception as exc:  # noqa: BLE001 - a controller failure must not stop the loop
             self.controller_errors += 1
             self._emit(SEV_ERROR, f"controller {self.controller_name} failed "
@@ -422,7 +375,7 @@ class Vehicle:
             except Exception:  # noqa: BLE001
                 pass
             if self.mode is not Mode.LAND:
-                if self._airborne():
+                if self.airborne():
                     self._emit(SEV_ERROR, "controller failure: LAND")
                     self._enter(Mode.LAND)
                 else:
@@ -441,27 +394,28 @@ class Vehicle:
     # ----- snapshot ------------------------------------------------------------------------
     def landed_state(self) -> int:
         if self.state is None:
-            return LANDED_UNDEFINED
+            return d.MAV_LANDED_STATE_UNDEFINED
         if not self.armed:
-            return ON_GROUND
+            return d.MAV_LANDED_STATE_ON_GROUND
         if self.mode is Mode.TAKEOFF:
-            return LANDED_TAKEOFF
+            return d.MAV_LANDED_STATE_TAKEOFF
         if self.land_detector.landed:
-            return ON_GROUND
+            return d.MAV_LANDED_STATE_ON_GROUND
         if self.mode is Mode.LAND:
-            return LANDED_LANDING if self._airborne() else ON_GROUND
-        return IN_AIR if self._airborne() else ON_GROUND
+            return (d.MAV_LANDED_STATE_LANDING if self.airborne() else
+                    d.MAV_LANDED_STATE_ON_GROUND)
+        return d.MAV_LANDED_STATE_IN_AIR if self.airborne() else d.MAV_LANDED_STATE_ON_GROUND
 
     def mission_state(self) -> int:
         if not self.mission_items:
-            return MISSION_NO_MISSION
+            return d.MISSION_STATE_NO_MISSION
         if self._mission_finished:
-            return MISSION_COMPLETE
+            return d.MISSION_STATE_COMPLETE
         if self.mode is Mode.MISSION and self.armed:
-            return MISSION_ACTIVE
+            return d.MISSION_STATE_ACTIVE
         if self.sequencer is not None and self.sequencer.current > 0:
-            return MISSION_PAUSED
-        return MISSION_NOT_STARTED
+            return d.MISSION_STATE_PAUSED
+        return d.MISSION_STATE_NOT_STARTED
 
     @property
     def diag(self) -> dict[str, np.ndarray]:
@@ -485,35 +439,18 @@ class Vehicle:
 
     # ----- commands ------------------------------------------------------------------------
     def prearm_problems(self) -> list[str]:
-        """In words, what blocks arming now (empty = armable)."""
-        if self.state is None:
-            return ["no vehicle state received"]
-        if not self.state.is_finite():
-            return ["vehicle state not finite"]
-        out = []
-        down = float(self.state.pos_ned_m[2])
-        speed = float(np.linalg.norm(self.state.vel_ned_mps))
-        if abs(down) > GROUND_TOL_M or speed > GROUND_SPEED_TOL_MPS:
-            out.append(f"not on the ground ({-down:.1f} m up, {speed:.1f} m/s)")
+        """In words, what blocks arming now (empty = armable; ``arming.prearm_problems``)."""
         # values outside the table's ranges and its cross-field rules (params.RULES: arming
         # is refused while one fails)
-        out += self.params.problems(self.model_name)
-        if self.mode in (Mode.LAND, Mode.RTL, Mode.TAKEOFF):
-            out.append(f"cannot arm in mode {self.mode.value}")
-        else:
-            # OFFBOARD without setpoints may arm (ArduPilot users arm in GUIDED, then take off):
-            # it holds until setpoints come (see arm)
-            problem = (None if self.mode is Mode.OFFBOARD and self.has_position else
-                       self._mode_problem(self.mode) if self.mode is not Mode.MISSION else
-                       None if self.mission_items else "no mission uploaded")
-            if problem:
-                out.append(f"cannot arm in mode {self.mode.value}: {problem}")
-        return out
+        return arming.prearm_problems(self.state, self.params.problems(self.model_name)
+                                      if self.state is not None else [], self.mode,
+                                      self._mode_problem, self.has_position,
+                                      bool(self.mission_items))
 
     def arm(self, force: bool = False, in_flight: bool = False) -> tuple[int, str]:
         """Arm (``force``: despite the pre-arm checks); ``in_flight``: the vehicle is flying
         whatever its height (an airborne scenario start, e.g. the 2018 paper's at z = 0):
-        no run-up, not landed, home on the ground below."""
+        no run-up, not landed, home on the ground below (``guidance/arming.py``)."""
         if self.armed:
             return ACCEPTED, "already armed"
         if self.state is None or not self.state.is_finite():
@@ -525,25 +462,21 @@ class Vehicle:
             self.controller.reset(self.t_s, self.state)
         except Exception as exc:  # noqa: BLE001
             return self._refuse(FAILED, f"Arming failed: controller reset: {exc}")
-        pos = np.array(self.state.pos_ned_m, dtype=float)
-        in_air = in_flight or -pos[2] > GROUND_TOL_M
-        # home is where the vehicle arms; armed in the air (forced), the ground below it
-        self.home_ned_m = np.array([pos[0], pos[1], 0.0]) if in_air else pos
+        self.home_ned_m, in_air = arming.home_at_arming(self.state.pos_ned_m, in_flight)
         self.armed = True
         self._armed_at_s = self.t_s
         self.land_detector.reset(landed=not in_air)
         runup_s = self.params["H_RSC_RUNUP_TIME"]
-        # a forced arm in the air skips the run-up (the rotor is evidently turning)
-        self._runup_end_s = self.t_s + runup_s if runup_s > 0 and not in_air else None
+        self._runup_end_s = arming.runup_end_s(self.t_s, runup_s, in_air)
         self._emit(SEV_INFO, "Armed" + (" (forced)" if problems else ""))
-        mode = self.mode
         # the mode chosen while disarmed keeps its object (ArduCopter's GUIDED stays GUIDED)
-        keep = self._mode_obj if getattr(self._mode_obj, "kind", None) is mode else None
-        if (problems and self._mode_problem(mode)) or mode in (Mode.LAND, Mode.RTL):
-            mode = Mode.HOLD if self.has_position else Mode.ALT_ATT
-        elif mode is Mode.OFFBOARD and self._mode_problem(mode, keep):
-            mode = Mode.HOLD
-            self._emit(SEV_INFO, "no offboard setpoints yet: holding")
+        keep = self._mode_obj if getattr(self._mode_obj, "kind", None) is self.mode else None
+        mode, note = arming.mode_after_arming(
+            self.mode, bool(problems), self._mode_problem,
+            self._mode_problem(self.mode, keep) if self.mode is Mode.OFFBOARD else None,
+            self.has_position)
+        if note:
+            self._emit(SEV_INFO, note)
         keep = keep if mode is self.mode else None
         self._mode_obj = None
         self._enter(mode, keep, announce=mode is not self.mode)
@@ -580,7 +513,7 @@ class Vehicle:
     def disarm(self, force: bool = False) -> tuple[int, str]:
         if not self.armed:
             return ACCEPTED, "already disarmed"
-        if self._airborne() and not force:
+        if self.airborne() and not force:
             return self._refuse(DENIED, "Disarming denied: in the air (land first, or force)")
         self._do_disarm("forced" if force else "command")
         return ACCEPTED, ""
@@ -612,9 +545,9 @@ class Vehicle:
         """Climb to ``alt_m`` above home; None or NaN (MAVSDK's "unset") = MIS_TAKEOFF_ALT."""
         if alt_m is not None and math.isnan(alt_m):
             alt_m = None
-        if alt_m is not None and not (math.isfinite(alt_m) and 0.0 < alt_m <= 1000.0):
+        if alt_m is not None and not (math.isfinite(alt_m) and 0.0 < alt_m <= TAKEOFF_ALT_MAX_M):
             return self._refuse(DENIED, f"takeoff denied: altitude {alt_m} m must be in "
-                                        f"(0, 1000] above home")
+                                        f"(0, {TAKEOFF_ALT_MAX_M:g}] above home")
         if not self.armed:
             return self._refuse(DENIED, "takeoff denied: not armed")
         self._enter(Mode.TAKEOFF, make_mode(Mode.TAKEOFF, alt_m=alt_m))
@@ -629,8 +562,8 @@ class Vehicle:
     def reposition(self, pos_ned_m, yaw_rad: float | None = None,
                    speed_mps: float | None = None) -> tuple[int, str]:
         """Fly to ``pos_ned_m`` (NaN components keep the current value) and hold there, facing
-        ``yaw_rad`` [rad] (None or NaN: keep the heading; DO_REPOSITION's param4 is in degrees,
-        the caller converts).
+        ``yaw_rad`` [rad] (None or NaN: keep the heading; DO_REPOSITION's param4, radians as
+        PX4 and MAVSDK send it: ``protocol/vehicle_commands.py``).
         ``speed_mps`` None or <= 0 means the cruise speed. The altitude/attitude model accepts
         an altitude-only reposition (north/east NaN) in ALT_ATT."""
         pos = np.asarray(pos_ned_m, dtype=float).reshape(3)
@@ -722,37 +655,16 @@ class Vehicle:
     def offboard_position_target(self, t_s: float, type_mask: int, pos_ned_m, vel_ned_mps,
                                  acc_ned_mps2=None, yaw_rad: float = math.nan,
                                  yaw_rate_radps: float = math.nan) -> tuple[int, str]:
-        """A SET_POSITION_TARGET_LOCAL_NED (already in the local NED frame); components whose
-        ignore bit is set are not read. Accelerations are not used (the shaper makes its own).
-        ``t_s`` is the time of receipt on the vehicle's clock (the simulated ``t_us * 1e-6``);
-        COM_OF_LOSS_T counts from it. Refusals return DENIED without a STATUSTEXT (setpoints
-        stream at tens of Hz)."""
-        m = int(type_mask)
-        pos = np.asarray(pos_ned_m, dtype=float).reshape(3).copy()
-        vel = np.asarray(vel_ned_mps, dtype=float).reshape(3).copy()
-        for i, bit in enumerate((PT_X_IGNORE, PT_Y_IGNORE, PT_Z_IGNORE)):
-            if m & bit:
-                pos[i] = math.nan
-            elif not math.isfinite(pos[i]):
-                return DENIED, f"setpoint refused: position component {i} not finite"
-        for i, bit in enumerate((PT_VX_IGNORE, PT_VY_IGNORE, PT_VZ_IGNORE)):
-            if m & bit:
-                vel[i] = math.nan
-            elif not math.isfinite(vel[i]):
-                return DENIED, f"setpoint refused: velocity component {i} not finite"
-        if np.all(np.isnan(pos)) and np.all(np.isnan(vel)):
-            return DENIED, "setpoint refused: neither position nor velocity given"
-        if np.nanmax(np.abs(pos), initial=0.0) > msn.MAX_RANGE_M or \
-                np.nanmax(np.abs(vel), initial=0.0) > SETPOINT_SPEED_MAX_MPS:
-            return DENIED, (f"setpoint refused: position beyond {msn.MAX_RANGE_M:g} m or "
-                            f"velocity beyond {SETPOINT_SPEED_MAX_MPS:g} m/s")
-        if not self.has_position and not (np.all(np.isnan(pos[:2])) and np.all(np.isnan(vel[:2]))):
-            return DENIED, (f"setpoint refused: the {self.model_name} model has no horizontal "
-                            f"position")
-        yaw = None if m & PT_YAW_IGNORE or not math.isfinite(yaw_rad) else float(yaw_rad)
-        yaw_rate = (None if m & PT_YAW_RATE_IGNORE or not math.isfinite(yaw_rate_radps)
-                    else float(yaw_rate_radps))
-        self.setpoints.position = PositionSetpoint(float(t_s), pos, vel, yaw, yaw_rate)
+        """A SET_POSITION_TARGET_LOCAL_NED (already in the local NED frame; checked by
+        ``setpoints.position_setpoint``). ``t_s`` is the time of receipt on the vehicle's
+        clock (the simulated ``t_us * 1e-6``); COM_OF_LOSS_T counts from it. Refusals return
+        DENIED without a STATUSTEXT (setpoints stream at tens of Hz)."""
+        try:
+            self.setpoints.position = setpoints.position_setpoint(
+                t_s, type_mask, pos_ned_m, vel_ned_mps, yaw_rad, yaw_rate_radps,
+                self.has_position, self.model_name)
+        except setpoints.SetpointRefused as exc:
+            return DENIED, str(exc)
         self.offboard_lost = False
         return ACCEPTED, ""
 
@@ -763,17 +675,11 @@ class Vehicle:
         flown as it is in OFFBOARD and ALT_ATT. Refused (DENIED, no STATUSTEXT: samples stream
         at the control rate) when not finite or out of range; a repeated one is ignored."""
         try:
-            sample = sample_from_fields(t_us, pos_ned_m, vel_ned_mps, acc_ned_mps2, euler_rad,
-                                        euler_rate_radps, euler_acc_radps2, end)
-        except ValueError as exc:
-            return DENIED, f"reference refused: {exc}"
-        pos, vel = list(pos_ned_m), list(vel_ned_mps)
-        if max(map(abs, pos)) > msn.MAX_RANGE_M or max(map(abs, vel)) > SETPOINT_SPEED_MAX_MPS:
-            return DENIED, (f"reference refused: position beyond {msn.MAX_RANGE_M:g} m or "
-                            f"velocity beyond {SETPOINT_SPEED_MAX_MPS:g} m/s")
-        if not self.has_position and (pos[0] != 0.0 or pos[1] != 0.0):
-            return DENIED, (f"reference refused: the {self.model_name} model has no horizontal "
-                            f"position")
+            sample = setpoints.reference_sample(
+                t_us, pos_ned_m, vel_ned_mps, acc_ned_mps2, euler_rad, euler_rate_radps,
+                euler_acc_radps2, end, self.has_position, self.model_name)
+        except setpoints.SetpointRefused as exc:
+            return DENIED, str(exc)
         self.setpoints.stream.push(sample)
         return ACCEPTED, ""
 
@@ -794,21 +700,29 @@ class Vehicle:
     def offboard_attitude_target(self, t_s: float, type_mask: int, q_wxyz,
                                  body_rate_frd_radps=None, thrust: float = math.nan
                                  ) -> tuple[int, str]:
-        """A SET_ATTITUDE_TARGET. Only the attitude-reference controllers use it (ALT_ATT of
-        the altitude/attitude model); thrust 0..1 moves the held altitude (0.5 holds)."""
-        if self.has_position:
-            return DENIED, (f"attitude setpoint refused: the {self.controller_name} controller "
-                            f"of {self.model_name} tracks positions")
-        m = int(type_mask)
-        if m & AT_ATTITUDE_IGNORE:
-            return DENIED, "attitude setpoint refused: attitude ignored (rates-only unsupported)"
-        q = np.asarray(q_wxyz, dtype=float).reshape(4)
-        norm = float(np.linalg.norm(q))
-        if not np.all(np.isfinite(q)) or abs(norm - 1.0) > 0.05:
-            return DENIED, "attitude setpoint refused: quaternion not finite or not unit"
-        thr = None if m & AT_THROTTLE_IGNORE or not math.isfinite(thrust) else float(thrust)
-        if thr is not None and not 0.0 <= thr <= 1.0:
-            return DENIED, f"attitude setpoint refused: thrust {thr} not in [0, 1]"
-        self.setpoints.attitude = AttitudeSetpoint(float(t_s), euler_from_quat_wxyz(q / norm),
-                                                   thr)
+        """A SET_ATTITUDE_TARGET (checked by ``setpoints.attitude_setpoint``). Only the
+        attitude-reference controllers use it (ALT_ATT of the altitude/attitude model);
+        thrust 0..1 moves the held altitude (0.5 holds). Refusals: DENIED, no STATUSTEXT."""
+        try:
+            self.setpoints.attitude = setpoints.attitude_setpoint(
+                t_s, type_mask, q_wxyz, thrust, self.has_position, self.controller_name,
+                self.model_name)
+        except setpoints.SetpointRefused as exc:
+            return DENIED, str(exc)
         return ACCEPTED, ""
+
+    # ----- what the node and the tests read or set ------------------------------------------
+    def set_failsafe_flags(self, flags: int) -> None:
+        """The active failsafes (``failsafe.Flag`` bits, decided by ``failsafe.evaluate`` in
+        the node), reported in telemetry."""
+        self.failsafe_flags = int(flags)
+
+    @property
+    def runup_active(self) -> bool:
+        """Whether the rotor is running up (armed, the mode not started yet)."""
+        return self._runup_end_s is not None
+
+    @property
+    def flight_mode(self) -> FlightMode | None:
+        """The running mode's object (None while disarmed)."""
+        return self._mode_obj

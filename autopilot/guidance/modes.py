@@ -91,12 +91,6 @@ class ModeParams(TypedView):
     climb_max_mps: float = param("MPC_Z_VEL_MAX_UP")
 
 
-# POSITION_TARGET_TYPEMASK bits
-PT_X_IGNORE, PT_Y_IGNORE, PT_Z_IGNORE = 1, 2, 4
-PT_VX_IGNORE, PT_VY_IGNORE, PT_VZ_IGNORE = 8, 16, 32
-PT_YAW_IGNORE, PT_YAW_RATE_IGNORE = 1024, 2048
-
-
 @dataclass(frozen=True)
 class PositionSetpoint:
     """A validated SET_POSITION_TARGET_LOCAL_NED: NaN marks an ignored component."""

@@ -55,6 +55,19 @@ PLANT_COMPID = dialect.MAV_COMP_ID_USER1
 """The plant's component id on the HIL link (its system id is the vehicle's, N+1)."""
 
 Msg = Any  # a pymavlink message of the project dialect
+FLOAT32_MAX = float(np.finfo(np.float32).max)  # HIL_ACTUATOR_CONTROLS.controls are float32
+
+
+def command_problem(u) -> str | None:
+    """Why the actuator command ``u`` cannot go out on the HIL link, or None: every value
+    finite and within float32 (what ``controls`` carries; a float64 beyond it would not pack).
+    The one rule for a command on its way out: the vehicle applies it to each controller
+    output (``Vehicle._run_controller``, the place that can react: hold the last good command,
+    LAND) and ``actuator_controls_message`` to what it is asked to send."""
+    values = np.asarray(u, dtype=float)
+    if not np.all(np.abs(values) < FLOAT32_MAX):  # (False for NaN too)
+        return f"non-finite or beyond-float32 actuator command {values.ravel().tolist()}"
+    return None
 
 
 class HilDecodeError(ValueError):
@@ -82,13 +95,15 @@ def vehicle_state_from(msg: Msg) -> VehicleState:
 def actuator_controls_message(codec, answers_t_us: int, u: np.ndarray | ActuatorCmd,
                               lockstep: bool = True, armed: bool = False) -> Msg:
     """HIL_ACTUATOR_CONTROLS answering the state of ``answers_t_us`` with the inputs ``u``
-    (model units and order, at most 16). Raises ValueError for a non-finite input."""
+    (model units and order, at most 16). Raises ValueError for a non-finite input
+    (``command_problem``)."""
     controls = np.asarray(u.u if isinstance(u, ActuatorCmd) else u, dtype=float).ravel().tolist()
     if len(controls) > N_CONTROLS:
         raise ValueError(f"HIL_ACTUATOR_CONTROLS carries at most {N_CONTROLS} inputs, "
                          f"got {len(controls)}")
-    if not all(map(math.isfinite, controls)):
-        raise ValueError(f"non-finite actuator command {controls}")
+    problem = command_problem(controls)
+    if problem:
+        raise ValueError(problem)
     controls += [0.0] * (N_CONTROLS - len(controls))
     mode = dialect.MAV_MODE_FLAG_HIL_ENABLED | (dialect.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
     return codec.hil_actuator_controls_encode(int(answers_t_us), controls, mode,

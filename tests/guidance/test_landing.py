@@ -23,7 +23,7 @@ from autopilot.guidance.land_detector import (
 )
 from autopilot.guidance.setpoint_filter import Target
 from autopilot.mavlink.modes import Mode
-from autopilot.vehicle import trim_command
+from autopilot.guidance.arming import trim_command
 
 from .sim import make_sim
 from .test_modes import state

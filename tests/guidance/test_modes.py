@@ -334,7 +334,7 @@ def test_mode_failure_falls_back_to_land():
 
     def broken(ctx):
         raise ZeroDivisionError("bug")
-    rig.v._mode_obj.on_step = broken
+    rig.v.flight_mode.on_step = broken
     rig.tick()
     assert rig.v.mode is Mode.LAND and any("failed" in t for t in rig.texts())
 

@@ -103,7 +103,7 @@ def test_the_vehicle_flying_the_stream_is_the_in_process_loop(scenario, controll
         if k + lead < n:
             _send(v, sc, k + lead, end=k + lead == n - 1)
     assert v.armed and v.mode is (Mode.OFFBOARD if v.has_position else Mode.ALT_ATT)
-    assert v._runup_end_s is None and v.setpoints.stream.extrapolated == 0
+    assert not v.runup_active and v.setpoints.stream.extrapolated == 0
     ref = run_closed_loop(sc.make_plant(), make_controller(controller, sc.model.name),
                           sc.trajectory, n * period * 1e-6, period)
     np.testing.assert_array_equal(np.array(us), ref.u_cmd)

@@ -158,7 +158,7 @@ def test_a_vehicle_flying_out_of_its_fence_reports_the_breach_and_its_action_hol
     breached_at = None
     for _ in range(250 * 20):
         sim.tick()
-        d = fs.evaluate(state, fs.Health(armed=v.armed, airborne=v._airborne(),
+        d = fs.evaluate(state, fs.Health(armed=v.armed, airborne=v.airborne(),
                                          fence_breach=v.fence_breach), p, sim.plant.t_s)
         state = d.state
         if d.enter is not None:
