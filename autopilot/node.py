@@ -20,7 +20,19 @@ It wires the sans-I/O pieces together:
 
 A packet never ends the loop: undecodable frames are counted, a handler's exception is logged
 and counted, and the loop goes on. Loop statistics (control period, jitter, overruns) are kept
-in ``LoopStats`` and reported in STATUSTEXT on request (``heli-sitl`` prints them at exit).
+in ``LoopStats`` (``loop_stats.py``) and sent as NAMED_VALUE_FLOAT once per simulated second
+(``heli-sitl`` prints them at exit).
+
+What is not here: the vehicle's commands (``protocol/vehicle_commands.py``: ARM_DISARM's force
+magic, DO_SET_MODE in the identity's numbering, DO_REPOSITION's conversion), the setpoints'
+checks (``protocol/setpoints.py``), arming (``guidance/arming.py``). The node reads the vehicle
+through its public methods only (tests/contract/test_vehicle_privacy.py).
+
+Size (about 600 lines, over the ~500 of style.md): the sockets of three links, the two clocks
+(wall time for heartbeats, link timers and pacing; simulated time for ticks and streams), the
+loop with its lockstep hold for a streamed reference, the heartbeat watchdog thread and the
+sending under one lock are one process edge; each piece is small and they share the sockets
+and the lock.
 """
 
 from __future__ import annotations
@@ -36,6 +48,7 @@ import numpy as np
 
 from . import failsafe as fs
 from .clock import Clock, MonotonicClock
+from .loop_stats import LoopStats
 from .mavlink.codec import dialect as d
 from .mavlink.codec import make_codec, parse
 from .mavlink.ports import Ports
@@ -72,42 +85,6 @@ WATCHDOG_GAP_S = 1.5  # ... and beats when the loop sent none for this long (MAV
 HIL_PEER_TIMEOUT_S = 1e9  # the plant stays the HIL peer (it is fixed, never forgotten)
 REFERENCE_WAIT_S = 3.0  # wall time a tick waits for a streamed reference sample (HELI_REFERENCE)
 # before the stream counts as lost (a ground station that stopped without its END sample)
-
-
-@dataclass
-class LoopStats:
-    """Control-loop statistics: ticks, simulated period, compute time per tick (wall time,
-    which on a busy machine includes the time others ran, and the loop's own CPU time) and
-    overruns."""
-
-    ticks: int = 0
-    period_us: int = 0
-    compute_s_max: float = 0.0
-    compute_s_sum: float = 0.0
-    cpu_s_sum: float = 0.0
-    overruns: int = 0  # ticks whose compute took longer than the wall period (period/speed)
-    bad_frames: int = 0
-    handler_errors: int = 0
-    foreign_hil: int = 0  # datagrams on the HIL socket from anyone but the plant: dropped
-    warnings_suppressed: int = 0  # repeated refusal STATUSTEXTs not sent (rate limit)
-
-    def record(self, compute_s: float, period_s: float, cpu_s: float = 0.0) -> None:
-        self.ticks += 1
-        self.compute_s_sum += compute_s
-        self.cpu_s_sum += cpu_s
-        self.compute_s_max = max(self.compute_s_max, compute_s)
-        if compute_s > period_s:
-            self.overruns += 1
-
-    def summary(self) -> str:
-        mean_us = 1e6 * self.compute_s_sum / max(self.ticks, 1)
-        cpu_us = 1e6 * self.cpu_s_sum / max(self.ticks, 1)
-        return (f"loop: {self.ticks} ticks at {1e6 / max(self.period_us, 1):.0f} Hz, compute "
-                f"mean {mean_us:.0f} us max {1e6 * self.compute_s_max:.0f} us (CPU mean "
-                f"{cpu_us:.0f} us), "
-                f"{self.overruns} overruns, {self.bad_frames} bad frames, "
-                f"{self.handler_errors} handler errors, {self.foreign_hil} foreign HIL "
-                f"datagrams, {self.warnings_suppressed} repeated warnings suppressed")
 
 
 @dataclass
@@ -438,16 +415,9 @@ class AutopilotNode:
             v.failsafe_enter(decision.enter, decision.reason)
 
     def _send_loop_stats(self, t_us: int) -> None:
-        """Loop statistics as NAMED_VALUE_FLOAT (names of at most 10 characters; MAVProxy, QGC
-        and scripts show these): CTL_HZ the control rate, CTL_MEANUS / CTL_MAXUS the compute
-        time per tick, CTL_OVERRN ticks whose compute exceeded the period, CTL_ERRORS handler
-        and controller errors."""
-        st = self.stats
-        values = {"CTL_HZ": 1e6 / max(st.period_us, 1),
-                  "CTL_MEANUS": 1e6 * st.compute_s_sum / max(st.ticks, 1),
-                  "CTL_MAXUS": 1e6 * st.compute_s_max, "CTL_OVERRN": float(st.overruns),
-                  "CTL_ERRORS": float(st.handler_errors + self.vehicle.controller_errors)}
-        for name, value in values.items():
+        """Loop statistics as NAMED_VALUE_FLOAT (``LoopStats.named_values``), time_boot_ms
+        wrapped to its uint32."""
+        for name, value in self.stats.named_values(self.vehicle.controller_errors).items():
             self._broadcast(d.MAVLink_named_value_float_message(
                 t_us // 1000 % 2 ** 32, name.encode("ascii"), float(value)))
 

@@ -11,8 +11,8 @@ MISSION_ITEM_REACHED (``drain_reached``).
 Conventions and choices (OURS):
 
 * Time: controller time is ``t_us * 1e-6``; the shaper steps by the difference of successive
-  ticks (clipped to [0, 0.05] s). The controller is built once (``make_controller``) and reset
-  at each arming.
+  ticks (clipped to [0, ``DT_MAX_S``]). The controller is built once (``make_controller``)
+  and reset at each arming.
 * Arming (``guidance/arming.py``: the pre-arm checks, home, the mode armed into, the idle,
   trim and ground-idle outputs, the rotor run-up's ramp): ``arm`` applies its rules. Commands
   during the run-up are accepted and take effect after it.
@@ -35,10 +35,11 @@ Conventions and choices (OURS):
   never escapes ``tick``. The rule is the HIL link's (``hil.command_problem``: finite float32)
   and is applied here, to each controller output, because only the vehicle can act on a bad
   command; every other command ``tick`` returns is built from the nominal model (idle, run-up,
-  ground idle). The node sends what ``tick`` returns unchecked. It is counted and reported; the last good command is sent for this tick, the
-  controller is reset at the current state, and the vehicle switches to LAND if airborne (or
-  disarms if on the ground). Repeated failures in LAND keep the last good command (LAND is the
-  safest thing the guidance can do; the GCS sees the ERROR texts and the failure count).
+  ground idle). The node sends what ``tick`` returns unchecked. A failure is counted and
+  reported; the last good command is sent for this tick, the controller is reset at the
+  current state, and the vehicle switches to LAND if airborne (or disarms if on the ground).
+  Repeated failures in LAND keep the last good command (LAND is the safest thing the guidance
+  can do; the GCS sees the ERROR texts and the failure count).
 * Non-finite state: not passed to the controller; the last good command is held (idle when
   disarmed) and the count ``bad_states`` grows.
 * Bounds: when the scenario gives a ``Trajectory`` with bounds, every reference, whatever mode
@@ -57,6 +58,13 @@ Conventions and choices (OURS):
 * What other modules read or change goes through public methods and properties (``airborne``,
   ``set_failsafe_flags``, ``runup_active``, ``flight_mode``); no module outside this one
   touches a ``_`` attribute (tests/contract/test_vehicle_privacy.py).
+
+Size (about 730 lines, over the ~500 of style.md, on purpose): what is left here is the tick
+with its failure handling and the ~20 command methods the node calls, each a state transition
+of the one vehicle state (mode object, run-up, home, sequencer, shaper, setpoints); the rules
+they apply live beside it (``guidance/arming.py``, ``guidance/modes.py``,
+``guidance/land_detector.py``, ``protocol/setpoints.py``, ``failsafe.py``). Moving the
+transitions out too would hand the private state to another class, which the split removed.
 
 Parameters are read through ``param_views.ParamReader`` (names, defaults, ranges and rules
 are the table's, ``autopilot/params.py``); ``params`` may be any mapping (the node's parameter
@@ -287,19 +295,7 @@ class Vehicle:
                 return self._last_cmd
         landed = self.land_detector.update(t_s, state, float(self.home_ned_m[2]), out.target,
                                            touchdown=out.landed)
-        if landed:  # at rest where it stands: the reference too, and no climb from it
-            self.shaper.reset(state.pos_ned_m, float(state.euler_rad[2]))
-            ref = self.shaper.reference(bounds)
-        elif out.reference is not None:  # streamed (HELI_REFERENCE): flown as it is
-            ref = replace(out.reference, bounds=bounds)
-            self.shaper.sync(ref)  # leaving the stream continues from it
-        else:
-            ref = self.shaper.step(dt_s, out.target, bounds, state.pos_ned_m)
-        if out.attitude is not None and not landed:
-            euler, rate, acc = (np.asarray(a, dtype=float) for a in out.attitude)
-            ref = Reference(ref.pos_ned_m, ref.vel_ned_mps, ref.acc_ned_mps2, euler, rate, acc,
-                            bounds)
-        self.reference = ref
+        ref = self.reference = self._reference(dt_s, state, out, bounds, landed)
         if landed or self._ground_contact(state, ref):
             try:
                 self.controller.reset(t_s, state)
@@ -322,6 +318,25 @@ class Vehicle:
             else:
                 self._enter(out.switch_to)
         return cmd
+
+    def _reference(self, dt_s: float, state: VehicleState, out, bounds: Bounds | None,
+                   landed: bool) -> Reference:
+        """The tick's reference from the mode's output: at rest where it stands when landed
+        (and no climb from it), a streamed sample as it is, else the shaper's step; a mode's
+        attitude references replace the shaper's."""
+        if landed:
+            self.shaper.reset(state.pos_ned_m, float(state.euler_rad[2]))
+            ref = self.shaper.reference(bounds)
+        elif out.reference is not None:  # streamed (HELI_REFERENCE): flown as it is
+            ref = replace(out.reference, bounds=bounds)
+            self.shaper.sync(ref)  # leaving the stream continues from it
+        else:
+            ref = self.shaper.step(dt_s, out.target, bounds, state.pos_ned_m)
+        if out.attitude is not None and not landed:
+            euler, rate, acc = (np.asarray(a, dtype=float) for a in out.attitude)
+            ref = Reference(ref.pos_ned_m, ref.vel_ned_mps, ref.acc_ned_mps2, euler, rate, acc,
+                            bounds)
+        return ref
 
     def _check_limits(self, state: VehicleState, bounds: Bounds | None) -> None:
         """Geofence and constraint breaches of the measured state (failsafe.py acts on them)."""
