@@ -67,7 +67,8 @@ from .guidance import mission as msn
 from .mavlink.modes import MODE_TABLE, Mode
 from .tlog import Tlog
 from .udp import UdpLink, wait_readable
-from .vehicle import Vehicle, idle_command
+from .guidance.arming import idle_command
+from .vehicle import Vehicle
 
 log = logging.getLogger("autopilot")
 
@@ -142,7 +143,7 @@ class AutopilotNode:
                                     modes=tuple(r.mode for r in MODE_TABLE
                                                 if vehicle.has_position or not r.needs_position))
         self.stats = LoopStats()
-        self.hil_udp = UdpLink("HIL", (ports.host, 0), (ports.host, ports.hil), 
+        self.hil_udp = UdpLink("HIL", (ports.host, 0), (ports.host, ports.hil),
                                peer_timeout_s=HIL_PEER_TIMEOUT_S)
         # the lockstep flag says "this autopilot answers every state", true in every mode
         self.hil = HilClient(send=self._send_hil, codec=self.codec, lockstep=True)

@@ -117,6 +117,8 @@ DT_MAX_S = 0.05  # the shaper's step at most this (a pause in the states is not 
 CLIMBING_MPS = 0.1  # ground contact: not climbing faster than this (NED vz > -this)
 TAKEOFF_ALT_MAX_M = 1000.0  # a takeoff altitude above home at most this
 BAD_STATE_REPORTS = (1, 10, 100, 1000)  # the non-finite state counts that are reported
+EVENTS_KEPT = 64  # STATUSTEXT events queued between drains (the oldest dropped beyond)
+REACHED_KEPT = 256  # mission items reached queued between drains
 
 
 class Vehicle:
@@ -169,10 +171,10 @@ class Vehicle:
         self.failsafe_flags = 0  # failsafe.Flag bits (set_failsafe_flags), reported in telemetry
         self.sequencer: msn.MissionSequencer | None = None
         self._mission_finished = False
-        self._events: deque[tuple[int, str]] = deque(maxlen=64)
+        self._events: deque[tuple[int, str]] = deque(maxlen=EVENTS_KEPT)
         self._limits_warned = False
         self._refresh_limits()
-        self._reached: deque[int] = deque(maxlen=256)
+        self._reached: deque[int] = deque(maxlen=REACHED_KEPT)
         self._last_cmd = idle_command(model_name)
         self._t_prev_s: float | None = None
         self.controller_errors = 0
