@@ -250,7 +250,8 @@ def test_a_view_class_is_a_frozen_dataclass_registered_once():
     with pytest.raises(Exception):
         ShaperLimits().cruise_mps = 1.0  # frozen
     with pytest.raises(ParamRejected):
-        ParamStore(model="flapping_attitude").set("CTL_CONTROLLER", 3)
+        ParamStore(model="flapping_attitude").set(
+            "CTL_CONTROLLER", len(params.CONTROLLERS["flapping_attitude"]))  # one past its list
 
 
 def test_the_vehicle_flies_with_limits_that_follow_a_param_set(link):
