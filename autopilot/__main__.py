@@ -100,7 +100,8 @@ def warm_up(model_name: str, controller: str) -> float:
     return time.perf_counter() - t0
 
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
+    """The autopilot process's options."""
     ap = argparse.ArgumentParser(prog="python -m autopilot", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-I", "--instance", type=int, default=0)
@@ -135,7 +136,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--param-metadata", metavar="FILE", help="write the parameter table as "
                     "PX4-style JSON metadata (ranges, units, rebootRequired) and exit")
     ap.add_argument("-v", "--verbose", action="store_true")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
     if args.param_metadata:
         Path(args.param_metadata).write_text(json.dumps(param_metadata(), indent=1) + "\n")
         return 0

@@ -173,7 +173,9 @@ def run_experiment(vehicle: Vehicle, ref: ScenarioReference, *, duration_s: floa
     """The scenario from t = 0, recorded at the control rate (see the module docstring). The
     vehicle's link must be quiet (``Vehicle.connect(..., quiet=True)``) and its clock not
     started (``heli-sitl --lockstep --wait-gcs``). ``messages``: what to stream at the control
-    rate and record (a subset of RECORDED_MESSAGES; ATTITUDE always)."""
+    rate and record (a subset of RECORDED_MESSAGES; ATTITUDE always). Over 80 lines: the
+    experiment is one timeline (streams on, clock joined, reference stream and recording in
+    step, streams off), read top to bottom as a user would run it by hand."""
     messages = tuple(dict.fromkeys(("ATTITUDE", *messages)))
     unknown = set(messages) - set(RECORDED_MESSAGES)
     if unknown:

@@ -385,7 +385,9 @@ def _run_compiled(plant: Plant, spec: cp.LoopSpec, vmap: np.ndarray, trajectory:
     """The compiled loop (``compile_loop``), a block of ``BLOCK_STEPS`` periods per call; the
     same records, exit status and message as ``_run_python``. A batch member that fails stops
     the batch at that period, as in the Python loop: the block is then flown again from its
-    start up to there (members fly a block independently, so the others ran past it)."""
+    start up to there (members fly a block independently, so the others ran past it). One
+    function over 80 lines: the block loop's bookkeeping (records, exit status, replay of a
+    failed block) reads as one sequence, and each piece is used only here."""
     model = plant.model
     fly = compile_loop(spec.kernels.member, spec.kernels.check, plant.stepper.one)
     batch = plant.batch_shape
