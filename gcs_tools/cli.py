@@ -51,9 +51,9 @@ from autopilot.mavlink.modes import MODE_TABLE
 from autopilot.mavlink.signing import load_key
 
 from . import missions
-from .client import (CommandRefused, GcsError, MissionError, ParamError, Vehicle,
-                     VehicleTimeout, join_statustext, parse_mode)
+from .client import CommandRefused, GcsError, MissionError, ParamError, Vehicle, VehicleTimeout
 from .link import LinkError, instance_url
+from .messages import enum_short, join_statustext, parse_mode
 from .scenario_flight import LEAD_S, clock_started, fly, load_reference, run_experiment
 from .scenario_record import RECORDED_MESSAGES, save_recording
 
@@ -256,7 +256,7 @@ def cmd_plan(v: Vehicle, args) -> int:
     elif args.action == "show":
         items = v.download_mission(mtype)
         for seq, it in enumerate(items):
-            _say(f"{seq:3d} {_enum_short('MAV_CMD', it.command):28s} frame {it.frame:2d} "
+            _say(f"{seq:3d} {enum_short('MAV_CMD', it.command):28s} frame {it.frame:2d} "
                  f"x {it.x_deg_or_m:.7f} y {it.y_deg_or_m:.7f} z {it.z:.2f}  "
                  f"p1-4 {it.param1:g} {it.param2:g} {it.param3:g} {it.param4:g}")
         _say(f"{len(items)} {label} items")
@@ -276,11 +276,6 @@ def cmd_plan(v: Vehicle, args) -> int:
         else:
             _say("mission started")
     return EXIT_OK
-
-
-def _enum_short(enum: str, value: int) -> str:
-    entry = d.enums.get(enum, {}).get(int(value))
-    return entry.name.removeprefix(enum + "_") if entry else str(value)
 
 
 def cmd_land(v: Vehicle, args) -> int:

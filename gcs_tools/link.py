@@ -26,7 +26,7 @@ import socket
 import threading
 import time
 from dataclasses import dataclass
-from typing import Iterable
+from typing import Callable, Iterable, Iterator
 
 from autopilot.mavlink.codec import dialect as d
 from autopilot.mavlink.codec import make_codec, parse
@@ -116,6 +116,16 @@ class Subscription:
                     return None
                 self._ready.wait(0.2 if remaining is None else min(remaining, 0.2))
             return self._queue.popleft()
+
+    def until(self, deadline_s: float | Callable[[], float]) -> Iterator:
+        """The messages that come before ``deadline_s`` (wall time, ``time.monotonic``), or
+        before what the function ``deadline_s`` returns, asked again after each message so
+        that the caller may move its deadline while it reads."""
+        when = deadline_s if callable(deadline_s) else (lambda: deadline_s)
+        while (remaining := when() - time.monotonic()) > 0:
+            msg = self.get(remaining)
+            if msg is not None:
+                yield msg
 
     def drain(self) -> list:
         with self._ready:

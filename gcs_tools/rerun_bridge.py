@@ -39,9 +39,9 @@ import rerun as rr
 
 from autopilot.mavlink.codec import dialect as d
 from autopilot.mavlink.frames import euler_from_quat_wxyz
-from autopilot.mavlink.modes import mode_from_custom
 
 from . import rerun_layout as lay
+from . import messages
 from .link import LinkError
 from .rerun_layout import ATTITUDE_AXES, FLAP_AXES, POSITION_AXES
 
@@ -364,9 +364,7 @@ class RerunBridge:
 
     # -- standard messages ----------------------------------------------------------------
     def _heartbeat(self, v: _Vehicle, msg) -> None:
-        identity = "ardupilot" if msg.autopilot == d.MAV_AUTOPILOT_ARDUPILOTMEGA else "px4"
-        mode = mode_from_custom(int(msg.custom_mode), identity)
-        armed = bool(msg.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED)
+        mode, armed = messages.mode(msg), messages.armed(msg)
         if mode != v.mode:
             name = mode.value if mode is not None else f"unknown (custom_mode {msg.custom_mode})"
             self._text(v, f"mode {name}")
@@ -440,9 +438,8 @@ class RerunBridge:
         state = int(msg.landed_state)
         if state != v.landed_state:
             v.landed_state = state
-            entry = d.enums["MAV_LANDED_STATE"].get(state)
-            name = entry.name.removeprefix("MAV_LANDED_STATE_") if entry else str(state)
-            self._text(v, f"landed state {name}", rr.TextLogLevel.DEBUG)
+            self._text(v, f"landed state {messages.enum_short('MAV_LANDED_STATE', state)}",
+                       rr.TextLogLevel.DEBUG)
 
     def _statustext(self, v: _Vehicle, msg) -> None:
         """Long texts come in 50-character chunks sharing a nonzero id; the last is shorter."""

@@ -56,6 +56,7 @@ from autopilot.mavlink.scenario_file import read_scenario_file
 from autopilot.mavlink.signals import REF_CHANNELS, SignalSum
 
 from .client import STALL_S, CommandRefused, Vehicle, VehicleTimeout
+from .messages import text as field_text
 from .scenario_record import (RECORDED_MESSAGES, REF_SERIES, FlightReport, Recorder, report)
 
 ProgressFn = Callable[[float, float], None]
@@ -247,7 +248,7 @@ def run_experiment(vehicle: Vehicle, ref: ScenarioReference, *, duration_s: floa
                     continue
                 last_rx = now
                 if msg.get_type() == "STATUSTEXT":
-                    texts.append(str(msg.text).rstrip("\x00"))
+                    texts.append(field_text(msg.text))
                     continue
                 t_us = rec.add(msg)
                 if t_us is None:
