@@ -14,15 +14,13 @@ import re
 from pathlib import Path
 
 import numpy as np
-from pymavlink.dialects.v20 import common as c
 
 from autopilot.control.ppc_nn_6dof import PpcNn6DofGains
-from autopilot.mavlink.modes import Mode, custom_mode
 from sitl_plant.state_log import read_state_log
 
 from .launch import free_instance
-from .sitl import sitl, upload_mission
-from .test_real_time_under_load import ALT_M, MISSION_NE_M, _command, _wait, _wpl_mission
+from .sitl import sitl
+from .test_real_time_under_load import ALT_M, MISSION_NE_M, fly_the_mission
 
 
 def test_ppc_nn_flies_a_mission_on_the_six_dof_helicopter_and_lands_gently(tmp_path):
@@ -30,23 +28,9 @@ def test_ppc_nn_flies_a_mission_on_the_six_dof_helicopter_and_lands_gently(tmp_p
     n = free_instance(50)
     with sitl(n, tmp_path, "--lockstep", "--identity", "ardupilot", "--controller", "ppc_nn",
               "--state-log", str(log)) as conn:
-        # GIVEN the helicopter on the ground with ppc_nn, a mission uploaded, AUTO
-        _wait(conn, lambda m: m.onboard_control_sensors_health & c.MAV_SYS_STATUS_PREARM_CHECK,
-              "pre-arm checks passed", 120.0, "SYS_STATUS")
-        assert upload_mission(conn, _wpl_mission(), 30.0).type == c.MAV_MISSION_ACCEPTED
-        _command(conn, c.MAV_CMD_DO_SET_MODE, c.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                 custom_mode(Mode.MISSION, "ardupilot"))
-        # WHEN it is armed (the run-up, takeoff, the waypoints, RTL and the landing follow)
-        _command(conn, c.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        reached = set()
-
-        def landed_and_disarmed(m):
-            if m.get_type() == "MISSION_ITEM_REACHED":
-                reached.add(m.seq)
-            return (m.get_type() == "HEARTBEAT" and m.get_srcSystem() == n + 1
-                    and not m.base_mode & c.MAV_MODE_FLAG_SAFETY_ARMED)
-        _wait(conn, landed_and_disarmed, "the mission flown, landed and disarmed", 300.0,
-              ["MISSION_ITEM_REACHED", "HEARTBEAT"])
+        # GIVEN the helicopter on the ground with ppc_nn, WHEN the mission is uploaded, AUTO,
+        # armed (the run-up, takeoff, the waypoints, RTL and the landing follow)
+        reached = fly_the_mission(conn, n)
         sitl_log = Path(conn.sitl_log).read_text(errors="replace")
     header, rows = read_state_log(log)
     col = {k: i for i, k in enumerate(header["columns"])}

@@ -24,7 +24,6 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
-import pytest
 from pymavlink.dialects.v20 import common as c
 
 from autopilot.mavlink.frames import geodetic_from_ned
@@ -146,6 +145,28 @@ def _wpl_mission() -> list[tuple]:
             + [(rel, c.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0.0, 0.0, 0.0)])
 
 
+def fly_the_mission(conn, n: int) -> set[int]:
+    """On instance ``n``'s connection, once the pre-arm checks pass: upload the WPL mission,
+    AUTO, arm (the rotor run-up, takeoff, the waypoints, RTL and the landing follow) and wait
+    until it is landed and disarmed; the MISSION_ITEM_REACHED sequence numbers heard."""
+    _wait(conn, lambda m: m.onboard_control_sensors_health & c.MAV_SYS_STATUS_PREARM_CHECK,
+          "pre-arm checks passed", 120.0, "SYS_STATUS")
+    assert upload_mission(conn, _wpl_mission(), 30.0).type == c.MAV_MISSION_ACCEPTED
+    _command(conn, c.MAV_CMD_DO_SET_MODE, c.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+             custom_mode(Mode.MISSION, "ardupilot"))
+    _command(conn, c.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    reached = set()
+
+    def landed_and_disarmed(m):
+        if m.get_type() == "MISSION_ITEM_REACHED":
+            reached.add(m.seq)
+        return (m.get_type() == "HEARTBEAT" and m.get_srcSystem() == n + 1
+                and not m.base_mode & c.MAV_MODE_FLAG_SAFETY_ARMED)
+    _wait(conn, landed_and_disarmed, "the mission flown, landed and disarmed", 300.0,
+          ["MISSION_ITEM_REACHED", "HEARTBEAT"])
+    return reached
+
+
 def _mission_run(name: str, preferred: int, tmp_path: Path, scenario: Path):
     run_dir = tmp_path / name
     run_dir.mkdir()
@@ -153,23 +174,7 @@ def _mission_run(name: str, preferred: int, tmp_path: Path, scenario: Path):
     n = free_instance(preferred)
     with sitl(n, run_dir, *MODES[name], "--identity", "ardupilot", "--scenario", str(scenario),
               "--state-log", str(log)) as conn:
-        _wait(conn, lambda m: m.onboard_control_sensors_health & c.MAV_SYS_STATUS_PREARM_CHECK,
-              "pre-arm checks passed", 120.0, "SYS_STATUS")
-        items = _wpl_mission()
-        assert upload_mission(conn, items, 30.0).type == c.MAV_MISSION_ACCEPTED
-        # AUTO, then arm: the mission starts at the arming (the rotor run-up, then takeoff)
-        _command(conn, c.MAV_CMD_DO_SET_MODE, c.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                 custom_mode(Mode.MISSION, "ardupilot"))
-        _command(conn, c.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        reached = set()
-
-        def landed_and_disarmed(m):
-            if m.get_type() == "MISSION_ITEM_REACHED":
-                reached.add(m.seq)
-            return (m.get_type() == "HEARTBEAT" and m.get_srcSystem() == n + 1
-                    and not m.base_mode & c.MAV_MODE_FLAG_SAFETY_ARMED)
-        _wait(conn, landed_and_disarmed, "the mission flown, landed and disarmed", 300.0,
-              ["MISSION_ITEM_REACHED", "HEARTBEAT"])
+        reached = fly_the_mission(conn, n)
         _, rows = read_state_log(log)
         proc_log = conn.sitl_log
     return rows, reached, proc_log
