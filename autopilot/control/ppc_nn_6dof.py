@@ -80,7 +80,8 @@ step mean, advanced just before their output is used (``ppc_nn.advance_observer`
 
 One file (about 730 lines) because it is one controller: its update is one pass down the
 cascade, the wrapper is the contract's; its blocks live in ``blocks/`` and the 2023 pieces it
-shares (SPA groups, DSC filter, nominal dynamics) are imported from ``safe_sodo.py``.
+shares (SPA groups, DSC filter, nominal dynamics, force lag, margins) are imported from
+``safe_sodo.py``, the kinematics and both inverse solutions from ``blocks/inverse.py``.
 
 Frames: NED / FRD, ZYX Euler angles, as the model and the 2023 paper; nothing converted.
 Batch-aware and compiled like the papers' controllers (``_compiled.py``): ``ppc6_member`` is the
@@ -100,14 +101,15 @@ from ._compiled import R_ACC, R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_
 from .base import ActuatorCmd, Diag, Reference, VehicleState
 from .blocks.barrier import barrier_kernel, barrier_margin_kernel
 from .blocks.discretise import zoh1_coefficients_kernel
-from .blocks.filters import filter_step_kernel
 from .blocks.prescribed import performance_bound_kernel, transform_error_kernel
 from .blocks.rbf import diagonal_centres, rbf_basis_into, rbf_output_into
 from .blocks.saturation import smooth_saturation_kernel
-from .nominal import SixDofNominalModel, rotor_torque_kernel
+from .nominal import SixDofNominalModel
 from .ppc_nn import BLF_CLIP, adapt_weights, advance_observer, check_positive
-from .safe_sodo import (STATE_CHANNELS, check_safe_sodo, dsc_filter, observer_nominal,
-                        protect_group, rotate)
+from .blocks.inverse import (desired_force, euler_rates_to_body, euler_trig, gyroscopic,
+                             h_transpose, inverse_solution_2, shaft_thrust, thrust_axis_attitude)
+from .safe_sodo import (STATE_CHANNELS, bound_margins, check_safe_sodo, dsc_filter,
+                        force_lag_step, observer_nominal, protect_group)
 
 _DT_MIN_S, _DT_MAX_S = 1e-4, 0.05
 _G_POS, _G_EULER = 0, 3  # first channel of each group in STATE_CHANNELS
@@ -363,22 +365,11 @@ def thrust_and_attitude(p, z, o_lag, sigma_d, trig, d):
     theta_d, T_mr) for the desired acceleration ``sigma_d`` (NED, gravity included), with the
     known non-collective force through the lag ``z[o_lag:o_lag + 4]``, after
     ``limit_thrust_vector`` (which may change ``sigma_d``); writes the desired force."""
-    sphi, cphi, sth, cth, spsi, cpsi = trig
     limit_thrust_vector(p, sigma_d)
-    t_hat, t_tr_hat, a_hat, b_hat = z[o_lag], z[o_lag + 1], z[o_lag + 2], z[o_lag + 3]
-    rdf = rotate(sphi, cphi, sth, cth, spsi, cpsi, -t_hat * np.sin(a_hat),
-                 t_hat * np.sin(b_hat) - t_tr_hat, t_hat * (1.0 - np.cos(a_hat) * np.cos(b_hat)))
-    fx = p.mass_kg * sigma_d[0] - rdf[0]
-    fy = p.mass_kg * sigma_d[1] - rdf[1]
-    fz = p.mass_kg * sigma_d[2] - rdf[2]
-    d[D_FORCE_D_NED_N], d[D_FORCE_D_NED_N + 1], d[D_FORCE_D_NED_N + 2] = fx, fy, fz
-    f_inv = 1.0 / max(np.sqrt(fx * fx + fy * fy + fz * fz), 1e-9)
-    ux, uy, uz = -fx * f_inv, -fy * f_inv, -fz * f_inv
-    phi_d = np.arcsin(min(max(ux * spsi - uy * cpsi, -1.0), 1.0))
-    theta_d = np.arctan2(ux * cpsi + uy * spsi, uz)
-    shaft = rotate(sphi, cphi, sth, cth, spsi, cpsi, 0.0, 0.0, 1.0)
-    t_mr = max(p.thrust_floor_weight * p.mass_kg * p.g_mps2,
-               -(fx * shaft[0] + fy * shaft[1] + fz * shaft[2]))
+    fx, fy, fz, _ = desired_force(p.mass_kg, z[o_lag:o_lag + 4], sigma_d, trig,
+                                  d[D_FORCE_D_NED_N:D_FORCE_D_NED_N + 3])
+    phi_d, theta_d, _ = thrust_axis_attitude(fx, fy, fz, trig)
+    t_mr = shaft_thrust(p.thrust_floor_weight * p.mass_kg * p.g_mps2, fx, fy, fz, trig)
     return phi_d, theta_d, t_mr
 
 
@@ -437,11 +428,8 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
               zoh1_coefficients_kernel(p.nn_gain_ab * p.nn_sigma_ab, dt_s))
     u_last = z[o_u:o_u + 4]
     f1 = observer_nominal(p, xin, u_last[0], u_last[1], u_last[2], u_last[3])
-    if not first:  # the force lag's step
-        lag_in = (u_last[0], u_last[1], xin[X_FLAP], xin[X_FLAP + 1])
-        for i in range(4):
-            z[o_lag + i], _ = filter_step_kernel(z[o_lag + i], lag_in[i], 1.0 / p.force_lag_s,
-                                                 dt_s)
+    if not first:
+        force_lag_step(p, z, o_lag, o_u, xin, dt_s)
     restart = first or reference_jumped(p, z, o_refp, ref, dt_s)
     if first:
         reference_jumped(p, z, o_refp, ref, dt_s)  # stores the reference
@@ -450,8 +438,7 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     pos, vel = xin[X_POS:X_POS + 3], xin[X_VEL:X_VEL + 3]
     eul, omega = xin[X_EUL:X_EUL + 3], xin[X_OMEGA:X_OMEGA + 3]
     alpha = xin[X_FLAP:X_FLAP + 2]
-    sphi, sth, spsi = np.sin(eul[0]), np.sin(eul[1]), np.sin(eul[2])
-    cphi, cth, cpsi = np.cos(eul[0]), np.cos(eul[1]), np.cos(eul[2])
+    trig = euler_trig(eul)
     lam_dot = z[o_lam_dot:o_lam_dot + 9]
     case = d[D_SPA_CASE_POS:D_SPA_CASE_POS + 8]
 
@@ -472,8 +459,7 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
                                  do_coef[0], first)
         sigma_d[i] = lam_dot[3 + i] - p.k2_ps[i] * (vel[i] - lam_v[i]) - e1[i] - dh[i]
     sigma_d[2] -= p.g_mps2
-    phi_d, theta_d, t_mr = thrust_and_attitude(p, z, o_lag, sigma_d,
-                                               (sphi, cphi, sth, cth, spsi, cpsi), d)
+    phi_d, theta_d, t_mr = thrust_and_attitude(p, z, o_lag, sigma_d, trig, d)
 
     # attitude reference: SPA on [phi_d, theta_d] (virtual) and psi_d, DSC filter
     eul_d = d[D_EULER_D_RAD:D_EULER_D_RAD + 3]
@@ -502,12 +488,8 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
         d[D_ERR_PHI_RAD + i] = err[i]
         d[D_VARPI + i] = varpi
     omega_d = d[D_OMEGA_D_FRD_RADPS:D_OMEGA_D_FRD_RADPS + 3]
-    omega_d[0] = y[0] - sth * y[2]  # W^-1 y
-    omega_d[1] = cphi * y[1] + sphi * cth * y[2]
-    omega_d[2] = -sphi * y[1] + cphi * cth * y[2]
-    tth = sth / cth  # c = W^T R varpi
-    coupling = (rv[0], sphi * tth * rv[0] + cphi * rv[1] + sphi / cth * rv[2],
-                cphi * tth * rv[0] - sphi * rv[1] + cphi / cth * rv[2])
+    euler_rates_to_body(y, trig, omega_d)  # W^-1 y
+    coupling = h_transpose(rv, trig)  # c = W^T R varpi
 
     # body-rate loop: NN on (p, q), DO on (p, q, r), desired moment, inverse solution 2
     lam_w = dsc_filter(z, o_wc, omega_d, p.k_lambda4_ps, dt_s, first, omega_d_dot)
@@ -518,9 +500,7 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     adapt_weights(w[0], drive[0], s[0], (e_w[0], e_w[1]), p.nn_gain_pq, w_coef[0], first)
     rbf_output_into(w[0], s[0], nn[0:2])
     j = p.inertia_kgm2
-    jw = (j[0] * omega[0], j[1] * omega[1], j[2] * omega[2])
-    gyro = (omega[1] * jw[2] - omega[2] * jw[1], omega[2] * jw[0] - omega[0] * jw[2],
-            omega[0] * jw[1] - omega[1] * jw[0])
+    gyro = gyroscopic(j, omega[0], omega[1], omega[2])
     moment_d = d[D_MOMENT_D_FRD_NM:D_MOMENT_D_FRD_NM + 3]
     for i in range(3):
         nn_i = nn[i] if i < 2 else 0.0
@@ -528,9 +508,8 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
                                      do_gain[1], dt_s, do_coef[1], first)
         acc = omega_d_dot[i] - p.k_omega_ps[i] * e_w[i] - nn_i - dh[3 + i] - coupling[i]
         moment_d[i] = j[i] * acc + gyro[i]
-    t_tr = (moment_d[2] + rotor_torque_kernel(t_mr, p.c_q_m_per_sqrtn, p.d_q_nm)) / p.l_tr_m
-    k_f = p.k_beta_nm_per_rad + p.h_mr_m * t_mr
-    raw = (moment_d[1] / k_f, (moment_d[0] + p.h_tr_m * t_tr) / k_f)
+    t_tr, k_f, raw_a, raw_b = inverse_solution_2(p, moment_d, t_mr)
+    raw = (raw_a, raw_b)
 
     # flapping command band, BLF loop
     flap_d = d[D_FLAP_D_RAD:D_FLAP_D_RAD + 2]
@@ -595,12 +574,7 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     for i in range(4):
         d[D_NN_PQ_RADPS2 + i] = nn[i]
     d[D_T_MR_D_N], d[D_T_TR_D_N] = t_mr, t_tr
-    nb = bnd.shape[0] // 4
-    meas = (pos[0], pos[1], pos[2], eul[0], eul[1], eul[2], alpha[0], alpha[1])
-    for c in range(8):
-        k = chan_idx[c]
-        d[D_MARGIN_POS_N_M + c] = (min(meas[c] - bnd[k], bnd[nb + k] - meas[c]) if k >= 0
-                                       else np.nan)
+    bound_margins(xin, bnd, chan_idx, d, D_MARGIN_POS_N_M)
 
 
 class PpcNn6DofController:

@@ -70,7 +70,10 @@ be shared (shape ``(n_bounds,)``) or batched.
 
 Compiled (OURS, implementation): the update above is written once, in ``safe_sodo_member``, a
 numba-compiled function of one helicopter over flat float64 arrays (the blocks' jit-callable
-kernels do the blocks' math); a batch runs it on each member in a ``prange`` loop, so a batch
+kernels do the blocks' math, ``blocks.inverse`` the kinematics and both inverse solutions); its
+steps (``update_start``, ``position_errors`` .. ``flapping_loop``, ``update_end``) are
+jit-callable helpers that ``safe_sodo_sat_member`` calls too, so the variant repeats none of the
+paper's update (numba inlines them: the compiled code and its results are unchanged); a batch runs it on each member in a ``prange`` loop, so a batch
 member equals the single controller bit for bit. ``SafeSodoController`` is the thin wrapper that
 keeps the contract (checks, packing of the state, reference and bounds, ``Diag``).
 
@@ -90,6 +93,9 @@ from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, 
 from .base import ActuatorCmd, Diag, Reference, VehicleState
 from .nominal import SixDofNominalModel, rotor_torque_kernel
 from .blocks.filters import filter_step_kernel
+from .blocks.inverse import (desired_force, euler_rates_to_body, euler_trig, gyroscopic,
+                             h_transpose, inverse_solution_2, rotate, shaft_thrust,
+                             thrust_axis_attitude)
 from .blocks.observer import (sodo_coefficients_kernel, sodo_estimates_kernel,
                               sodo_step_kernel)
 from .blocks.safety import CASE_LOWER, CASE_NORMAL, CASE_UPPER, rbp_kernel, spa_kernel
@@ -204,16 +210,6 @@ VARIANTS = {
 
 
 @register_jitable
-def rotate(sphi, cphi, sth, cth, spsi, cpsi, vx, vy, vz):
-    """R(Omega) v, body FRD -> NED, ZYX Euler (spec section 1), componentwise."""
-    return (cth * cpsi * vx + (sphi * sth * cpsi - cphi * spsi) * vy
-            + (cphi * sth * cpsi + sphi * spsi) * vz,
-            cth * spsi * vx + (sphi * sth * spsi + cphi * cpsi) * vy
-            + (cphi * sth * spsi - sphi * cpsi) * vz,
-            -sth * vx + sphi * cth * vy + cphi * cth * vz)
-
-
-@register_jitable
 def protect_channel(mode, present, group_bounded, x_d, rate_d, lo, hi, lo_rate, hi_rate, beta,
                     lookahead_s, buffer):
     """Safe signal of one channel: (x_s, case, sigma). A group without any bound is left alone
@@ -311,6 +307,9 @@ def dsc_filter(z, off, x_in, gain_per_s, dt_s, first, lam_dot):
 S_Z1, S_Z2, S_X0, S_F0, S_E0, S_LAG, S_U = 0, 8, 16, 24, 32, 40, 44
 S_LAM_P, S_LAM_V, S_LAM_E, S_LAM_W, S_LAM_A, S_LAM_DOT, N_STATE = 48, 51, 54, 57, 60, 62, 76
 _OBS_X = (X_VEL, X_VEL + 1, X_VEL + 2, X_OMEGA, X_OMEGA + 1, X_OMEGA + 2, X_FLAP, X_FLAP + 1)
+_STATE_X = (X_POS, X_POS + 1, X_POS + 2, X_EUL, X_EUL + 1, X_EUL + 2, X_FLAP, X_FLAP + 1)
+"""Where each of ``STATE_CHANNELS`` is in the packed measured state."""
+_OBS_E = (3, 4, 5, 9, 10, 11, 12, 13)  # the observed states' errors e2, e4, e5 after D_E1
 
 DIAG = cp.DiagLayout([
     ("pos_s_ned_m", 3), ("euler_d_rad", 3), ("euler_s_rad", 3), ("flap_d_rad", 2),
@@ -344,9 +343,7 @@ def observer_nominal(p, xin, t_mr, t_tr, u_a, u_b):
     """The SODOs' nominal dynamics f_nom (spec section 7; SODO-1 ``g e3 + R F / m``, SODO-2
     ``J^-1 (M - omega x J omega)``, SODO-3 ``F_alpha + G_alpha u_alpha``) at the measured state
     ``xin`` under the input (T_mr, T_tr, T_a, T_b): the 8-tuple [vel (3), omega (3), alpha (2)]."""
-    eul = xin[X_EUL:X_EUL + 3]
-    sphi, sth, spsi = np.sin(eul[0]), np.sin(eul[1]), np.sin(eul[2])
-    cphi, cth, cpsi = np.cos(eul[0]), np.cos(eul[1]), np.cos(eul[2])
+    sphi, cphi, sth, cth, spsi, cpsi = euler_trig(xin[X_EUL:X_EUL + 3])
     p_r, q_r, r_r = xin[X_OMEGA], xin[X_OMEGA + 1], xin[X_OMEGA + 2]
     a, b = xin[X_FLAP], xin[X_FLAP + 1]
     j_kgm2 = p.inertia_kgm2
@@ -358,9 +355,7 @@ def observer_nominal(p, xin, t_mr, t_tr, u_a, u_b):
     moment = (p.k_beta_nm_per_rad * b + p.h_mr_m * t_mr * sb - p.h_tr_m * t_tr,
               p.k_beta_nm_per_rad * a + p.h_mr_m * t_mr * sa,
               p.l_tr_m * t_tr - torque)
-    jw = (j_kgm2[0] * p_r, j_kgm2[1] * q_r, j_kgm2[2] * r_r)
-    gyro = (q_r * jw[2] - r_r * jw[1], r_r * jw[0] - p_r * jw[2],
-            p_r * jw[1] - q_r * jw[0])  # omega x J omega
+    gyro = gyroscopic(j_kgm2, p_r, q_r, r_r)
     return (f_b[0] * inv_m, f_b[1] * inv_m, f_b[2] * inv_m + p.g_mps2,
             (moment[0] - gyro[0]) / j_kgm2[0], (moment[1] - gyro[1]) / j_kgm2[1],
             (moment[2] - gyro[2]) / j_kgm2[2],
@@ -386,6 +381,159 @@ def sodo_group(p, z, d, xin, first, dt_s, f1, err, c0, n, kappa1, kappa2, coef):
                                                                  kappa1, kappa2)
 
 
+# -- the steps of one update, shared by ``safe_sodo_member`` and ``safe_sodo_sat_member`` (whose
+# state vector and diagnostics begin with this module's, at the same offsets)
+@register_jitable
+def force_lag_step(p, z, o_lag, o_u, xin, dt_s):
+    """The force lag z[o_lag:o_lag + 4] = [T_mr, T_tr, a, b] one step towards the last command
+    z[o_u:o_u + 2] and the measured flapping (the blocks' exact exponential step)."""
+    lag_in = (z[o_u], z[o_u + 1], xin[X_FLAP], xin[X_FLAP + 1])
+    for i in range(4):
+        z[o_lag + i], _ = filter_step_kernel(z[o_lag + i], lag_in[i], 1.0 / p.force_lag_s, dt_s)
+
+
+@register_jitable
+def update_start(p, xin, z, first, dt_s):
+    """The start of an update: f_nom here under the command held over the elapsed period (it
+    ends the trapezoid of the SODOs' steps, blocks.discretise), the three SODOs' step
+    coefficients, and the force lag's step; returns (f1, coef)."""
+    f1 = observer_nominal(p, xin, z[S_U], z[S_U + 1], z[S_U + 2], z[S_U + 3])
+    coef = (sodo_coefficients_kernel(p.kappa11_ps, p.kappa12_ps2, dt_s),
+            sodo_coefficients_kernel(p.kappa21_ps, p.kappa22_ps2, dt_s),
+            sodo_coefficients_kernel(p.kappa31_ps, p.kappa32_ps2, dt_s))
+    if not first:
+        force_lag_step(p, z, S_LAG, S_U, xin, dt_s)
+    return f1, coef
+
+
+@register_jitable
+def position_errors(p, bnd, chan_idx, ref, xin, z, d, dt_s, first):
+    """Position loop (22): SPA on P_d, lambda_P, e1 into ``d``; returns lambda_P'."""
+    lam_p_dot = z[S_LAM_DOT:S_LAM_DOT + 3]
+    pos_s = d[D_POS_S:D_POS_S + 3]
+    protect_group(p, bnd, chan_idx, _G_POS, ref[R_POS:R_POS + 3], ref[R_VEL:R_VEL + 3],
+                  pos_s, d[D_CASE:D_CASE + 3], d[D_SIGMA:D_SIGMA + 3])
+    lam_p = dsc_filter(z, S_LAM_P, pos_s, p.k_lambda1_ps, dt_s, first, lam_p_dot)
+    for i in range(3):
+        d[D_E1 + i] = xin[X_POS + i] - lam_p[i]
+    return lam_p_dot
+
+
+@register_jitable
+def velocity_errors(p, z, d, xin, first, dt_s, f1, coef):
+    """Velocity loop (27) up to Sigma_d: lambda_V of V_d (in ``d``), e2, SODO-1's step and
+    estimate dhat1 into ``d``; returns lambda_V'."""
+    lam_v_dot = z[S_LAM_DOT + 3:S_LAM_DOT + 6]
+    lam_v = dsc_filter(z, S_LAM_V, d[D_VEL_D:D_VEL_D + 3], p.k_lambda2_ps, dt_s, first,
+                       lam_v_dot)
+    e2 = d[D_E1 + 3:D_E1 + 6]
+    for i in range(3):
+        e2[i] = xin[X_VEL + i] - lam_v[i]
+    sodo_group(p, z, d, xin, first, dt_s, f1, e2, 0, 3, p.kappa11_ps, p.kappa12_ps2, coef)
+    return lam_v_dot
+
+
+@register_jitable
+def attitude_loop(p, bnd, chan_idx, ref, xin, z, d, dt_s, first, phi_d, theta_d, trig):
+    """Attitude loop (42): SPA on [phi_d, theta_d] (virtual, dx_d = 0) and psi_d (original),
+    lambda_Omega, e3 and ``omega_d = H(Omega)^-1 (-K3 e3 + dlam_Omega)`` into ``d``."""
+    eul_d = d[D_EUL_D:D_EUL_D + 3]
+    eul_d[0], eul_d[1], eul_d[2] = phi_d, theta_d, ref[R_EUL + 2]
+    eul_s = d[D_EUL_S:D_EUL_S + 3]
+    protect_group(p, bnd, chan_idx, _G_EULER, eul_d, (0.0, 0.0, ref[R_EUL_RATE + 2]), eul_s,
+                  d[D_CASE + 3:D_CASE + 6], d[D_SIGMA + 3:D_SIGMA + 6])
+    lam_e_dot = z[S_LAM_DOT + 6:S_LAM_DOT + 9]
+    lam_e = dsc_filter(z, S_LAM_E, eul_s, p.k_lambda3_ps, dt_s, first, lam_e_dot)
+    e3 = d[D_E1 + 6:D_E1 + 9]
+    for i in range(3):
+        e3[i] = xin[X_EUL + i] - lam_e[i]
+    e3[2] = np.remainder(e3[2] + np.pi, 2.0 * np.pi) - np.pi
+    w = (lam_e_dot[0] - p.k3_ps[0] * e3[0], lam_e_dot[1] - p.k3_ps[1] * e3[1],
+         lam_e_dot[2] - p.k3_ps[2] * e3[2])  # desired Euler rates
+    euler_rates_to_body(w, trig, d[D_OMEGA_D:D_OMEGA_D + 3])
+
+
+@register_jitable
+def body_rate_loop(p, z, d, xin, first, dt_s, f1, coef, trig):
+    """Body-rate loop (47): lambda_omega, e4, SODO-2, and
+    ``M_d = J (-K4 e4 - H^T e3 + dlam_omega - dhat2) + omega x J omega`` into ``d``."""
+    omega = xin[X_OMEGA:X_OMEGA + 3]
+    lam_w_dot = z[S_LAM_DOT + 9:S_LAM_DOT + 12]
+    lam_w = dsc_filter(z, S_LAM_W, d[D_OMEGA_D:D_OMEGA_D + 3], p.k_lambda4_ps, dt_s, first,
+                       lam_w_dot)
+    e4 = d[D_E1 + 9:D_E1 + 12]
+    for i in range(3):
+        e4[i] = omega[i] - lam_w[i]
+    sodo_group(p, z, d, xin, first, dt_s, f1, e4, 3, 3, p.kappa21_ps, p.kappa22_ps2, coef)
+    ht_e3 = h_transpose(d[D_E1 + 6:D_E1 + 9], trig)
+    j_kgm2 = p.inertia_kgm2
+    gyro = gyroscopic(j_kgm2, omega[0], omega[1], omega[2])
+    for i in range(3):
+        acc_w = lam_w_dot[i] - p.k4_ps[i] * e4[i] - ht_e3[i]
+        if p.use_sodo != 0.0:
+            acc_w = acc_w - d[D_DHAT + 3 + i]
+        d[D_MOMENT_D + i] = j_kgm2[i] * acc_w + gyro[i]
+
+
+@register_jitable
+def flapping_loop(p, bnd, chan_idx, z, d, xin, first, dt_s, f1, coef, t_mr, gamma_c, u_alpha):
+    """Inverse solution 2 at the main-rotor thrust ``t_mr`` (a_d, b_d into ``d``), then the
+    flapping loop (61): SPA on [a_d, b_d] (virtual, dx_d = 0), lambda_alpha, e5, SODO-3 and
+    ``u_alpha = G_alpha^-1 (-F_alpha - K5 e5 + dlam_alpha - dhat3 - gamma_c B^T J^-1 e4)``
+    into ``u_alpha`` (2); returns T_tr."""
+    t_tr, k_f, a_d, b_d = inverse_solution_2(p, d[D_MOMENT_D:D_MOMENT_D + 3], t_mr)
+    flap_d = d[D_FLAP_D:D_FLAP_D + 2]
+    flap_d[0], flap_d[1] = a_d, b_d
+    flap_s = d[D_FLAP_S:D_FLAP_S + 2]
+    protect_group(p, bnd, chan_idx, _G_FLAP, flap_d, (0.0, 0.0), flap_s,
+                  d[D_CASE + 6:D_CASE + 8], d[D_SIGMA + 6:D_SIGMA + 8])
+    lam_a_dot = z[S_LAM_DOT + 12:S_LAM_DOT + 14]
+    lam_a = dsc_filter(z, S_LAM_A, flap_s, p.k_lambda5_ps, dt_s, first, lam_a_dot)
+    alpha, omega = xin[X_FLAP:X_FLAP + 2], xin[X_OMEGA:X_OMEGA + 3]
+    e5 = d[D_E1 + 12:D_E1 + 14]
+    e5[0], e5[1] = alpha[0] - lam_a[0], alpha[1] - lam_a[1]
+    sodo_group(p, z, d, xin, first, dt_s, f1, e5, 6, 2, p.kappa31_ps, p.kappa32_ps2, coef)
+    f_alpha = (-omega[1] - alpha[0] / p.tau_a_s, -omega[0] - alpha[1] / p.tau_b_s)
+    g_alpha = (p.a_lon_rad / p.tau_a_s, p.b_lat_rad / p.tau_b_s)
+    j_kgm2, e4 = p.inertia_kgm2, d[D_E1 + 9:D_E1 + 12]
+    cross = (k_f * e4[1] / j_kgm2[1], k_f * e4[0] / j_kgm2[0])
+    for i in range(2):
+        v_alpha = lam_a_dot[i] - p.k5_ps[i] * e5[i] - f_alpha[i]
+        if p.use_sodo != 0.0:
+            v_alpha = v_alpha - d[D_DHAT + 6 + i]
+        if gamma_c != 0.0:
+            v_alpha = v_alpha - gamma_c * cross[i]
+        u_alpha[i] = v_alpha / g_alpha[i]
+    return t_tr
+
+
+@register_jitable
+def bound_margins(xin, bnd, chan_idx, d, off):
+    """Per channel of ``STATE_CHANNELS``, the distance of the measured state to its nearer bound
+    (NaN where unbounded) into d[off:off + 8]."""
+    nb = bnd.shape[0] // 4
+    for c in range(8):
+        k = chan_idx[c]
+        x = xin[_STATE_X[c]]
+        d[off + c] = min(x - bnd[k], bnd[nb + k] - x) if k >= 0 else np.nan
+
+
+@register_jitable
+def update_end(p, xin, bnd, chan_idx, z, u, d):
+    """The end of an update with the command ``u`` (as applied): the observers' next step starts
+    from this sample's state, errors and f_nom under ``u``; then the remaining diagnostics
+    (filter outputs, thrusts, margins)."""
+    f0 = observer_nominal(p, xin, u[0], u[1], u[2], u[3])
+    for i in range(8):
+        z[S_X0 + i], z[S_F0 + i], z[S_E0 + i] = xin[_OBS_X[i]], f0[i], d[D_E1 + _OBS_E[i]]
+    for i in range(4):
+        z[S_U + i] = u[i]
+    for i in range(14):
+        d[D_LAM + i] = z[S_LAM_P + i]
+    d[D_T_MR], d[D_T_TR] = u[0], u[1]
+    bound_margins(xin, bnd, chan_idx, d, D_MARGIN)
+
+
 @register_jitable
 def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     """One update of one helicopter (the module docstring's order).
@@ -394,170 +542,40 @@ def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     bounds [lo, hi, lo_rate, hi_rate] over its nb names; chan_idx (8,): each of
     ``STATE_CHANNELS``' index in those names, -1 if unbounded; p: gains record; z (N_STATE,):
     the state vector, updated in place; u (4,), d (DIAG.size,): command and diagnostics, written
-    (each intermediate that is a diagnostic is computed in place in ``d``).
+    (each intermediate that is a diagnostic is computed in place in ``d``; each SODO is
+    advanced just before its estimate is used).
     ``t_rel_s`` is unused (the laws are time-invariant).
     """
-    g_mps2, mass_kg = p.g_mps2, p.mass_kg
-    j_kgm2 = p.inertia_kgm2
-    use_sodo = p.use_sodo != 0.0
-    kappa1 = (p.kappa11_ps, p.kappa21_ps, p.kappa31_ps)
-    kappa2 = (p.kappa12_ps2, p.kappa22_ps2, p.kappa32_ps2)
-    # the SODOs' steps from the last sample to this one (blocks.discretise): f_nom here under the
-    # command held over the elapsed period ends the trapezoid that f_nom at the last sample began
-    f1 = observer_nominal(p, xin, z[S_U], z[S_U + 1], z[S_U + 2], z[S_U + 3])
-    coef = (sodo_coefficients_kernel(kappa1[0], kappa2[0], dt_s),
-            sodo_coefficients_kernel(kappa1[1], kappa2[1], dt_s),
-            sodo_coefficients_kernel(kappa1[2], kappa2[2], dt_s))
-    if not first:  # the force lag's step
-        lag_in = (z[S_U], z[S_U + 1], xin[X_FLAP], xin[X_FLAP + 1])
-        for i in range(4):
-            z[S_LAG + i], _ = filter_step_kernel(z[S_LAG + i], lag_in[i], 1.0 / p.force_lag_s,
-                                                 dt_s)
-    dh = d[D_DHAT:D_DHAT + 8]  # [dhat1 (3), dhat2 (3), dhat3 (2)], each written before its use
-
-    pos = xin[X_POS:X_POS + 3]
-    vel = xin[X_VEL:X_VEL + 3]
-    eul = xin[X_EUL:X_EUL + 3]
-    omega = xin[X_OMEGA:X_OMEGA + 3]
-    alpha = xin[X_FLAP:X_FLAP + 2]
-    sphi, sth, spsi = np.sin(eul[0]), np.sin(eul[1]), np.sin(eul[2])
-    cphi, cth, cpsi = np.cos(eul[0]), np.cos(eul[1]), np.cos(eul[2])
-    p_r, q_r, r_r = omega[0], omega[1], omega[2]
-    a, b = alpha[0], alpha[1]
-    case = d[D_CASE:D_CASE + 8]  # SPA cases and safety distances of [pos, euler, flap]
-    sigma = d[D_SIGMA:D_SIGMA + 8]
-    e1, e2, e3 = d[D_E1:D_E1 + 3], d[D_E1 + 3:D_E1 + 6], d[D_E1 + 6:D_E1 + 9]
-    e4, e5 = d[D_E1 + 9:D_E1 + 12], d[D_E1 + 12:D_E1 + 14]
-    lam_dot = z[S_LAM_DOT:S_LAM_DOT + 14]
-
-    # position loop: SPA on P_d (22), e1, V_d
-    pos_s = d[D_POS_S:D_POS_S + 3]
-    protect_group(p, bnd, chan_idx, _G_POS, ref[R_POS:R_POS + 3], ref[R_VEL:R_VEL + 3],
-                  pos_s, case[0:3], sigma[0:3])
-    lam_p_dot = lam_dot[0:3]
-    lam_p = dsc_filter(z, S_LAM_P, pos_s, p.k_lambda1_ps, dt_s, first, lam_p_dot)
+    f1, coef = update_start(p, xin, z, first, dt_s)
+    trig = euler_trig(xin[X_EUL:X_EUL + 3])
+    e1, dh = d[D_E1:D_E1 + 3], d[D_DHAT:D_DHAT + 3]
+    # position loop: V_d = -K1 e1 + dlam_P
+    lam_p_dot = position_errors(p, bnd, chan_idx, ref, xin, z, d, dt_s, first)
     vel_d = d[D_VEL_D:D_VEL_D + 3]
     for i in range(3):
-        e1[i] = pos[i] - lam_p[i]
         vel_d[i] = lam_p_dot[i] - p.k1_ps[i] * e1[i]
-    # velocity loop (27), the original controller Sigma_d
-    lam_v_dot = lam_dot[3:6]
-    lam_v = dsc_filter(z, S_LAM_V, vel_d, p.k_lambda2_ps, dt_s, first, lam_v_dot)
-    sigma_d = d[D_SIGMA_D:D_SIGMA_D + 3]
-    for i in range(3):
-        e2[i] = vel[i] - lam_v[i]
-    sodo_group(p, z, d, xin, first, dt_s, f1, e2, 0, 3, kappa1[0], kappa2[0], coef[0])
+    # velocity loop: the original controller Sigma_d = -g e3 - K2 e2 - e1 + dlam_V - dhat1
+    lam_v_dot = velocity_errors(p, z, d, xin, first, dt_s, f1, coef[0])
+    e2, sigma_d = d[D_E1 + 3:D_E1 + 6], d[D_SIGMA_D:D_SIGMA_D + 3]
     for i in range(3):
         sigma_d[i] = lam_v_dot[i] - p.k2_ps[i] * e2[i] - e1[i]
-        if use_sodo:
+        if p.use_sodo != 0.0:
             sigma_d[i] = sigma_d[i] - dh[i]
-    sigma_d[2] -= g_mps2
-
+    sigma_d[2] -= p.g_mps2
     # inverse solution 1: known non-collective force through the lag, thrust axis, thrust
-    t_hat, t_tr_hat, a_hat, b_hat = z[S_LAG], z[S_LAG + 1], z[S_LAG + 2], z[S_LAG + 3]
-    dfx, dfy = -t_hat * np.sin(a_hat), t_hat * np.sin(b_hat) - t_tr_hat
-    dfz = t_hat * (1.0 - np.cos(a_hat) * np.cos(b_hat))
-    rdf = rotate(sphi, cphi, sth, cth, spsi, cpsi, dfx, dfy, dfz)
-    fx = mass_kg * sigma_d[0] - rdf[0]
-    fy = mass_kg * sigma_d[1] - rdf[1]
-    fz = mass_kg * sigma_d[2] - rdf[2]
-    d[D_FORCE_D], d[D_FORCE_D + 1], d[D_FORCE_D + 2] = fx, fy, fz
-    f_norm = np.sqrt(fx * fx + fy * fy + fz * fz)
-    f_inv = 1.0 / max(f_norm, 1e-9)  # f = 0 (free fall asked): level attitude
-    ux, uy, uz = -fx * f_inv, -fy * f_inv, -fz * f_inv
-    phi_d = np.arcsin(min(max(ux * spsi - uy * cpsi, -1.0), 1.0))
-    theta_d = np.arctan2(ux * cpsi + uy * spsi, uz)
-    weight_n = mass_kg * g_mps2
+    fx, fy, fz, _ = desired_force(p.mass_kg, z[S_LAG:S_LAG + 4], sigma_d, trig,
+                                  d[D_FORCE_D:D_FORCE_D + 3])
+    phi_d, theta_d, f_norm = thrust_axis_attitude(fx, fy, fz, trig)
     if p.thrust_on_shaft != 0.0:
-        shaft = rotate(sphi, cphi, sth, cth, spsi, cpsi, 0.0, 0.0, 1.0)
-        t_mr = max(p.thrust_floor_weight * weight_n,
-                   -(fx * shaft[0] + fy * shaft[1] + fz * shaft[2]))
+        t_mr = shaft_thrust(p.thrust_floor_weight * (p.mass_kg * p.g_mps2), fx, fy, fz, trig)
     else:
         t_mr = f_norm
-
-    # attitude loop (42): SPA on [phi_d, theta_d] (virtual, dx_d = 0) and psi_d (original)
-    eul_d = d[D_EUL_D:D_EUL_D + 3]
-    eul_d[0], eul_d[1], eul_d[2] = phi_d, theta_d, ref[R_EUL + 2]
-    eul_s = d[D_EUL_S:D_EUL_S + 3]
-    protect_group(p, bnd, chan_idx, _G_EULER, eul_d, (0.0, 0.0, ref[R_EUL_RATE + 2]), eul_s,
-                  case[3:6], sigma[3:6])
-    lam_e_dot = lam_dot[6:9]
-    lam_e = dsc_filter(z, S_LAM_E, eul_s, p.k_lambda3_ps, dt_s, first, lam_e_dot)
-    for i in range(3):
-        e3[i] = eul[i] - lam_e[i]
-    e3[2] = np.remainder(e3[2] + np.pi, 2.0 * np.pi) - np.pi
-    w = (lam_e_dot[0] - p.k3_ps[0] * e3[0], lam_e_dot[1] - p.k3_ps[1] * e3[1],
-         lam_e_dot[2] - p.k3_ps[2] * e3[2])  # desired Euler rates; omega_d = H^-1 w
-    omega_d = d[D_OMEGA_D:D_OMEGA_D + 3]
-    omega_d[0] = w[0] - sth * w[2]
-    omega_d[1] = cphi * w[1] + sphi * cth * w[2]
-    omega_d[2] = -sphi * w[1] + cphi * cth * w[2]
-
-    # body-rate loop (47): M_d
-    lam_w_dot = lam_dot[9:12]
-    lam_w = dsc_filter(z, S_LAM_W, omega_d, p.k_lambda4_ps, dt_s, first, lam_w_dot)
-    for i in range(3):
-        e4[i] = omega[i] - lam_w[i]
-    sodo_group(p, z, d, xin, first, dt_s, f1, e4, 3, 3, kappa1[1], kappa2[1], coef[1])
-    tth = sth / cth
-    ht_e3 = (e3[0], sphi * tth * e3[0] + cphi * e3[1] + sphi / cth * e3[2],
-             cphi * tth * e3[0] - sphi * e3[1] + cphi / cth * e3[2])
-    jw = (j_kgm2[0] * p_r, j_kgm2[1] * q_r, j_kgm2[2] * r_r)
-    gyro = (q_r * jw[2] - r_r * jw[1], r_r * jw[0] - p_r * jw[2],
-            p_r * jw[1] - q_r * jw[0])  # omega x J omega
-    moment_d = d[D_MOMENT_D:D_MOMENT_D + 3]
-    for i in range(3):
-        acc_w = lam_w_dot[i] - p.k4_ps[i] * e4[i] - ht_e3[i]
-        if use_sodo:
-            acc_w = acc_w - dh[3 + i]
-        moment_d[i] = j_kgm2[i] * acc_w + gyro[i]
-
-    # inverse solution 2: tail thrust and desired flapping
-    torque = rotor_torque_kernel(t_mr, p.c_q_m_per_sqrtn, p.d_q_nm)
-    t_tr = (moment_d[2] + torque) / p.l_tr_m
-    k_f = p.k_beta_nm_per_rad + p.h_mr_m * t_mr
-    flap_d = d[D_FLAP_D:D_FLAP_D + 2]
-    flap_d[0], flap_d[1] = moment_d[1] / k_f, (moment_d[0] + p.h_tr_m * t_tr) / k_f
-
-    # flapping loop (61): SPA on [a_d, b_d] (virtual, dx_d = 0), u_alpha
-    flap_s = d[D_FLAP_S:D_FLAP_S + 2]
-    protect_group(p, bnd, chan_idx, _G_FLAP, flap_d, (0.0, 0.0), flap_s, case[6:8],
-                  sigma[6:8])
-    lam_a_dot = lam_dot[12:14]
-    lam_a = dsc_filter(z, S_LAM_A, flap_s, p.k_lambda5_ps, dt_s, first, lam_a_dot)
-    e5[0], e5[1] = alpha[0] - lam_a[0], alpha[1] - lam_a[1]
-    sodo_group(p, z, d, xin, first, dt_s, f1, e5, 6, 2, kappa1[2], kappa2[2], coef[2])
-    f_alpha = (-q_r - a / p.tau_a_s, -p_r - b / p.tau_b_s)
-    g_alpha = (p.a_lon_rad / p.tau_a_s, p.b_lat_rad / p.tau_b_s)
-    cross = (k_f * e4[1] / j_kgm2[1], k_f * e4[0] / j_kgm2[0])
-    u[0], u[1] = t_mr, t_tr
-    for i in range(2):
-        v_alpha = lam_a_dot[i] - p.k5_ps[i] * e5[i] - f_alpha[i]
-        if use_sodo:
-            v_alpha = v_alpha - dh[6 + i]
-        if p.gamma_c != 0.0:
-            v_alpha = v_alpha - p.gamma_c * cross[i]
-        u[2 + i] = v_alpha / g_alpha[i]  # u_alpha
-
-    # the start of the observers' next step: this sample's state, error and nominal dynamics
-    # under this command
-    f0 = observer_nominal(p, xin, t_mr, t_tr, u[2], u[3])
-    errs = (e2[0], e2[1], e2[2], e4[0], e4[1], e4[2], e5[0], e5[1])
-    for i in range(8):
-        z[S_X0 + i], z[S_F0 + i], z[S_E0 + i] = xin[_OBS_X[i]], f0[i], errs[i]
-    for i in range(4):
-        z[S_U + i] = u[i]
-
-    # the remaining diagnostics: filter outputs, thrusts, constraint margins
-    for i in range(14):
-        d[D_LAM + i] = z[S_LAM_P + i]
-    d[D_T_MR], d[D_T_TR] = t_mr, t_tr
-    # distance of the measured state to its nearer bound, per constrained channel
-    nb = bnd.shape[0] // 4
-    meas = (pos[0], pos[1], pos[2], eul[0], eul[1], eul[2], alpha[0], alpha[1])
-    for c in range(8):
-        k = chan_idx[c]
-        d[D_MARGIN + c] = min(meas[c] - bnd[k], bnd[nb + k] - meas[c]) if k >= 0 else np.nan
+    attitude_loop(p, bnd, chan_idx, ref, xin, z, d, dt_s, first, phi_d, theta_d, trig)
+    body_rate_loop(p, z, d, xin, first, dt_s, f1, coef[1], trig)
+    u[0] = t_mr
+    u[1] = flapping_loop(p, bnd, chan_idx, z, d, xin, first, dt_s, f1, coef[2], t_mr, p.gamma_c,
+                         u[2:4])
+    update_end(p, xin, bnd, chan_idx, z, u, d)
 
 
 class _Layout:

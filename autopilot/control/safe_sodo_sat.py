@@ -50,8 +50,10 @@ is OURS, following the literature cited:
 Discretisation (OURS): the auxiliary system's two first-order stages take the blocks' exact
 exponential step with their inputs held from the last update (the same step as the DSC
 filters); everything else is ``safe_sodo``'s. Compiled like ``safe_sodo`` (one numba member
-function; a batch member equals the single controller bit for bit); the wrapper is
-``SafeSodoController``'s with this member, state and diagnostics.
+function; a batch member equals the single controller bit for bit), from ``safe_sodo``'s step
+helpers with the additions between them; the wrapper is ``SafeSodoController``'s with this
+member, state and diagnostics. The flapping law leaves out the paper's optional e4 cross-term
+(``gamma_c``, 0 in the paper's reconstruction), as it did when this variant was written.
 """
 
 from __future__ import annotations
@@ -62,15 +64,15 @@ import numpy as np
 from numba.extending import register_jitable
 
 from . import _compiled as cp
-from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, X_POS, X_VEL
-from .nominal import rotor_torque_kernel, six_dof_actuator_limits
+from ._compiled import X_EUL, X_POS, X_VEL
+from .nominal import six_dof_actuator_limits
 from .blocks.filters import filter_step_kernel
-from .blocks.observer import sodo_coefficients_kernel
+from .blocks.inverse import desired_force, euler_trig, shaft_thrust, thrust_axis_attitude
 from .safe_sodo import (
-    _G_EULER, _G_FLAP, _G_POS, _OBS_X, DIAG as _PAPER_DIAG, N_STATE as _PAPER_N_STATE,
-    S_E0, S_F0, S_LAG, S_LAM_A, S_LAM_DOT, S_LAM_E, S_LAM_P, S_LAM_V, S_LAM_W, S_U, S_X0,
-    STATE_CHANNELS, SafeSodoController, SafeSodoGains, check_safe_sodo, dsc_filter,
-    observer_nominal, protect_group, rotate, sodo_group,
+    _G_EULER, _G_POS, D_DHAT, D_E1, D_FORCE_D, D_SIGMA_D, D_VEL_D, DIAG as _PAPER_DIAG,
+    N_STATE as _PAPER_N_STATE, S_LAG, S_U, STATE_CHANNELS, SafeSodoController, SafeSodoGains,
+    attitude_loop, body_rate_loop, check_safe_sodo, flapping_loop, position_errors,
+    update_end, update_start, velocity_errors,
 )
 
 N_CHANNELS = len(STATE_CHANNELS)
@@ -130,14 +132,8 @@ DIAG = cp.DiagLayout([
     ("predicted_crossing_s", N_CHANNELS), ("warn_channel", 0), ("warn_in_s", 0),
 ])
 _D = {k: (v.start if isinstance(v, slice) else v) for k, v in DIAG.index.items()}
-D_POS_S, D_EUL_D, D_EUL_S, D_FLAP_D, D_FLAP_S = (_D[k] for k in (
-    "pos_s_ned_m", "euler_d_rad", "euler_s_rad", "flap_d_rad", "flap_s_rad"))
-D_CASE, D_SIGMA, D_LAM = _D["spa_case_pos"], _D["spa_sigma_pos_m"], _D["lambda_pos_ned_m"]
-D_VEL_D, D_OMEGA_D, D_E1 = _D["vel_d_ned_mps"], _D["omega_d_frd_radps"], _D["e1_pos_ned_m"]
-D_DHAT = _D["dhat1_ned_mps2"]
-D_SIGMA_D, D_FORCE_D, D_T_MR, D_T_TR = (_D[k] for k in (
-    "sigma_d_ned_mps2", "force_d_ned_n", "t_mr_d_n", "t_tr_d_n"))
-D_MOMENT_D, D_MARGIN = _D["moment_d_frd_nm"], _D["margin_pos_n_m"]
+assert all(_D[k] == (v.start if isinstance(v, slice) else v)
+           for k, v in _PAPER_DIAG.index.items())  # the paper's steps write at its offsets
 D_XI1, D_XI2, D_DELTA = _D["xi1_ned_m"], _D["xi2_ned_mps"], _D["alloc_delta_ned_mps2"]
 D_AMIN, D_AMAX, D_UDEM = _D["accel_min_ned_mps2"], _D["accel_max_ned_mps2"], _D["u_demand"]
 D_CROSS, D_WARN_CH, D_WARN_IN = (_D[k] for k in ("predicted_crossing_s", "warn_channel",
@@ -255,100 +251,54 @@ def saturate_inputs(p, first, dt_s, demand, z, u):
 
 @register_jitable
 def safe_sodo_sat_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
-    """One update of one helicopter: ``safe_sodo_member``'s order, with the auxiliary system's
+    """One update of one helicopter: ``safe_sodo_member``'s steps, with the auxiliary system's
     step before the position loop, the magnitude-limited velocity command, the compensated
     position error in the velocity law, the priority allocation in inverse solution 1, the
     saturated command at the end and the crossing prediction (module docstring)."""
-    g_mps2, mass_kg = p.g_mps2, p.mass_kg
-    j_kgm2 = p.inertia_kgm2
-    use_sodo = p.use_sodo != 0.0
-    kappa1 = (p.kappa11_ps, p.kappa21_ps, p.kappa31_ps)
-    kappa2 = (p.kappa12_ps2, p.kappa22_ps2, p.kappa32_ps2)
     # z[S_U] holds the last *applied* (saturated) command: the observers' and the lag's input
-    f1 = observer_nominal(p, xin, z[S_U], z[S_U + 1], z[S_U + 2], z[S_U + 3])
-    coef = (sodo_coefficients_kernel(kappa1[0], kappa2[0], dt_s),
-            sodo_coefficients_kernel(kappa1[1], kappa2[1], dt_s),
-            sodo_coefficients_kernel(kappa1[2], kappa2[2], dt_s))
-    if not first:  # the force lag's and the auxiliary system's steps, inputs held
-        lag_in = (z[S_U], z[S_U + 1], xin[X_FLAP], xin[X_FLAP + 1])
-        for i in range(4):
-            z[S_LAG + i], _ = filter_step_kernel(z[S_LAG + i], lag_in[i], 1.0 / p.force_lag_s,
-                                                 dt_s)
+    f1, coef = update_start(p, xin, z, first, dt_s)
+    if not first:  # the auxiliary system's step, inputs held
         for i in range(3):
             k1, k2 = p.k1_ps[i], p.k2_ps[i]
             z[S_XI2 + i], _ = filter_step_kernel(z[S_XI2 + i], z[S_DELTA + i] / k2, k2, dt_s)
             z[S_XI1 + i], _ = filter_step_kernel(z[S_XI1 + i],
                                                  (z[S_XI2 + i] + z[S_DV + i]) / k1, k1, dt_s)
-    dh = d[D_DHAT:D_DHAT + 8]
-
-    pos = xin[X_POS:X_POS + 3]
-    vel = xin[X_VEL:X_VEL + 3]
-    eul = xin[X_EUL:X_EUL + 3]
-    omega = xin[X_OMEGA:X_OMEGA + 3]
-    alpha = xin[X_FLAP:X_FLAP + 2]
-    sphi, sth, spsi = np.sin(eul[0]), np.sin(eul[1]), np.sin(eul[2])
-    cphi, cth, cpsi = np.cos(eul[0]), np.cos(eul[1]), np.cos(eul[2])
-    p_r, q_r, r_r = omega[0], omega[1], omega[2]
-    a, b = alpha[0], alpha[1]
-    case = d[D_CASE:D_CASE + 8]
-    sigma = d[D_SIGMA:D_SIGMA + 8]
-    e1, e2, e3 = d[D_E1:D_E1 + 3], d[D_E1 + 3:D_E1 + 6], d[D_E1 + 6:D_E1 + 9]
-    e4, e5 = d[D_E1 + 9:D_E1 + 12], d[D_E1 + 12:D_E1 + 14]
-    lam_dot = z[S_LAM_DOT:S_LAM_DOT + 14]
+    trig = euler_trig(xin[X_EUL:X_EUL + 3])
+    spsi, cpsi = trig[4], trig[5]
+    e1, dh = d[D_E1:D_E1 + 3], d[D_DHAT:D_DHAT + 3]
     xi1, xi2 = z[S_XI1:S_XI1 + 3], z[S_XI2:S_XI2 + 3]
 
-    # position loop: SPA on P_d, e1, V_d limited about lambda_P' (its clip drives xi1)
-    pos_s = d[D_POS_S:D_POS_S + 3]
-    protect_group(p, bnd, chan_idx, _G_POS, ref[R_POS:R_POS + 3], ref[R_VEL:R_VEL + 3],
-                  pos_s, case[0:3], sigma[0:3])
-    lam_p_dot = lam_dot[0:3]
-    lam_p = dsc_filter(z, S_LAM_P, pos_s, p.k_lambda1_ps, dt_s, first, lam_p_dot)
+    # position loop: V_d limited about lambda_P' (its clip drives xi1)
+    lam_p_dot = position_errors(p, bnd, chan_idx, ref, xin, z, d, dt_s, first)
     vel_d = d[D_VEL_D:D_VEL_D + 3]
     for i in range(3):
-        e1[i] = pos[i] - lam_p[i]
         v0 = lam_p_dot[i] - p.k1_ps[i] * e1[i]
         vel_d[i] = min(max(v0, lam_p_dot[i] - p.vel_err_max_mps),
                        lam_p_dot[i] + p.vel_err_max_mps)
         z[S_DV + i] = vel_d[i] - v0
     # velocity loop, with the compensated position error e1 - xi1
-    lam_v_dot = lam_dot[3:6]
-    lam_v = dsc_filter(z, S_LAM_V, vel_d, p.k_lambda2_ps, dt_s, first, lam_v_dot)
-    sigma_d = d[D_SIGMA_D:D_SIGMA_D + 3]
-    for i in range(3):
-        e2[i] = vel[i] - lam_v[i]
-    sodo_group(p, z, d, xin, first, dt_s, f1, e2, 0, 3, kappa1[0], kappa2[0], coef[0])
+    lam_v_dot = velocity_errors(p, z, d, xin, first, dt_s, f1, coef[0])
+    e2, sigma_d = d[D_E1 + 3:D_E1 + 6], d[D_SIGMA_D:D_SIGMA_D + 3]
     for i in range(3):
         sigma_d[i] = lam_v_dot[i] - p.k2_ps[i] * e2[i] - (e1[i] - xi1[i])
-        if use_sodo:
+        if p.use_sodo != 0.0:
             sigma_d[i] = sigma_d[i] - dh[i]
-    sigma_d[2] -= g_mps2
+    sigma_d[2] -= p.g_mps2
 
     # inverse solution 1: known non-collective force through the lag, then the allocation
-    t_hat, t_tr_hat, a_hat, b_hat = z[S_LAG], z[S_LAG + 1], z[S_LAG + 2], z[S_LAG + 3]
-    dfx, dfy = -t_hat * np.sin(a_hat), t_hat * np.sin(b_hat) - t_tr_hat
-    dfz = t_hat * (1.0 - np.cos(a_hat) * np.cos(b_hat))
-    rdf = rotate(sphi, cphi, sth, cth, spsi, cpsi, dfx, dfy, dfz)
-    fx = mass_kg * sigma_d[0] - rdf[0]
-    fy = mass_kg * sigma_d[1] - rdf[1]
-    fz = mass_kg * sigma_d[2] - rdf[2]
-    d[D_FORCE_D], d[D_FORCE_D + 1], d[D_FORCE_D + 2] = fx, fy, fz
-    weight_n = mass_kg * g_mps2
+    mass_kg, weight_n = p.mass_kg, p.mass_kg * p.g_mps2
+    fx_d, fy_d, fz_d, rdf = desired_force(mass_kg, z[S_LAG:S_LAG + 4], sigma_d, trig,
+                                          d[D_FORCE_D:D_FORCE_D + 3])
     box = np.empty(6)
-    fx, fy, fz = allocate(p, bnd, chan_idx, fx, fy, fz, spsi, cpsi, weight_n, box)
-    f_dem = (d[D_FORCE_D], d[D_FORCE_D + 1], d[D_FORCE_D + 2])
+    fx, fy, fz = allocate(p, bnd, chan_idx, fx_d, fy_d, fz_d, spsi, cpsi, weight_n, box)
+    f_dem = (fx_d, fy_d, fz_d)
     f_al = (fx, fy, fz)
     for i in range(3):
         z[S_DELTA + i] = (f_al[i] - f_dem[i]) / mass_kg
         d[D_DELTA + i] = z[S_DELTA + i]
-    f_norm = np.sqrt(fx * fx + fy * fy + fz * fz)
-    f_inv = 1.0 / max(f_norm, 1e-9)
-    ux, uy, uz = -fx * f_inv, -fy * f_inv, -fz * f_inv
-    phi_d = np.arcsin(min(max(ux * spsi - uy * cpsi, -1.0), 1.0))
-    theta_d = np.arctan2(ux * cpsi + uy * spsi, uz)
+    phi_d, theta_d, f_norm = thrust_axis_attitude(fx, fy, fz, trig)
     if p.thrust_on_shaft != 0.0:
-        shaft = rotate(sphi, cphi, sth, cth, spsi, cpsi, 0.0, 0.0, 1.0)
-        t_mr = max(p.thrust_floor_weight * weight_n,
-                   -(fx * shaft[0] + fy * shaft[1] + fz * shaft[2]))
+        t_mr = shaft_thrust(p.thrust_floor_weight * weight_n, fx, fy, fz, trig)
     else:
         t_mr = f_norm
     # the best-effort acceleration range per NED axis (the crossing prediction's)
@@ -360,93 +310,28 @@ def safe_sodo_sat_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u,
     fy_hi = max(s_lo * spsi, s_hi * spsi) + max(r_lo * cpsi, r_hi * cpsi)
     f_lo, f_hi = (fx_lo, fy_lo, -w_hi), (fx_hi, fy_hi, -w_lo)
     for i in range(3):
-        base = rdf[i] / mass_kg + (g_mps2 if i == 2 else 0.0) + dh[i]
+        base = rdf[i] / mass_kg + (p.g_mps2 if i == 2 else 0.0) + dh[i]
         a_min[i], a_max[i] = base + f_lo[i] / mass_kg, base + f_hi[i] / mass_kg
 
-    # attitude loop: SPA on [phi_d, theta_d] (virtual) and psi_d (original)
-    eul_d = d[D_EUL_D:D_EUL_D + 3]
-    eul_d[0], eul_d[1], eul_d[2] = phi_d, theta_d, ref[R_EUL + 2]
-    eul_s = d[D_EUL_S:D_EUL_S + 3]
-    protect_group(p, bnd, chan_idx, _G_EULER, eul_d, (0.0, 0.0, ref[R_EUL_RATE + 2]), eul_s,
-                  case[3:6], sigma[3:6])
-    lam_e_dot = lam_dot[6:9]
-    lam_e = dsc_filter(z, S_LAM_E, eul_s, p.k_lambda3_ps, dt_s, first, lam_e_dot)
-    for i in range(3):
-        e3[i] = eul[i] - lam_e[i]
-    e3[2] = np.remainder(e3[2] + np.pi, 2.0 * np.pi) - np.pi
-    w = (lam_e_dot[0] - p.k3_ps[0] * e3[0], lam_e_dot[1] - p.k3_ps[1] * e3[1],
-         lam_e_dot[2] - p.k3_ps[2] * e3[2])
-    omega_d = d[D_OMEGA_D:D_OMEGA_D + 3]
-    omega_d[0] = w[0] - sth * w[2]
-    omega_d[1] = cphi * w[1] + sphi * cth * w[2]
-    omega_d[2] = -sphi * w[1] + cphi * cth * w[2]
-
-    # body-rate loop: M_d
-    lam_w_dot = lam_dot[9:12]
-    lam_w = dsc_filter(z, S_LAM_W, omega_d, p.k_lambda4_ps, dt_s, first, lam_w_dot)
-    for i in range(3):
-        e4[i] = omega[i] - lam_w[i]
-    sodo_group(p, z, d, xin, first, dt_s, f1, e4, 3, 3, kappa1[1], kappa2[1], coef[1])
-    tth = sth / cth
-    ht_e3 = (e3[0], sphi * tth * e3[0] + cphi * e3[1] + sphi / cth * e3[2],
-             cphi * tth * e3[0] - sphi * e3[1] + cphi / cth * e3[2])
-    jw = (j_kgm2[0] * p_r, j_kgm2[1] * q_r, j_kgm2[2] * r_r)
-    gyro = (q_r * jw[2] - r_r * jw[1], r_r * jw[0] - p_r * jw[2],
-            p_r * jw[1] - q_r * jw[0])
-    moment_d = d[D_MOMENT_D:D_MOMENT_D + 3]
-    for i in range(3):
-        acc_w = lam_w_dot[i] - p.k4_ps[i] * e4[i] - ht_e3[i]
-        if use_sodo:
-            acc_w = acc_w - dh[3 + i]
-        moment_d[i] = j_kgm2[i] * acc_w + gyro[i]
-
-    # inverse solution 2 (with the thrust that will be applied), flapping loop
+    attitude_loop(p, bnd, chan_idx, ref, xin, z, d, dt_s, first, phi_d, theta_d, trig)
+    body_rate_loop(p, z, d, xin, first, dt_s, f1, coef[1], trig)
+    # inverse solution 2 with the thrust that will be applied, flapping loop (no e4 cross-term)
     t_mr_app = min(max(t_mr, p.act_lo[0]), p.act_hi[0])
     if not first:
         step = p.act_rate_per_s[0] * dt_s
         t_mr_app = min(max(t_mr_app, z[S_U] - step), z[S_U] + step)
-    torque = rotor_torque_kernel(t_mr_app, p.c_q_m_per_sqrtn, p.d_q_nm)
-    t_tr = (moment_d[2] + torque) / p.l_tr_m
-    k_f = p.k_beta_nm_per_rad + p.h_mr_m * t_mr_app
-    flap_d = d[D_FLAP_D:D_FLAP_D + 2]
-    flap_d[0], flap_d[1] = moment_d[1] / k_f, (moment_d[0] + p.h_tr_m * t_tr) / k_f
-    flap_s = d[D_FLAP_S:D_FLAP_S + 2]
-    protect_group(p, bnd, chan_idx, _G_FLAP, flap_d, (0.0, 0.0), flap_s, case[6:8],
-                  sigma[6:8])
-    lam_a_dot = lam_dot[12:14]
-    lam_a = dsc_filter(z, S_LAM_A, flap_s, p.k_lambda5_ps, dt_s, first, lam_a_dot)
-    e5[0], e5[1] = alpha[0] - lam_a[0], alpha[1] - lam_a[1]
-    sodo_group(p, z, d, xin, first, dt_s, f1, e5, 6, 2, kappa1[2], kappa2[2], coef[2])
-    f_alpha = (-q_r - a / p.tau_a_s, -p_r - b / p.tau_b_s)
-    g_alpha = (p.a_lon_rad / p.tau_a_s, p.b_lat_rad / p.tau_b_s)
     demand = d[D_UDEM:D_UDEM + 4]
-    demand[0], demand[1] = t_mr, t_tr
-    for i in range(2):
-        v_alpha = lam_a_dot[i] - p.k5_ps[i] * e5[i] - f_alpha[i]
-        if use_sodo:
-            v_alpha = v_alpha - dh[6 + i]
-        demand[2 + i] = v_alpha / g_alpha[i]
+    demand[0] = t_mr
+    demand[1] = flapping_loop(p, bnd, chan_idx, z, d, xin, first, dt_s, f1, coef[2], t_mr_app,
+                              0.0, demand[2:4])
     saturate_inputs(p, first, dt_s, demand, z, u)
 
     # the observers' next step starts from this sample under the applied (saturated) command
-    f0 = observer_nominal(p, xin, u[0], u[1], u[2], u[3])
-    errs = (e2[0], e2[1], e2[2], e4[0], e4[1], e4[2], e5[0], e5[1])
-    for i in range(8):
-        z[S_X0 + i], z[S_F0 + i], z[S_E0 + i] = xin[_OBS_X[i]], f0[i], errs[i]
-    for i in range(4):
-        z[S_U + i] = u[i]
-
-    for i in range(14):
-        d[D_LAM + i] = z[S_LAM_P + i]
+    update_end(p, xin, bnd, chan_idx, z, u, d)
     for i in range(3):
         d[D_XI1 + i], d[D_XI2 + i] = xi1[i], xi2[i]
-    d[D_T_MR], d[D_T_TR] = u[0], u[1]
-    nb = bnd.shape[0] // 4
-    meas = (pos[0], pos[1], pos[2], eul[0], eul[1], eul[2], alpha[0], alpha[1])
-    for c in range(8):
-        k = chan_idx[c]
-        d[D_MARGIN + c] = min(meas[c] - bnd[k], bnd[nb + k] - meas[c]) if k >= 0 else np.nan
-    predict_crossings(p, bnd, chan_idx, pos, vel, a_min, a_max, d)
+    predict_crossings(p, bnd, chan_idx, xin[X_POS:X_POS + 3], xin[X_VEL:X_VEL + 3], a_min,
+                      a_max, d)
 
 
 class SafeSodoSatController(SafeSodoController):
