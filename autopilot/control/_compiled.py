@@ -5,7 +5,8 @@ helicopter over flat float64 arrays (state vector, measured state, reference, a 
 a batch runs the same compiled function on each member in a ``prange`` loop, exactly as the
 plant's ``sitl_plant.integrate`` does, so a batch member equals the single controller bit for
 bit. The controller classes are thin wrappers that keep the ``Controller`` contract: they pack
-the records below, call the compiled function, and unpack the command and the ``Diag``.
+the records below, call the compiled function, and unpack the command and the ``Diag``; the
+6-DOF ones that read the bounds share one, ``BoundedController``.
 
 No math lives here (OURS: implementation plumbing).
 """
@@ -21,7 +22,7 @@ import numpy as np
 from numba.extending import register_jitable
 
 from ._jit_cache import jit
-from .base import Reference, VehicleState
+from .base import ActuatorCmd, Diag, Reference, VehicleState
 
 STATE_FIELDS = ("pos_ned_m", "vel_ned_mps", "euler_rad", "omega_frd_radps", "flap_rad")
 REF_FIELDS = ("pos_ned_m", "vel_ned_mps", "acc_ned_mps2", "euler_rad", "euler_rate_radps",
@@ -360,3 +361,110 @@ class DiagLayout:
         if not hasattr(self, "_all_items"):
             self._all_items = self.items()
         return self._all_items
+
+
+class BoundLayout:
+    """Where each of ``channels`` finds its bound in a ``Bounds.names`` tuple (``chan_idx``, -1
+    where unbounded), and the diagnostic entries without the margins of the unbounded ones."""
+
+    def __init__(self, names: tuple[str, ...] | None, channels: tuple[str, ...],
+                 diag: DiagLayout):
+        self.names = names
+        names = names or ()
+        self.chan_idx = np.array([names.index(c) if c in names else -1 for c in channels],
+                                 dtype=np.int64)
+        self.diag_items = diag.items(skip={f"margin_{c}" for c in channels if c not in names})
+
+
+class BoundedController:
+    """The wrapper of a compiled 6-DOF controller that reads the reference's bounds (the 2023
+    paper's, its variants, the 2018 ideas on the 6-DOF helicopter): the ``Controller``
+    contract around ``Kernels``, a gains record, a diagnostic layout over ``channels``
+    (``margin_<channel>`` per bounded channel) and the state vector a subclass's
+    ``_initial_state(xin)`` gives at reset. The member gets the time since reset.
+
+    A subclass sets ``_who`` and calls ``_setup`` in its ``__init__``."""
+
+    input_names = ("t_mr_n", "t_tr_n", "cyc_a", "cyc_b")
+    _who = "BoundedController"
+    _dt_min_s, _dt_max_s = 1e-4, 0.05
+
+    def _setup(self, kernels: Kernels, record: np.ndarray, diag: DiagLayout,
+               channels: tuple[str, ...]) -> None:
+        self._kernels, self._record, self._diag, self._channels = kernels, record, diag, channels
+        self._one, self._batch_fn = kernels.one, kernels.batch
+        self._layout = BoundLayout(None, channels, diag)
+        self._z = None
+
+    def _initial_state(self, xin: np.ndarray) -> np.ndarray:
+        """The state vector ``batch + (n,)`` at reset from the packed measured state ``xin``."""
+        raise NotImplementedError
+
+    def _layout_for(self, names: tuple[str, ...] | None) -> BoundLayout:
+        if names != self._layout.names:
+            self._layout = BoundLayout(names, self._channels, self._diag)
+        return self._layout
+
+    def reset(self, t_s: float, x: VehicleState) -> None:
+        """Start a run at ``t_s`` from the measured state ``x`` (``_initial_state``); the
+        filters start at their inputs on the first update."""
+        who = f"{self._who}.reset"
+        t = require_finite_time(who, t_s)
+        batch = batch_shape_of(who, x)
+        xin = pack_state(x)
+        if not np.all(np.isfinite(xin)):
+            refuse(who, STATUS_BAD_STATE, x, None)
+        z = self._initial_state(xin)
+        self._batch = batch
+        self._z = z if batch == () else np.ascontiguousarray(z.reshape(-1, z.shape[-1]))
+        self._t_reset_s = self._t_prev_s = t
+        self._first = True
+
+    def update(self, t_s: float, x: VehicleState, ref: Reference):
+        """Command ``(..., 4)`` in ``input_names`` order and the diagnostics at ``t_s``."""
+        who = f"{self._who}.update"
+        t = require_finite_time(who, t_s)
+        if self._z is None:
+            raise RuntimeError(f"{who} called before reset")
+        bounds = ref.bounds
+        lay = self._layout_for(None if bounds is None else tuple(bounds.names))
+        batch, diag = self._batch, self._diag
+        dt_s = clipped_dt(t, self._t_prev_s, self._dt_min_s, self._dt_max_s)
+        t_rel = t - self._t_reset_s
+        arrays = ((NO_BOUNDS,) * 4 if bounds is None
+                  else (bounds.lo, bounds.hi, bounds.lo_rate, bounds.hi_rate))
+        if batch == ():
+            out = np.empty(N_U + diag.size)
+            status = self._one(t_rel, dt_s, self._first, x.pos_ned_m, x.vel_ned_mps,
+                               x.euler_rad, x.omega_frd_radps, x.flap_rad, ref.pos_ned_m,
+                               ref.vel_ned_mps, ref.acc_ned_mps2, ref.euler_rad,
+                               ref.euler_rate_radps, ref.euler_acc_radps2, *arrays,
+                               self._record, lay.chan_idx, self._z, out)
+            u, d = out[:N_U], out[N_U:]
+        else:
+            rows, xr, rr = batch_rows(who, x, ref, batch)
+            br = as_rows(who, "bounds", np.concatenate(arrays, -1).astype(float), batch)
+            u, d = np.empty((rows, N_U)), np.empty((rows, diag.size))
+            status = self._batch_fn(t_rel, dt_s, self._first, xr, rr, br, self._record,
+                                    lay.chan_idx, self._z, u, d)
+            u, d = u.reshape(batch + (N_U,)), d.reshape(batch + (diag.size,))
+        if status != STATUS_OK:
+            refuse(who, status, x, ref)
+        self._t_prev_s = t
+        self._first = False
+        return ActuatorCmd(u, self.input_names), Diag.lazy(lambda: diag.values(d, lay.diag_items))
+
+    def compiled_loop(self, bound_names: tuple[str, ...]) -> LoopSpec:
+        """The compiled update for a loop that runs it itself (``LoopSpec``), for a reference
+        whose bounds are over ``bound_names`` (empty: none)."""
+        if self._z is None:
+            raise RuntimeError(f"{self._who}.compiled_loop called before reset")
+        lay = self._layout_for(tuple(bound_names) or None)
+        z = self._z if self._batch != () else self._z.reshape(1, -1)
+        return LoopSpec(self._kernels, self._record, lay.chan_idx, z, self._t_reset_s,
+                        self._t_prev_s, self._first, self._dt_min_s, self._dt_max_s, True,
+                        self._diag, lay.diag_items, f"{self._who}.update", self._loop_finished)
+
+    def _loop_finished(self, t_last_s: float) -> None:
+        self._t_prev_s = t_last_s
+        self._first = False

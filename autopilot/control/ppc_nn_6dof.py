@@ -98,7 +98,6 @@ from numba.extending import register_jitable
 
 from . import _compiled as cp
 from ._compiled import R_ACC, R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, X_POS, X_VEL
-from .base import ActuatorCmd, Diag, Reference, VehicleState
 from .blocks.barrier import barrier_kernel, barrier_margin_kernel
 from .blocks.discretise import zoh1_coefficients_kernel
 from .blocks.prescribed import performance_bound_kernel, transform_error_kernel
@@ -111,7 +110,6 @@ from .blocks.inverse import (desired_force, euler_rates_to_body, euler_trig, gyr
 from .safe_sodo import (STATE_CHANNELS, bound_margins, check_safe_sodo, dsc_filter,
                         force_lag_step, observer_nominal, protect_group)
 
-_DT_MIN_S, _DT_MAX_S = 1e-4, 0.05
 _G_POS, _G_EULER = 0, 3  # first channel of each group in STATE_CHANNELS
 _FLAP = 6  # the flapping channels' first index in STATE_CHANNELS
 _OBS_X = (X_VEL, X_VEL + 1, X_VEL + 2, X_OMEGA, X_OMEGA + 1, X_OMEGA + 2, X_FLAP, X_FLAP + 1)
@@ -577,7 +575,7 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     bound_margins(xin, bnd, chan_idx, d, D_MARGIN_POS_N_M)
 
 
-class PpcNn6DofController:
+class PpcNn6DofController(cp.BoundedController):
     """The 2018 paper's PPF/RBF/BLF inner loop with a 2023-style position loop on the 6-DOF
     helicopter (see the module docstring).
 
@@ -595,7 +593,6 @@ class PpcNn6DofController:
     and moment, and ``margin_<channel>`` per bounded channel.
     """
 
-    input_names = ("t_mr_n", "t_tr_n", "cyc_a", "cyc_b")
     _who = "PpcNn6DofController"
 
     def __init__(self, gains: PpcNn6DofGains | None = None):
@@ -604,25 +601,16 @@ class PpcNn6DofController:
         values.update(protection_code=0.0, lookahead_flap_s=0.0, rbp_buffer_pos_m=0.0,
                       rbp_buffer_att_rad=0.0, rbp_buffer_flap_rad=0.0,
                       centres=diagonal_centres(g.nn_nodes, 4, g.nn_centre_lo, g.nn_centre_hi))
-        self._record = cp.gains_record(values)  # (the SPA helpers read the safe_sodo names)
-        self._kernels = cp.compiled(ppc6_member, check_safe_sodo)
-        self._one, self._batch_fn = self._kernels.one, self._kernels.batch
-        self._layout = _Layout(None)
-        self._z = None
+        # (the SPA helpers read the safe_sodo names)
+        self._setup(cp.compiled(ppc6_member, check_safe_sodo), cp.gains_record(values), DIAG,
+                    STATE_CHANNELS)
 
-    def reset(self, t_s: float, x: VehicleState) -> None:
-        """Start a run at ``t_s`` from ``x``: zero DO estimates and weights, the force lag at
-        the nominal hover thrusts and the measured flapping; filters and the funnel start at
-        the first update."""
-        who = f"{self._who}.reset"
-        t = cp.require_finite_time(who, t_s)
-        batch = cp.batch_shape_of(who, x)
-        xin = cp.pack_state(x)
-        if not np.all(np.isfinite(xin)):
-            cp.refuse(who, cp.STATUS_BAD_STATE, x, None)
+    def _initial_state(self, xin: np.ndarray) -> np.ndarray:
+        """Zero DO estimates and weights, the force lag at the nominal hover thrusts and the
+        measured flapping; filters and the funnel start at the first update."""
         g = self.gains
         (_, _, o_xi, _, _, _, o_lag, _, _, _, _, _, _, _, size) = state_layout(g.nn_nodes)
-        z = np.zeros(batch + (size,))
+        z = np.zeros(xin.shape[:-1] + (size,))
         gains = [g.do_gain_vel_ps] * 3 + [g.do_gain_omega_ps] * 3 + [g.do_gain_flap_ps] * 2
         for i, (k, gain) in enumerate(zip(_OBS_X, gains)):
             z[..., o_xi + i] = -gain * xin[..., k]
@@ -630,72 +618,4 @@ class PpcNn6DofController:
         z[..., o_lag] = weight_n
         z[..., o_lag + 1] = g.rotor_torque_nm(weight_n) / g.l_tr_m
         z[..., o_lag + 2:o_lag + 4] = xin[..., X_FLAP:X_FLAP + 2]
-        self._batch = batch
-        self._z = z if batch == () else np.ascontiguousarray(z.reshape(-1, size))
-        self._t_reset_s = self._t_prev_s = t
-        self._first = True
-
-    def update(self, t_s: float, x: VehicleState, ref: Reference) -> tuple[ActuatorCmd, Diag]:
-        who = f"{self._who}.update"
-        t = cp.require_finite_time(who, t_s)
-        if self._z is None:
-            raise RuntimeError(f"{who} called before reset")
-        bounds = ref.bounds
-        names = None if bounds is None else tuple(bounds.names)
-        if names != self._layout.names:
-            self._layout = _Layout(names)
-        lay, batch = self._layout, self._batch
-        dt_s = cp.clipped_dt(t, self._t_prev_s, _DT_MIN_S, _DT_MAX_S)
-        t_rel = t - self._t_reset_s
-        arrays = ((cp.NO_BOUNDS,) * 4 if bounds is None
-                  else (bounds.lo, bounds.hi, bounds.lo_rate, bounds.hi_rate))
-        if batch == ():
-            out = np.empty(cp.N_U + DIAG.size)
-            status = self._one(t_rel, dt_s, self._first, x.pos_ned_m, x.vel_ned_mps,
-                               x.euler_rad, x.omega_frd_radps, x.flap_rad, ref.pos_ned_m,
-                               ref.vel_ned_mps, ref.acc_ned_mps2, ref.euler_rad,
-                               ref.euler_rate_radps, ref.euler_acc_radps2, *arrays,
-                               self._record, lay.chan_idx, self._z, out)
-            u, d = out[:cp.N_U], out[cp.N_U:]
-        else:
-            rows, xr, rr = cp.batch_rows(who, x, ref, batch)
-            br = cp.as_rows(who, "bounds", np.concatenate(arrays, -1).astype(float), batch)
-            u, d = np.empty((rows, cp.N_U)), np.empty((rows, DIAG.size))
-            status = self._batch_fn(t_rel, dt_s, self._first, xr, rr, br, self._record,
-                                    lay.chan_idx, self._z, u, d)
-            u, d = u.reshape(batch + (cp.N_U,)), d.reshape(batch + (DIAG.size,))
-        if status != cp.STATUS_OK:
-            cp.refuse(who, status, x, ref)
-        self._t_prev_s = t
-        self._first = False
-        return ActuatorCmd(u, self.input_names), Diag.lazy(lambda: DIAG.values(d, lay.diag_items))
-
-    def compiled_loop(self, bound_names: tuple[str, ...]) -> cp.LoopSpec:
-        """The compiled update for a loop that runs it itself (``cp.LoopSpec``)."""
-        if self._z is None:
-            raise RuntimeError(f"{self._who}.compiled_loop called before reset")
-        names = tuple(bound_names) or None
-        if names != self._layout.names:
-            self._layout = _Layout(names)
-        z = self._z if self._batch != () else self._z.reshape(1, -1)
-        return cp.LoopSpec(self._kernels, self._record, self._layout.chan_idx, z,
-                           self._t_reset_s, self._t_prev_s, self._first, _DT_MIN_S, _DT_MAX_S,
-                           True, DIAG, self._layout.diag_items, f"{self._who}.update",
-                           self._loop_finished)
-
-    def _loop_finished(self, t_last_s: float) -> None:
-        self._t_prev_s = t_last_s
-        self._first = False
-
-
-class _Layout:
-    """Where each channel finds its bound in a ``Bounds.names`` tuple; the margins of the
-    unbounded channels are left out of the diagnostics."""
-
-    def __init__(self, names: tuple[str, ...] | None):
-        self.names = names
-        names = names or ()
-        self.chan_idx = np.array([names.index(c) if c in names else -1 for c in STATE_CHANNELS],
-                                 dtype=np.int64)
-        self.diag_items = DIAG.items(skip={f"margin_{c}" for c in STATE_CHANNELS
-                                           if c not in names})
+        return z

@@ -75,7 +75,8 @@ steps (``update_start``, ``position_errors`` .. ``flapping_loop``, ``update_end`
 jit-callable helpers that ``safe_sodo_sat_member`` calls too, so the variant repeats none of the
 paper's update (numba inlines them: the compiled code and its results are unchanged); a batch runs it on each member in a ``prange`` loop, so a batch
 member equals the single controller bit for bit. ``SafeSodoController`` is the thin wrapper that
-keeps the contract (checks, packing of the state, reference and bounds, ``Diag``).
+keeps the contract (checks, packing of the state, reference and bounds, ``Diag``: the 6-DOF
+wrappers' ``_compiled.BoundedController``).
 
 One file (about 690 lines) because it is one paper's controller: the SPA, the DSC chain and the
 three SODOs are one update; its blocks live in ``blocks/``.
@@ -90,7 +91,6 @@ from numba.extending import register_jitable
 
 from . import _compiled as cp
 from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, X_POS, X_VEL
-from .base import ActuatorCmd, Diag, Reference, VehicleState
 from .nominal import SixDofNominalModel, rotor_torque_kernel
 from .blocks.filters import filter_step_kernel
 from .blocks.inverse import (desired_force, euler_rates_to_body, euler_trig, gyroscopic,
@@ -109,7 +109,6 @@ STATE_CHANNELS = POS_CHANNELS + EULER_CHANNELS + FLAP_CHANNELS
 PROTECTIONS = ("spa", "none", "rbp")
 _SPA, _NONE, _RBP = 0, 1, 2  # protection codes in the gains record
 _UNBOUNDED_HALF_WIDTH = 1e6  # box given to the SPA for a channel without a bound (case 3 always)
-_DT_MIN_S, _DT_MAX_S = 1e-4, 0.05
 _G_POS, _G_EULER, _G_FLAP = 0, 3, 6  # first channel of each group in STATE_CHANNELS
 
 
@@ -578,20 +577,7 @@ def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     update_end(p, xin, bnd, chan_idx, z, u, d)
 
 
-class _Layout:
-    """Where each controller channel finds its bound in a ``Bounds.names`` tuple."""
-
-    def __init__(self, names: tuple[str, ...] | None, diag: cp.DiagLayout | None = None):
-        self.names = names
-        diag = DIAG if diag is None else diag
-        names = names or ()
-        self.chan_idx = np.array([names.index(c) if c in names else -1 for c in STATE_CHANNELS],
-                                 dtype=np.int64)
-        self.diag_items = diag.items(skip={f"margin_{c}" for c in STATE_CHANNELS
-                                           if c not in names})
-
-
-class SafeSodoController:
+class SafeSodoController(cp.BoundedController):
     """The paper's SODO-based safe tracking controller (and, by its gains, the Fig. 14 variants).
 
     Parameters
@@ -607,47 +593,29 @@ class SafeSodoController:
     e1..e5, the disturbance estimates and their derivative estimates, the desired force /
     thrust / moment and, per constrained channel, the distance of the measured state to its
     nearer bound (``margin_<channel>``). For one helicopter a scalar entry is a numpy float64.
+    The contract's checks, packing and ``Diag`` are ``cp.BoundedController``'s.
     """
 
-    input_names = ("t_mr_n", "t_tr_n", "cyc_a", "cyc_b")
     _who = "SafeSodoController"
     # what a variant with its own compiled update replaces (``safe_sodo_sat.py``)
+    _gains_type, _member = SafeSodoGains, staticmethod(safe_sodo_member)
     _diag, _n_state = DIAG, N_STATE
 
     def __init__(self, gains: SafeSodoGains | None = None):
-        self.gains = g = gains or self._default_gains()
-        self._record = cp.gains_record(self._record_values(g))
-        self._kernels = self._compile()
-        self._one, self._batch_fn = self._kernels.one, self._kernels.batch
-        self._layout = _Layout(None, self._diag)
-        self._z = None
-
-    @staticmethod
-    def _default_gains() -> SafeSodoGains:
-        return SafeSodoGains()
-
-    @staticmethod
-    def _compile() -> cp.Kernels:
-        return cp.compiled(safe_sodo_member, check_safe_sodo)
+        self.gains = g = gains or self._gains_type()
+        self._setup(cp.compiled(self._member, check_safe_sodo),
+                    cp.gains_record(self._record_values(g)), self._diag, STATE_CHANNELS)
 
     def _record_values(self, g: SafeSodoGains) -> dict:
         values = cp.dataclass_values(g)
         values["protection_code"] = PROTECTIONS.index(g.protection)
         return values
 
-    # ------------------------------------------------------------------ lifecycle
-    def reset(self, t_s: float, x: VehicleState) -> None:
-        """Start a run at ``t_s`` from the measured state ``x``: zero disturbance estimates,
-        force lag at the nominal hover thrusts and the measured flapping; the filters start at
-        their inputs on the first update."""
-        who = f"{self._who}.reset"
-        t = cp.require_finite_time(who, t_s)
-        batch = cp.batch_shape_of(who, x)
-        xin = cp.pack_state(x)
-        if not np.all(np.isfinite(xin)):
-            cp.refuse(who, cp.STATUS_BAD_STATE, x, None)
+    def _initial_state(self, xin: np.ndarray) -> np.ndarray:
+        """Zero disturbance estimates, force lag at the nominal hover thrusts and the measured
+        flapping; the filters start at their inputs on the first update."""
         g = self.gains
-        z = np.zeros(batch + (self._n_state,))
+        z = np.zeros(xin.shape[:-1] + (self._n_state,))
         kappa = ((g.kappa11_ps, g.kappa12_ps2), (g.kappa21_ps, g.kappa22_ps2),
                  (g.kappa31_ps, g.kappa32_ps2))
         for (k1, k2), sl in zip(kappa, (slice(X_VEL, X_VEL + 3), slice(X_OMEGA, X_OMEGA + 3),
@@ -660,63 +628,4 @@ class SafeSodoController:
         z[..., S_LAG] = weight_n
         z[..., S_LAG + 1] = g.rotor_torque_nm(weight_n) / g.l_tr_m
         z[..., S_LAG + 2:S_LAG + 4] = xin[..., X_FLAP:X_FLAP + 2]
-        self._batch = batch
-        self._z = z if batch == () else np.ascontiguousarray(z.reshape(-1, self._n_state))
-        self._t_prev_s = t
-        self._first = True
-
-    # ------------------------------------------------------------------ the update
-    def update(self, t_s: float, x: VehicleState, ref: Reference) -> tuple[ActuatorCmd, Diag]:
-        who = f"{self._who}.update"
-        t = cp.require_finite_time(who, t_s)
-        if self._z is None:
-            raise RuntimeError(f"{who} called before reset")
-        bounds = ref.bounds
-        names = None if bounds is None else tuple(bounds.names)
-        if names != self._layout.names:
-            self._layout = _Layout(names, self._diag)
-        lay, batch = self._layout, self._batch
-        first = self._first
-        dt_s = cp.clipped_dt(t, self._t_prev_s, _DT_MIN_S, _DT_MAX_S)
-        arrays = ((cp.NO_BOUNDS,) * 4 if bounds is None
-                  else (bounds.lo, bounds.hi, bounds.lo_rate, bounds.hi_rate))
-        if batch == ():
-            diag = self._diag
-            out = np.empty(cp.N_U + diag.size)
-            status = self._one(0.0, dt_s, first, x.pos_ned_m, x.vel_ned_mps, x.euler_rad,
-                               x.omega_frd_radps, x.flap_rad, ref.pos_ned_m, ref.vel_ned_mps,
-                               ref.acc_ned_mps2, ref.euler_rad, ref.euler_rate_radps,
-                               ref.euler_acc_radps2, *arrays, self._record, lay.chan_idx,
-                               self._z, out)
-            u, d = out[:cp.N_U], out[cp.N_U:]
-        else:
-            rows, xr, rr = cp.batch_rows(who, x, ref, batch)
-            bnd = np.concatenate(arrays, -1).astype(float)
-            br = cp.as_rows(who, "bounds", bnd, batch)
-            diag = self._diag
-            u, d = np.empty((rows, cp.N_U)), np.empty((rows, diag.size))
-            status = self._batch_fn(0.0, dt_s, first, xr, rr, br, self._record, lay.chan_idx,
-                                    self._z, u, d)
-            u, d = u.reshape(batch + (cp.N_U,)), d.reshape(batch + (diag.size,))
-        if status != cp.STATUS_OK:
-            cp.refuse(who, status, x, ref)
-        self._t_prev_s = t
-        self._first = False
-        return ActuatorCmd(u, self.input_names), Diag.lazy(lambda: diag.values(d, lay.diag_items))
-
-    def compiled_loop(self, bound_names: tuple[str, ...]) -> cp.LoopSpec:
-        """The compiled update for a loop that runs it itself (``cp.LoopSpec``), for a
-        reference whose bounds are over ``bound_names`` (empty: none)."""
-        if self._z is None:
-            raise RuntimeError(f"{self._who}.compiled_loop called before reset")
-        names = tuple(bound_names) or None
-        if names != self._layout.names:
-            self._layout = _Layout(names, self._diag)
-        z = self._z if self._batch != () else self._z.reshape(1, -1)
-        return cp.LoopSpec(self._kernels, self._record, self._layout.chan_idx, z, 0.0,
-                           self._t_prev_s, self._first, _DT_MIN_S, _DT_MAX_S, True, self._diag,
-                           self._layout.diag_items, f"{self._who}.update", self._loop_finished)
-
-    def _loop_finished(self, t_last_s: float) -> None:
-        self._t_prev_s = t_last_s
-        self._first = False
+        return z

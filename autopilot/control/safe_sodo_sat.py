@@ -71,7 +71,7 @@ from .blocks.inverse import desired_force, euler_trig, shaft_thrust, thrust_axis
 from .safe_sodo import (
     _G_EULER, _G_POS, D_DHAT, D_E1, D_FORCE_D, D_SIGMA_D, D_VEL_D, DIAG as _PAPER_DIAG,
     N_STATE as _PAPER_N_STATE, S_LAG, S_U, STATE_CHANNELS, SafeSodoController, SafeSodoGains,
-    attitude_loop, body_rate_loop, check_safe_sodo, flapping_loop, position_errors,
+    attitude_loop, body_rate_loop, flapping_loop, position_errors,
     update_end, update_start, velocity_errors,
 )
 
@@ -346,15 +346,8 @@ class SafeSodoSatController(SafeSodoController):
     """
 
     _who = "SafeSodoSatController"
+    _gains_type, _member = SafeSodoSatGains, staticmethod(safe_sodo_sat_member)
     _diag, _n_state = DIAG, N_STATE
-
-    @staticmethod
-    def _default_gains() -> SafeSodoSatGains:
-        return SafeSodoSatGains()
-
-    @staticmethod
-    def _compile() -> cp.Kernels:
-        return cp.compiled(safe_sodo_sat_member, check_safe_sodo)
 
     def _record_values(self, g: SafeSodoSatGains) -> dict:
         if not isinstance(g, SafeSodoSatGains):
