@@ -7,6 +7,9 @@ Batch-aware: a plant with a batch state steps all members, and the controller se
 
 ``python -m sitl_plant.closed_loop`` runs a scenario this way from the command line (``main``):
 it prints a summary and writes the run to an ``.npz`` file.
+
+One file (about 550 lines): the Python loop and the compiled loop are two ways of flying the
+same loop and must give the same records, so they sit beside the record type they both fill.
 """
 
 from __future__ import annotations

@@ -7,7 +7,8 @@ a table of the measured figures.
 Writes ``DIR/<paper>/figNN_*.png``, ``DIR/<paper>/<paper>.rrd`` and ``DIR/<paper>/table.txt``
 (also ``table.json``). PNGs need matplotlib (``pip install -e ".[figures]"``). The figure
 numbers are the papers' (2018: Figs. 2-15; 2023: Figs. 3-14); their contents follow the papers'
-captions, the numbers in the table the specs' sections 7 (2018) and 12 (2023).
+captions, the numbers in the table the specs' sections 7 (2018) and 12 (2023). One file
+(about 500 lines): one small function per figure of the two papers over the same runs.
 
 ``--via-sitl`` also flies every run through lockstep MAVLink SITL processes (``via_sitl.py``:
 ``heli-sitl --lockstep --wait-gcs`` and ``heli-gcs fly-scenario --record``, the scenario from
