@@ -56,6 +56,7 @@ from autopilot.mavlink.scenario_file import read_scenario_file
 from autopilot.mavlink.signals import REF_CHANNELS, SignalSum
 
 from .client import STALL_S, CommandRefused, Vehicle, VehicleTimeout
+from .messages import text as field_text
 from .scenario_record import (RECORDED_MESSAGES, REF_SERIES, FlightReport, Recorder, report)
 
 ProgressFn = Callable[[float, float], None]
@@ -173,7 +174,9 @@ def run_experiment(vehicle: Vehicle, ref: ScenarioReference, *, duration_s: floa
     """The scenario from t = 0, recorded at the control rate (see the module docstring). The
     vehicle's link must be quiet (``Vehicle.connect(..., quiet=True)``) and its clock not
     started (``heli-sitl --lockstep --wait-gcs``). ``messages``: what to stream at the control
-    rate and record (a subset of RECORDED_MESSAGES; ATTITUDE always)."""
+    rate and record (a subset of RECORDED_MESSAGES; ATTITUDE always). Over 80 lines: the
+    experiment is one timeline (streams on, clock joined, reference stream and recording in
+    step, streams off), read top to bottom as a user would run it by hand."""
     messages = tuple(dict.fromkeys(("ATTITUDE", *messages)))
     unknown = set(messages) - set(RECORDED_MESSAGES)
     if unknown:
@@ -247,7 +250,7 @@ def run_experiment(vehicle: Vehicle, ref: ScenarioReference, *, duration_s: floa
                     continue
                 last_rx = now
                 if msg.get_type() == "STATUSTEXT":
-                    texts.append(str(msg.text).rstrip("\x00"))
+                    texts.append(field_text(msg.text))
                     continue
                 t_us = rec.add(msg)
                 if t_us is None:

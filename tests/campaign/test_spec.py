@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sitl_plant.campaign.sampling import draw_sample, sample_scenario, to_toml
-from sitl_plant.campaign.spec import CampaignError, load_campaign
+from sitl_plant.campaign.spec import CampaignError, load_campaign, load_campaigns
 from sitl_plant.scenario import load_scenario
 
 from .conftest import CAMPAIGNS
@@ -47,7 +47,7 @@ def test_a_bad_campaign_names_the_file_and_the_key(tmp_path, extra, expect):
 
 
 @pytest.mark.parametrize("old,new,expect", [
-    ('controllers = ["safe_sodo"]', 'controllers = ["ppc_nn"]', "no controller 'ppc_nn' for model 'six_dof'"),
+    ('controllers = ["safe_sodo"]', 'controllers = ["backstepping"]', "no controller 'backstepping' for model 'six_dof'"),
     ('samples = 4', 'samples = 0', "campaign.samples: expected an integer >= 1"),
     ('scenario = "ma2023_cave"', 'scenario = "nowhere"', "no scenario 'nowhere'"),
 ])
@@ -58,8 +58,8 @@ def test_bad_campaign_values_are_refused(tmp_path, old, new, expect):
 
 def test_the_shipped_campaigns_load():
     for path in sorted(CAMPAIGNS.glob("*.toml")):
-        c = load_campaign(path)
-        assert c.samples > 0 and c.controllers
+        for c in load_campaigns(path):  # one, or one per [[set]]
+            assert c.samples > 0 and c.controllers
 
 
 def test_a_sample_draws_the_same_alone_and_depends_only_on_seed_and_index():
