@@ -272,6 +272,8 @@ def _split_us(model, controller) -> dict[str, float]:
 
 
 def main(argv=None) -> list[dict]:
+    """Run the benchmark's cases and their same-run floors; the rows (over 80 lines: the cases
+    are measured in sequence beside the floor they are compared with)."""
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=10.0, help="lockstep measuring window")

@@ -451,6 +451,8 @@ def cmd_dialect(_v, args) -> int:
 
 # ---------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
+    """heli-gcs's subcommands and options: one parser, read top to bottom as ``--help`` shows it
+    (over 80 lines because each subcommand's options are a few lines each)."""
     ap = argparse.ArgumentParser(prog="heli-gcs", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-I", "--instance", type=int, default=0,

@@ -313,7 +313,8 @@ def make_ppc_member(ppf_bound, on_saturation):
     ``ppc_member`` = this with ``paper_bound`` and ``ignore_saturation``: its arithmetic is
     that of the member before the variant shared it, bit for bit (a closed-loop test holds its
     run to numbers recorded then).
-    """
+    Over 80 lines because it holds the member, whose laws are one control period in the paper's
+    order."""
 
     @register_jitable
     def member(t_rel_s, dt_s, first, xin, ref, bnd, p, centres, z, u, d):
@@ -330,7 +331,8 @@ def make_ppc_member(ppf_bound, on_saturation):
         Each network and observer is advanced from the last update to this one just before its
         output is used, once the signals at this sample that drive it are known (the loop errors,
         the bases, the network outputs); its values at this sample are stored for the next step.
-        """
+        Over 80 lines: one control period's laws in the order of the equations; the steps another
+        controller shares are jit helpers, the rest reads as the equations it implements."""
         n = centres.shape[0]
         o_w, o_dr, o_xi, o_x0, o_f0, o_u, o_x2c, o_x3c, o_s, o_tmp, o_ext = state_layout(n)
         w = z[o_w:o_w + 6 * n].reshape((3, n, 2))

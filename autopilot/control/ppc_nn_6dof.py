@@ -397,7 +397,9 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     t_rel_s: time since reset [s]; xin (14,), ref (18,): packed state and reference (NED);
     bnd (4 nb,): bounds [lo, hi, lo_rate, hi_rate]; p: gains record; chan_idx (8,): each of
     ``STATE_CHANNELS``' index in the bounds, -1 if unbounded; z: the state vector
-    (``state_layout``), updated in place; u (4,), d (DIAG.size,): command, diagnostics."""
+    (``state_layout``), updated in place; u (4,), d (DIAG.size,): command, diagnostics.
+    Over 80 lines: one control period's laws in the order of the equations; the steps another
+    controller shares are jit helpers, the rest reads as the equations it implements."""
     n = p.centres.shape[0]
     (o_w, o_dr, o_xi, o_x0, o_f0, o_u, o_lag, o_lam, o_lam_dot, o_wc, o_ac, o_funnel, o_refp,
      o_s, _) = state_layout(n)

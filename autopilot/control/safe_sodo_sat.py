@@ -254,7 +254,9 @@ def safe_sodo_sat_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u,
     """One update of one helicopter: ``safe_sodo_member``'s steps, with the auxiliary system's
     step before the position loop, the magnitude-limited velocity command, the compensated
     position error in the velocity law, the priority allocation in inverse solution 1, the
-    saturated command at the end and the crossing prediction (module docstring)."""
+    saturated command at the end and the crossing prediction (module docstring).
+    Over 80 lines: one control period's laws in the order of the equations; the steps another
+    controller shares are jit helpers, the rest reads as the equations it implements."""
     # z[S_U] holds the last *applied* (saturated) command: the observers' and the lag's input
     f1, coef = update_start(p, xin, z, first, dt_s)
     if not first:  # the auxiliary system's step, inputs held

@@ -234,7 +234,9 @@ def simulate(scs: list[Scenario], controller: str, duration_s: float, transient_
     """Fly ``scs`` (one scenario per member, same model and rates; references and bounds
     shared or each its own) as one batch under a fresh ``controller``; a row of metrics per
     member, with its exit status. A controller that cannot be made, or raises, raises
-    ``ControllerFailure`` (see ``evaluate``)."""
+    ``ControllerFailure`` (see ``evaluate``).
+    Over 80 lines: the batch's set-up, its loop over control periods and its rows are one sequence
+    over shared arrays."""
     sc0 = scs[0]
     model, traj = sc0.model, sc0.trajectory
     trajs = [sc.trajectory for sc in scs]

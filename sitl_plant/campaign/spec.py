@@ -350,7 +350,9 @@ def _loss(data: dict, w: str) -> Loss:
 
 
 def _campaign_from_data(data: dict, path: Path, label: str, set_name: str = "") -> Campaign:
-    """One campaign from its file's data (``label`` places a set's keys in messages)."""
+    """One campaign from its file's data (``label`` places a set's keys in messages).
+    Over 80 lines: one check per table of the file, in the file's order, each with its own
+    message."""
     src = str(path)
     _keys(data, src, {"campaign"}, set(TABLES))
     c = data["campaign"]
