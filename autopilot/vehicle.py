@@ -59,7 +59,7 @@ Conventions and choices (OURS):
   ``set_failsafe_flags``, ``runup_active``, ``flight_mode``); no module outside this one
   touches a ``_`` attribute (tests/contract/test_vehicle_privacy.py).
 
-Size (about 730 lines, over the ~500 of style.md, on purpose): what is left here is the tick
+Size (about 750 lines, over the ~500 of style.md, on purpose): what is left here is the tick
 with its failure handling and the ~20 command methods the node calls, each a state transition
 of the one vehicle state (mode object, run-up, home, sequencer, shaper, setpoints); the rules
 they apply live beside it (``guidance/arming.py``, ``guidance/modes.py``,

@@ -78,7 +78,7 @@ step; the DOs and the weight laws ``blocks.discretise``'s exact steps with the l
 step mean, advanced just before their output is used (``ppc_nn.advance_observer``,
 ``ppc_nn.adapt_weights``). The observers take the controller's own last command as applied.
 
-One file (about 730 lines) because it is one controller: its update is one pass down the
+One file (about 620 lines) because it is one controller: its update is one pass down the
 cascade, the wrapper is the contract's; its blocks live in ``blocks/`` and the 2023 pieces it
 shares (SPA groups, DSC filter, nominal dynamics, force lag, margins) are imported from
 ``safe_sodo.py``, the kinematics and both inverse solutions from ``blocks/inverse.py``.

@@ -78,7 +78,7 @@ member equals the single controller bit for bit. ``SafeSodoController`` is the t
 keeps the contract (checks, packing of the state, reference and bounds, ``Diag``: the 6-DOF
 wrappers' ``_compiled.BoundedController``).
 
-One file (about 690 lines) because it is one paper's controller: the SPA, the DSC chain and the
+One file (about 630 lines) because it is one paper's controller: the SPA, the DSC chain and the
 three SODOs are one update; its blocks live in ``blocks/``.
 """
 
