@@ -134,17 +134,22 @@ def _stop(proc: subprocess.Popen, sig=signal.SIGINT, grace_s: float = 15.0) -> N
             proc.wait()
 
 
-def _sitl_metrics(listener: _Listener, sc, transient_s: float, bound_names) -> dict:
+def _sitl_metrics(listener: _Listener, sc, transient_s: float, duration_s: float,
+                  bound_names) -> dict:
+    """The listener's metrics over the flight's window, [0, duration_s] of simulated time:
+    after it the vehicle holds, for as long as the processes take to stop (wall time), which
+    is not the experiment."""
     out: dict = {}
-    if listener.safety:
-        margins = np.array([m for _, m in listener.safety], dtype=float)  # (k, 8)
+    safety = [m for t, m in listener.safety if t <= duration_s]
+    if safety:
+        margins = np.array(safety, dtype=float)  # (k, 8)
         for name in bound_names:
             col = margins[:, BOUND_CHANNELS.index(name)]
             col = col[np.isfinite(col)]
             if len(col):
                 out[f"min_margin_{name}"] = float(col.min())
         out["violated"] = bool(any(out.get(f"min_margin_{n}", 0.0) < 0 for n in bound_names))
-    late = [p for p in listener.position if p[0] >= transient_s]
+    late = [p for p in listener.position if transient_s <= p[0] <= duration_s]
     for name in POSITION_RMS:
         i = ("pos_n_m", "pos_e_m", "pos_d_m").index(name)
         if late:
@@ -206,8 +211,9 @@ def compare_sitl(c: Campaign, samples: list[int], controller: str, out_dir: str 
     bound_names = [n for n in nominal.trajectory.bounds if n != "pos_n_m"]
     result = []
     for (index, n, sc, listener, _, flight, _, log_path), ref in zip(runs, in_process):
-        sitl_m = _sitl_metrics(listener, sc, c.metrics.transient_s, bound_names)
-        cmp = SampleComparison(index, n, sitl_m, ref, len(listener.safety), str(log_path))
+        sitl_m = _sitl_metrics(listener, sc, c.metrics.transient_s, duration, bound_names)
+        in_window = sum(t <= duration for t, _ in listener.safety)
+        cmp = SampleComparison(index, n, sitl_m, ref, in_window, str(log_path))
         for name in bound_names:
             key = f"min_margin_{name}"
             if key in sitl_m and key in TOLERANCE:
