@@ -31,17 +31,15 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from .control.registry import controller_names
-from .guidance.reference import Trajectory
+# only what the option parser and the boot beacon need: the controllers (numba), the guidance
+# and the node load in ``_start``, while the beacon already answers (autopilot/boot.py)
+from .boot import BootBeacon
 from .mavlink.ports import Ports
 from .mavlink.scenario_file import read_scenario_file
 from .mavlink.signing import load_key
-from .node import AutopilotNode, NodeOptions
 from .params import CONTROLLERS, ParamStore, controller_index, controller_name
 from .params import metadata as param_metadata
-from .snapshot import GeoOrigin
 from .udp import LinkError
-from .vehicle import Vehicle
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 DEFAULT_MODEL = "six_dof"
@@ -67,6 +65,8 @@ def scenario_settings(path: str | None, model: str | None,
     ValueError (a ScenarioError for the file) naming what is wrong."""
     if not path:
         return ScenarioSettings(model or DEFAULT_MODEL, control_rate_hz, None, None)
+    from .guidance.reference import Trajectory
+
     sf = read_scenario_file(path)
     if sf.model not in CONTROLLERS:
         raise ValueError(f"{path}: scenario.model: the autopilot flies no {sf.model!r}; "
@@ -139,6 +139,41 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _start(args, ports: Ports, key: bytes | None, beacon: BootBeacon):
+    """Everything after the boot beacon: parameters, the vehicle with its controller, the
+    node on the beacon's ground links, the kernels warmed up. Returns (node, store, params
+    path, seconds the warm-up took); ValueError / OSError naming what is wrong."""
+    from .control.registry import controller_names
+    from .node import AutopilotNode, NodeOptions
+    from .snapshot import GeoOrigin
+    from .vehicle import Vehicle
+
+    params_path = Path(args.params_file) if args.params_file else (
+        _state_dir() / f"params-{args.instance}.txt")
+    params_path.parent.mkdir(parents=True, exist_ok=True)
+    scenario = scenario_settings(args.scenario_file, args.model, args.control_rate_hz)
+    model = scenario.model
+    store = ParamStore(path=params_path, model=model)  # the model: CTL_CONTROLLER's rule
+    for problem in store.load_problems:
+        print(f"autopilot: {params_path}: {problem}", file=sys.stderr)
+    if args.controller:
+        if args.controller not in controller_names(model):
+            raise ValueError(f"no controller {args.controller!r} for {model}; "
+                             f"available: {controller_names(model)}")
+        store.set("CTL_CONTROLLER", controller_index(model, args.controller))
+    if scenario.control_rate_hz is not None:
+        store.set("CTL_RATE_HZ", scenario.control_rate_hz)
+    vehicle = Vehicle(model, controller_name(store, model), store,
+                      GeoOrigin(*args.home), bounds=scenario.bounds,
+                      attitude_reference=scenario.attitude_reference,
+                      airborne_start=args.airborne_start)
+    node = AutopilotNode(vehicle, store, NodeOptions(ports, args.identity,
+                                                     speedup=args.speedup,
+                                                     signing_key=key, tlog=args.tlog,
+                                                     wait_gcs=args.wait_gcs, boot=beacon))
+    return node, store, params_path, warm_up(model, vehicle.controller_name)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     if args.param_metadata:
@@ -146,41 +181,29 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="autopilot: %(message)s")
+    beacon = None
     try:
         ports = Ports(args.instance)
         if args.speedup is not None and not (math.isfinite(args.speedup) and args.speedup > 0):
             raise ValueError(f"--speedup must be a positive number, got {args.speedup}")
-        params_path = Path(args.params_file) if args.params_file else (
-            _state_dir() / f"params-{args.instance}.txt")
-        params_path.parent.mkdir(parents=True, exist_ok=True)
-        scenario = scenario_settings(args.scenario_file, args.model, args.control_rate_hz)
-        model = scenario.model
-        store = ParamStore(path=params_path, model=model)  # the model: CTL_CONTROLLER's rule
-        for problem in store.load_problems:
-            print(f"autopilot: {params_path}: {problem}", file=sys.stderr)
-        if args.controller:
-            if args.controller not in controller_names(model):
-                raise ValueError(f"no controller {args.controller!r} for {model}; "
-                                 f"available: {controller_names(model)}")
-            store.set("CTL_CONTROLLER", controller_index(model, args.controller))
-        if scenario.control_rate_hz is not None:
-            store.set("CTL_RATE_HZ", scenario.control_rate_hz)
         key = load_key(args.signing_key_file) if args.signing_key_file else None
-        vehicle = Vehicle(model, controller_name(store, model), store,
-                          GeoOrigin(*args.home), bounds=scenario.bounds,
-                          attitude_reference=scenario.attitude_reference,
-                          airborne_start=args.airborne_start)
-        node = AutopilotNode(vehicle, store, NodeOptions(ports, args.identity,
-                                                         speedup=args.speedup,
-                                                         signing_key=key, tlog=args.tlog,
-                                                         wait_gcs=args.wait_gcs))
+        # a HEARTBEAT (MAV_STATE_BOOT) now, while the rest loads: ground stations see the
+        # vehicle within a fraction of a second, and that it is not ready yet
+        beacon = BootBeacon(ports, args.identity, key).start()
+        node, store, params_path, compile_s = _start(args, ports, key, beacon)
     except (LinkError, ValueError, OSError) as exc:
+        if beacon is not None:
+            beacon.close()
         print(f"autopilot: {exc}", file=sys.stderr)
         return 2
-    compile_s = warm_up(model, vehicle.controller_name)
+    except BaseException:
+        if beacon is not None:
+            beacon.close()
+        raise
+    model = node.vehicle.model_name
     if not args.no_port_table:
         print(ports.table(), flush=True)
-    print(f"autopilot: {model}, controller {vehicle.controller_name} at "
+    print(f"autopilot: {model}, controller {node.vehicle.controller_name} at "
           f"{store.get_int('CTL_RATE_HZ')} Hz (ready in {compile_s:.1f} s), identity "
           f"{args.identity}, parameters in {params_path}"
           + (f", telemetry log {args.tlog}" if args.tlog else ""), flush=True)
@@ -199,6 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     # 40-65 ms, a dozen control ticks)
     gc.collect()
     gc.freeze()
+    beacon.stop()  # ready: the node's first heartbeat (STANDBY) follows at once
     try:
         node.run(lambda: stop["flag"])
     finally:

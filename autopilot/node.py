@@ -112,6 +112,8 @@ class NodeOptions:
     tlog: str | None = None  # path of the ground links' .tlog (autopilot/tlog.py), or None
     wait_gcs: bool = False  # no kick-off to the plant (simulated time stays at 0) until a
     # heartbeat is heard on the API link (a script or MAVSDK that flies on the vehicle's clock)
+    boot: object = None  # an ``autopilot.boot.BootBeacon`` whose ground links and codec the
+    # node takes over (bound before the process loaded its controllers), or None: bound here
 
 
 class AutopilotNode:
@@ -129,7 +131,8 @@ class AutopilotNode:
         self.rx_codec = make_codec(self.sysid, d.MAV_COMP_ID_AUTOPILOT1)
         # the ground links have their own codecs: signed when a key is given (the HIL link,
         # a private loopback to the plant, is not)
-        self.gcs_codec = make_codec(self.sysid, d.MAV_COMP_ID_AUTOPILOT1)
+        boot = options.boot
+        self.gcs_codec = boot.codec if boot else make_codec(self.sysid, d.MAV_COMP_ID_AUTOPILOT1)
         self.gcs_rx_codec = make_codec(self.sysid, d.MAV_COMP_ID_AUTOPILOT1)
         if options.signing_key is not None:
             enable_signing(self.gcs_codec, options.signing_key)
@@ -148,10 +151,10 @@ class AutopilotNode:
         # the lockstep flag says "this autopilot answers every state", true in every mode
         self.hil = HilClient(send=self._send_hil, codec=self.codec, lockstep=True)
         self.mission_stores: dict[int, MissionStore] = {}
-        self.links = [self._make_link("GCS", UdpLink("GCS", (ports.host, ports.gcs_local),
-                                                     (ports.host, ports.gcs_remote))),
-                      self._make_link("API", UdpLink("API", (ports.host, ports.api_local),
-                                                     (ports.host, ports.api_remote)))]
+        gcs, api = boot.links if boot else (
+            UdpLink("GCS", (ports.host, ports.gcs_local), (ports.host, ports.gcs_remote)),
+            UdpLink("API", (ports.host, ports.api_local), (ports.host, ports.api_remote)))
+        self.links = [self._make_link("GCS", gcs), self._make_link("API", api)]
         self.tlog = Tlog(options.tlog) if options.tlog else None
         self._fds = [self.hil_udp.fileno()] + [link.udp.fileno() for link in self.links]
         self._plant_addr = (ports.host, ports.hil)

@@ -58,8 +58,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Mapping
 
-import numpy as np
-
 log = logging.getLogger(__name__)
 
 NAME_MAX = 16  # MAVLink param_id is char[16], no terminator needed at 16
@@ -169,6 +167,9 @@ class ParamNotPersisted(OSError):
 
 
 def _f32(x: float) -> float:
+    import numpy as np  # here, not at the top: the autopilot's boot heartbeat (autopilot/boot.py)
+    # goes out before numpy loads, and its option parser reads this module's CONTROLLERS
+
     return float(np.float32(x))
 
 

@@ -37,13 +37,13 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
-
-from autopilot.mavlink.frames import geodetic_from_ned
+# only light modules here: ``heli-sitl --help`` and the spawn of the two processes wait for
+# nothing else (numpy, the models and numba are the processes' own; the launcher loads them
+# only for the few options and scenario files that need them)
 from autopilot.mavlink.ports import instances, table_of
+from autopilot.mavlink.scenario_file import ScenarioError, ScenarioFile, read_scenario_file
 
-from .node import DEFAULT_HOME
-from .scenario import ScenarioError, load_scenario
+from . import scenario_dir
 
 DEFAULT_SCENARIO = {"six_dof": "sitl_six_dof", "flapping_attitude": "sitl_flapping"}
 
@@ -110,6 +110,10 @@ def parse_offset_line(text: str) -> tuple[float, float]:
 def offset_home(home: tuple[float, float, float], bearing_deg: float, dist_m: float
                 ) -> list[float]:
     """``home`` moved ``dist_m`` along ``bearing_deg`` (same altitude)."""
+    import numpy as np
+
+    from autopilot.mavlink.frames import geodetic_from_ned
+
     b = math.radians(bearing_deg)
     lat, lon, _ = geodetic_from_ned(np.array([dist_m * math.cos(b), dist_m * math.sin(b), 0.0]),
                                     *home)
@@ -125,10 +129,23 @@ def instance_args(args: argparse.Namespace, k: int, count: int,
         if getattr(args, option, None):
             setattr(one, option, instance_path(getattr(args, option), one.instance, count))
     if offset is not None:
+        from .node import DEFAULT_HOME
+
         base = tuple(args.home) if args.home else (DEFAULT_HOME.lat_deg, DEFAULT_HOME.lon_deg,
                                                    DEFAULT_HOME.alt_amsl_m)
         one.home = offset_home(base, offset[0], k * offset[1])
     return one
+
+
+def starts_in_flight(sf: ScenarioFile) -> bool:
+    """``Scenario.starts_in_flight`` of the file: what it says (``[scenario] start``), read
+    without the models; a file that does not say is loaded whole, since then its initial
+    height decides and that needs the model (numba: about a second more)."""
+    if sf.start is not None:
+        return sf.start == "in_flight"
+    from .scenario import load_scenario
+
+    return load_scenario(sf.source).starts_in_flight
 
 
 def _first_exit(procs: dict) -> tuple:
@@ -231,21 +248,24 @@ def main(argv: list[str] | None = None) -> int:
         group = instances(args.instance, args.count)
         offset = (parse_offset_line(args.auto_offset_line) if args.auto_offset_line
                   else None)
-        sc = load_scenario(args.scenario or DEFAULT_SCENARIO[args.model])
+        # the parts every process reads, checked here; the plant checks its own ([plant],
+        # disturbances) and a mistake there stops both with the plant's message
+        name = args.scenario or DEFAULT_SCENARIO[args.model]
+        sf = read_scenario_file(scenario_dir.scenario_path(name))
+        airborne = starts_in_flight(sf)  # the plant's rule too (Scenario.starts_in_flight)
     except (ScenarioError, ValueError) as exc:
         print(f"heli-sitl: {exc}", file=sys.stderr)
         return 2
     print(group[0].table() if args.count == 1 else table_of(group), flush=True)
-    airborne = sc.starts_in_flight  # the plant's rule too (Scenario.starts_in_flight)
     if airborne:
-        print(f"heli-sitl: {sc.name} starts in flight: the autopilot arms at its first state",
+        print(f"heli-sitl: {sf.name} starts in flight: the autopilot arms at its first state",
               flush=True)
-    scenario_path = str(Path(sc.source).resolve())
+    path = str(Path(sf.source).resolve())
     several = args.count > 1
     commands = {}
     for k, ports in enumerate(group):
         one = instance_args(args, k, args.count, offset)
-        for name, cmd in build_commands(one, scenario_path, sc.model.name, airborne).items():
+        for name, cmd in build_commands(one, path, sf.model, airborne).items():
             if name == "autopilot":
                 cmd.append("--no-port-table")  # the table above is the one
             commands[(ports.instance, name)] = cmd

@@ -33,8 +33,8 @@ from .models import Model, get_model
 from .models.model import ActuatorLimits
 from .models.six_dof import PRESETS as SIX_DOF_PRESETS
 from .plant import Plant
+from .scenario_dir import SCENARIO_DIR, scenario_names, scenario_path
 
-SCENARIO_DIR = Path(__file__).with_name("scenarios")
 PRESETS = {"flapping_attitude": {}, "six_dof": SIX_DOF_PRESETS}
 
 
@@ -121,12 +121,7 @@ def _string(value: Any, where: str, choices=None) -> str:
 def load_scenario(name_or_path: str | Path, seed: int | None = None) -> Scenario:
     """Load a scenario by name (a file in ``sitl_plant/scenarios/``) or by path; ``seed``
     replaces the file's seed (it drives every random disturbance)."""
-    path = Path(name_or_path)
-    if not path.suffix:
-        path = SCENARIO_DIR / f"{name_or_path}.toml"
-    if not path.is_file():
-        known = sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
-        raise ScenarioError(f"{path}: no such scenario file (known scenarios: {known})")
+    path = scenario_path(name_or_path)
     return scenario_from_data(read_toml(path), str(path), seed)
 
 
@@ -215,7 +210,3 @@ def _build(common: ScenarioFile, seed_override: int | None) -> Scenario:
                     duration_s=common.duration_s, control_period_us=common.control_period_us,
                     plant_dt_us=common.plant_dt_us, seed=seed,
                     controller=common.controller or DEFAULT_CONTROLLER, start=common.start)
-
-
-def scenario_names() -> list[str]:
-    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))

@@ -25,6 +25,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
+from .codec import dialect as d
+
+IDENTITIES = ("generic", "px4", "ardupilot")
+"""The flight-stack identities (``--identity``): the heartbeat's ``autopilot`` field below, and
+the custom_mode layout, ArduCopter's for ``ardupilot`` and PX4's otherwise (``custom_mode``)."""
+AUTOPILOT_FIELD = {"generic": d.MAV_AUTOPILOT_GENERIC, "px4": d.MAV_AUTOPILOT_PX4,
+                   "ardupilot": d.MAV_AUTOPILOT_ARDUPILOTMEGA}
+
 
 class Mode(Enum):
     HOLD = "HOLD"

@@ -60,15 +60,12 @@ from typing import Callable, Iterable
 import numpy as np
 
 from ..failsafe import Flag
-from ..mavlink.modes import MODE_TABLE, Mode, ROW, custom_mode
+from ..mavlink.modes import AUTOPILOT_FIELD, IDENTITIES, MODE_TABLE, Mode, ROW, custom_mode
 from ..mavlink.codec import dialect as d
 from ..mavlink.frames import geodetic_from_ned, unit_quat_from_euler
 from ..mavlink.signals import BOUND_CHANNELS
 from ..snapshot import Snapshot
 
-IDENTITIES = ("generic", "px4", "ardupilot")
-_AUTOPILOT_FIELD = {"generic": d.MAV_AUTOPILOT_GENERIC, "px4": d.MAV_AUTOPILOT_PX4,
-                    "ardupilot": d.MAV_AUTOPILOT_ARDUPILOTMEGA}
 
 CAPABILITIES = (d.MAV_PROTOCOL_CAPABILITY_MISSION_INT | d.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | d.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | d.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -178,7 +175,7 @@ def heartbeat(snap: Snapshot, ctx: TelemetryContext):
     if snap.armed and snap.failsafe_flags & ~Flag.CONSTRAINT:
         status = d.MAV_STATE_CRITICAL  # PX4's way of showing an active failsafe
     return d.MAVLink_heartbeat_message(
-        type=d.MAV_TYPE_HELICOPTER, autopilot=_AUTOPILOT_FIELD[ctx.identity], base_mode=base,
+        type=d.MAV_TYPE_HELICOPTER, autopilot=AUTOPILOT_FIELD[ctx.identity], base_mode=base,
         custom_mode=custom_mode(snap.mode, ctx.layout), system_status=status,
         mavlink_version=3)
 
