@@ -1,6 +1,6 @@
 """``python -m benchmarks``: run every benchmark and write one JSON file and a Markdown report.
 
-    python -m benchmarks [--quick] [--out benchmarks/results]
+    python -m benchmarks [--quick] [--only NAME ...] [--out benchmarks/results]
 
 ``--quick`` shortens every run (under a minute: a regression guard, not a measurement to quote
 for targets). Figures are medians of repeated runs; each benchmark's docstring says what it
@@ -19,10 +19,11 @@ import time
 from pathlib import Path
 
 from . import (bridge_speed, campaign_speed, closed_loop_speed, plant_speed, realtime_load,
-               sitl_speed)
+               sitl_speed, startup_speed)
 from .report import print_table
 
 SUITE = {  # name -> (module, full arguments, quick arguments)
+    "startup": (startup_speed, ["--repeats", "5"], ["--repeats", "1"]),
     "plant": (plant_speed, ["--sim-s", "20", "--repeats", "3"], ["--sim-s", "2", "--repeats", "1"]),
     "closed_loop": (closed_loop_speed, ["--sim-s", "2", "--repeats", "3"],
                     ["--sim-s", "0.5", "--repeats", "1", "--batch", "100"]),
@@ -66,6 +67,17 @@ def targets(runs: dict[str, list[dict]]) -> list[dict]:
                   0 < row["autopilot_peak_rss_mb"] <= 200, " MB")
             check("plant peak RSS", row["plant_peak_rss_mb"], "<= 150 MB",
                   0 < row["plant_peak_rss_mb"] <= 150, " MB")
+    for row in runs.get("startup", []):
+        floor = f"(floor {row.get('floor')} {row.get('floor_s', 0):.3g} s)"
+        if row["what"].startswith("first HEARTBEAT"):
+            check(f"first HEARTBEAT after heli-sitl --lockstep starts {floor}", row["s"],
+                  "<= 1 s", row["s"] <= 1.0, " s")
+        if row["what"] == "heli-sitl --help":
+            check(f"heli-sitl --help {floor}", row["s"], "<= 0.3 s", row["s"] <= 0.3, " s")
+        if row["what"].startswith("memory "):
+            check(f"{row['process']} resident memory after start (floor {row['floor']} "
+                  f"{row['floor_mb']:.0f} MB)", row["rss"], "<= 130 MB", row["rss"] <= 130,
+                  " MB")
     for row in runs.get("realtime_load", []):
         check(f"{row['case']}: trajectory vs lockstep", row["max_diff_vs_lockstep"], "0",
               row["max_diff_vs_lockstep"] == 0.0)
@@ -82,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", nargs="+", choices=sorted(SUITE), metavar="NAME",
+                    help=f"run only these benchmarks ({', '.join(SUITE)})")
     ap.add_argument("--out", default="benchmarks/results")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -90,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
                "quick": args.quick, "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "runs": {}}
     report = [f"# heli-sitl benchmarks{' (quick)' if args.quick else ''}", ""]
     for name, (module, full, quick) in SUITE.items():
+        if args.only and name not in args.only:
+            continue
         print(f"## {name}", flush=True)
         text = io.StringIO()
         t0 = time.monotonic()

@@ -52,8 +52,10 @@ from sitl_plant.hil_server import hil_state_message  # noqa: E402
 from sitl_plant.scenario import load_scenario  # noqa: E402
 
 try:
+    from .procmem import sitl_children_mb
     from .report import print_table, write_json
 except ImportError:  # run as a script
+    from procmem import sitl_children_mb
     from report import print_table, write_json
 
 CASES = [("six_dof", "safe_sodo"), ("six_dof", "hover"), ("flapping_attitude", "ppc_nn"),
@@ -78,25 +80,7 @@ def _launch(model, controller, *pacing):
 
 def _peak_rss_mb(launcher_pid: int) -> dict[str, float]:
     """Peak resident memory (VmHWM) of the launcher's plant and autopilot processes [MB]."""
-    out = {}
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            with open(f"/proc/{pid}/stat") as f:
-                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
-            if ppid != launcher_pid:
-                continue
-            with open(f"/proc/{pid}/cmdline", "rb") as f:
-                cmd = f.read().split(b"\0")
-            with open(f"/proc/{pid}/status") as f:
-                hwm_kb = next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
-        except (OSError, ValueError, IndexError, StopIteration):
-            continue  # gone meanwhile, or not ours
-        name = "plant" if b"sitl_plant" in cmd else "autopilot" if b"autopilot" in cmd else None
-        if name:
-            out[name] = hwm_kb / 1024.0
-    return out
+    return {name: mem["hwm"] for name, mem in sitl_children_mb(launcher_pid).items()}
 
 
 def _stop(proc, conn) -> str:

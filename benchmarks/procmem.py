@@ -1,0 +1,41 @@
+"""Resident memory of a process and of the plant and autopilot a ``heli-sitl`` launcher started,
+from the kernel's own accounting (``/proc/<pid>/status``: VmRSS now, VmHWM its high-water
+mark), in MB (2**20 bytes)."""
+
+from __future__ import annotations
+
+import os
+
+
+def memory_mb(pid: int) -> dict[str, float]:
+    """``{"rss": VmRSS, "hwm": VmHWM}`` of ``pid`` [MB]; OSError if it is gone."""
+    out = {}
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            key = {"VmRSS:": "rss", "VmHWM:": "hwm"}.get(line.split(maxsplit=1)[0])
+            if key:
+                out[key] = int(line.split()[1]) / 1024.0
+    return out
+
+
+def sitl_children_mb(launcher_pid: int) -> dict[str, dict[str, float]]:
+    """``memory_mb`` of the launcher's children, named ``plant`` and ``autopilot`` (one
+    instance: a later child of the same name replaces an earlier one)."""
+    out = {}
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            if ppid != launcher_pid:
+                continue
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                cmd = f.read().split(b"\0")
+            mem = memory_mb(int(pid))
+        except (OSError, ValueError, IndexError):
+            continue  # gone meanwhile, or not ours
+        name = "plant" if b"sitl_plant" in cmd else "autopilot" if b"autopilot" in cmd else None
+        if name:
+            out[name] = mem
+    return out
