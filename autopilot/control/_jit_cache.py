@@ -148,6 +148,31 @@ class _Locator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
         return f"{self._lineno}-{hashlib.sha256(self._ident.encode()).hexdigest()[:16]}"
 
 
+_REFRESHED: set[int] = set()
+
+
+def _first_refresh(target_context) -> None:
+    """numba's first refresh of a target (at the first kernel it loads or compiles) imports
+    ``numba.np.arraymath``, which imports ``scipy.linalg`` only to learn whether
+    ``np.correlate``/``np.convolve`` may call BLAS: 0.8 s and 15 MB of every process's start,
+    for two functions no kernel of ours calls. That first refresh runs here with
+    ``scipy.linalg`` hidden (those two then use numba's own loop; numba itself imports only
+    the top of ``scipy``, to check its version); anything after it imports scipy as usual (numba's
+    ``np.dot`` and ``np.linalg`` import it when they are typed, and call BLAS through it)."""
+    if id(target_context) in _REFRESHED:
+        return
+    _REFRESHED.add(id(target_context))
+    if "scipy.linalg" in sys.modules:
+        target_context.refresh()
+        return
+    sys.modules["scipy.linalg"] = None  # an import of it now fails at once, as if not installed
+    try:
+        target_context.refresh()
+    finally:
+        if sys.modules.get("scipy.linalg", 0) is None:
+            del sys.modules["scipy.linalg"]
+
+
 class _Cache(caching.FunctionCache):
     """numba's function cache, located by ``_Locator`` and keyed by the identity."""
 
@@ -160,6 +185,7 @@ class _Cache(caching.FunctionCache):
 
     def load_overload(self, sig, target_context):
         """The cached code, or None (then numba compiles) if the index cannot be read."""
+        _first_refresh(target_context)
         try:
             return super().load_overload(sig, target_context)
         except Exception:  # e.g. an index entry naming a class this process has not made

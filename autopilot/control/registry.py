@@ -3,28 +3,33 @@ as strings: the autopilot never imports the simulator)."""
 
 from __future__ import annotations
 
+import importlib
 from typing import Callable
 
 from .base import Controller
-from .backstepping import BacksteppingController
-from .hover import FlappingHoverController, SixDofHoverController
-from .ppc_nn import PpcNnController
-from .ppc_nn_6dof import PpcNn6DofController
-from .ppc_nn_sat import PpcNnSatController
 from .safe_sodo import VARIANTS as SAFE_SODO_VARIANTS
 from .safe_sodo import SafeSodoController
-from .safe_sodo_sat import SafeSodoSatController
+
+
+def _lazy(module: str, cls: str) -> Callable[[], Controller]:
+    """``cls()`` of ``autopilot.control.<module>``, imported at the first call: a process
+    loads only the controllers it makes (each module defines numba kernels; importing all of
+    them cost the autopilot's start-up about 0.3 s and 6 MB)."""
+    def make() -> Controller:
+        return getattr(importlib.import_module(f"{__package__}.{module}"), cls)()
+    return make
+
 
 _FACTORIES: dict[tuple[str, str], Callable[[], Controller]] = {
-    ("hover", "flapping_attitude"): FlappingHoverController,
-    ("hover", "six_dof"): SixDofHoverController,
-    ("ppc_nn", "flapping_attitude"): PpcNnController,
-    ("ppc_nn", "six_dof"): PpcNn6DofController,
-    ("ppc_nn_sat", "flapping_attitude"): PpcNnSatController,
-    ("backstepping", "flapping_attitude"): BacksteppingController,
+    ("hover", "flapping_attitude"): _lazy("hover", "FlappingHoverController"),
+    ("hover", "six_dof"): _lazy("hover", "SixDofHoverController"),
+    ("ppc_nn", "flapping_attitude"): _lazy("ppc_nn", "PpcNnController"),
+    ("ppc_nn", "six_dof"): _lazy("ppc_nn_6dof", "PpcNn6DofController"),
+    ("ppc_nn_sat", "flapping_attitude"): _lazy("ppc_nn_sat", "PpcNnSatController"),
+    ("backstepping", "flapping_attitude"): _lazy("backstepping", "BacksteppingController"),
     **{(name, "six_dof"): (lambda gains=gains: SafeSodoController(gains()))
        for name, gains in SAFE_SODO_VARIANTS.items()},
-    ("safe_sodo_sat", "six_dof"): SafeSodoSatController,
+    ("safe_sodo_sat", "six_dof"): _lazy("safe_sodo_sat", "SafeSodoSatController"),
 }
 
 
