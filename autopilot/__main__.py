@@ -35,7 +35,8 @@ from pathlib import Path
 # and the node load in ``_start``, while the beacon already answers (autopilot/boot.py)
 from .boot import BootBeacon
 from .mavlink.ports import Ports
-from .mavlink.scenario_file import read_scenario_file
+from .mavlink.modes import initial_mode, model_has_position
+from .mavlink.scenario_file import ScenarioFile, read_scenario_file
 from .mavlink.signing import load_key
 from .params import CONTROLLERS, ParamStore, controller_index, controller_name
 from .params import metadata as param_metadata
@@ -59,22 +60,32 @@ class ScenarioSettings:
     attitude_reference: Trajectory | None
 
 
+def scenario_model(sf: ScenarioFile | None, model: str | None) -> str:
+    """The model of ``--scenario-file`` (read) and ``--model`` together; ValueError naming
+    what is wrong."""
+    if sf is None:
+        return model or DEFAULT_MODEL
+    if sf.model not in CONTROLLERS:
+        raise ValueError(f"{sf.source}: scenario.model: the autopilot flies no {sf.model!r}; "
+                         f"expected one of {sorted(CONTROLLERS)}")
+    if model is not None and model != sf.model:
+        raise ValueError(f"--model {model} does not match {sf.source}, whose model is "
+                         f"{sf.model}")
+    return sf.model
+
+
 def scenario_settings(path: str | None, model: str | None,
                       control_rate_hz: float | None) -> ScenarioSettings:
     """The settings of ``--scenario-file``, ``--model`` and ``--control-rate-hz`` together;
     ValueError (a ScenarioError for the file) naming what is wrong."""
     if not path:
-        return ScenarioSettings(model or DEFAULT_MODEL, control_rate_hz, None, None)
+        return ScenarioSettings(scenario_model(None, model), control_rate_hz, None, None)
     from .guidance.reference import Trajectory
 
     sf = read_scenario_file(path)
-    if sf.model not in CONTROLLERS:
-        raise ValueError(f"{path}: scenario.model: the autopilot flies no {sf.model!r}; "
-                         f"expected one of {sorted(CONTROLLERS)}")
-    if model is not None and model != sf.model:
-        raise ValueError(f"--model {model} does not match {path}, whose model is {sf.model}")
     return ScenarioSettings(
-        sf.model, sf.control_rate_hz if control_rate_hz is None else control_rate_hz,
+        scenario_model(sf, model),
+        sf.control_rate_hz if control_rate_hz is None else control_rate_hz,
         Trajectory({}, sf.bounds) if sf.bounds else None,
         Trajectory(sf.reference, {}) if sf.reference else None)
 
@@ -189,7 +200,10 @@ def main(argv: list[str] | None = None) -> int:
         key = load_key(args.signing_key_file) if args.signing_key_file else None
         # a HEARTBEAT (MAV_STATE_BOOT) now, while the rest loads: ground stations see the
         # vehicle within a fraction of a second, and that it is not ready yet
-        beacon = BootBeacon(ports, args.identity, key).start()
+        model = scenario_model(read_scenario_file(args.scenario_file)
+                               if args.scenario_file else None, args.model)
+        beacon = BootBeacon(ports, args.identity, initial_mode(model_has_position(model)),
+                            key).start()
         node, store, params_path, compile_s = _start(args, ports, key, beacon)
     except (LinkError, ValueError, OSError) as exc:
         if beacon is not None:
@@ -200,7 +214,6 @@ def main(argv: list[str] | None = None) -> int:
         if beacon is not None:
             beacon.close()
         raise
-    model = node.vehicle.model_name
     if not args.no_port_table:
         print(ports.table(), flush=True)
     print(f"autopilot: {model}, controller {node.vehicle.controller_name} at "

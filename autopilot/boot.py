@@ -11,9 +11,10 @@ same sockets and codec (``NodeOptions.boot``), so the sequence numbers, the sign
 and the port a ground station answers to run on unchanged.
 
 What a boot heartbeat claims: the vehicle type and the flight-stack identity (MAVSDK and QGC
-pick the firmware plugin from the ``autopilot`` field of the first heartbeat), unarmed, and no
-flight mode (``base_mode`` without CUSTOM_MODE_ENABLED: MAVSDK and pymavlink then show no
-mode rather than a wrong one). Nothing is answered while booting: what a ground station sends
+pick the firmware plugin from the ``autopilot`` field of the first heartbeat), unarmed, and
+the mode the vehicle starts in (``modes.initial_mode``: it is in no other until a command
+that it will only read once ready), as PX4's heartbeats carry their mode from boot on.
+Nothing is answered while booting: what a ground station sends
 waits in the socket's buffer and is served, in order, once the node runs (every client
 retries its requests).
 
@@ -28,7 +29,7 @@ import time
 
 from .mavlink.codec import dialect as d
 from .mavlink.codec import make_codec
-from .mavlink.modes import AUTOPILOT_FIELD
+from .mavlink.modes import AUTOPILOT_FIELD, Mode, custom_mode
 from .mavlink.ports import Ports
 from .mavlink.signing import enable_signing
 from .udp import UdpLink
@@ -36,18 +37,20 @@ from .udp import UdpLink
 PERIOD_S = 1.0  # MAVLink's 1 Hz, as the node's own heartbeats
 
 
-def boot_heartbeat(identity: str):
-    """The HEARTBEAT of a vehicle that is loading (see the module docstring)."""
+def boot_heartbeat(identity: str, mode: Mode):
+    """The HEARTBEAT of a vehicle that is loading, in ``mode`` (see the module docstring)."""
     return d.MAVLink_heartbeat_message(
-        type=d.MAV_TYPE_HELICOPTER, autopilot=AUTOPILOT_FIELD[identity], base_mode=0,
-        custom_mode=0, system_status=d.MAV_STATE_BOOT, mavlink_version=3)
+        type=d.MAV_TYPE_HELICOPTER, autopilot=AUTOPILOT_FIELD[identity],
+        base_mode=d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode=custom_mode(mode, identity),
+        system_status=d.MAV_STATE_BOOT, mavlink_version=3)
 
 
 class BootBeacon:
     """The ground links (GCS, API) bound now, and a thread sending boot heartbeats from them
     until ``stop``; ``links`` and ``codec`` are then the node's (``NodeOptions.boot``)."""
 
-    def __init__(self, ports: Ports, identity: str, signing_key: bytes | None = None):
+    def __init__(self, ports: Ports, identity: str, mode: Mode,
+                 signing_key: bytes | None = None):
         self.codec = make_codec(ports.sysid, d.MAV_COMP_ID_AUTOPILOT1)
         if signing_key is not None:
             enable_signing(self.codec, signing_key)
@@ -59,7 +62,7 @@ class BootBeacon:
             raise
         self.links = (gcs, api)
         self.sent = 0
-        self._message = boot_heartbeat(identity)
+        self._message = boot_heartbeat(identity, mode)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="boot-beacon", daemon=True)
 

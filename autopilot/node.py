@@ -47,6 +47,7 @@ from typing import Callable
 import numpy as np
 
 from . import failsafe as fs
+from .boot import BootBeacon
 from .clock import Clock, MonotonicClock
 from .loop_stats import LoopStats
 from .mavlink.codec import dialect as d
@@ -112,7 +113,7 @@ class NodeOptions:
     tlog: str | None = None  # path of the ground links' .tlog (autopilot/tlog.py), or None
     wait_gcs: bool = False  # no kick-off to the plant (simulated time stays at 0) until a
     # heartbeat is heard on the API link (a script or MAVSDK that flies on the vehicle's clock)
-    boot: object = None  # an ``autopilot.boot.BootBeacon`` whose ground links and codec the
+    boot: BootBeacon | None = None  # the boot beacon whose ground links and codec the
     # node takes over (bound before the process loaded its controllers), or None: bound here
 
 

@@ -90,7 +90,7 @@ from autopilot.guidance import arming
 from autopilot.guidance.arming import INPUT_NAMES, ground_idle_command, idle_command
 from autopilot.guidance.land_detector import GROUND_CONTACT_M, LandDetector
 from autopilot.mavlink.codec import dialect as d
-from autopilot.mavlink.modes import ROW, Mode
+from autopilot.mavlink.modes import ROW, Mode, initial_mode, model_has_position
 from autopilot.guidance.modes import (
     SEV_ERROR,
     SEV_INFO,
@@ -151,12 +151,12 @@ class Vehicle:
         self.origin = origin
         self.bounds = bounds if bounds is not None and bounds.bounds else None
         self.attitude_reference = attitude_reference
-        self.has_position = model_name != "flapping_attitude"
+        self.has_position = model_has_position(model_name)
         self.armed = False
         self.state: VehicleState | None = None
         self.t_us = 0
         self.home_ned_m = np.zeros(3)
-        self.mode: Mode = Mode.HOLD if self.has_position else Mode.ALT_ATT
+        self.mode: Mode = initial_mode(self.has_position)
         self._mode_obj: FlightMode | None = None
         self.shaper = SetpointShaper()
         self.reference: Reference | None = None

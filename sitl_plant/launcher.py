@@ -250,8 +250,8 @@ def main(argv: list[str] | None = None) -> int:
                   else None)
         # the parts every process reads, checked here; the plant checks its own ([plant],
         # disturbances) and a mistake there stops both with the plant's message
-        name = args.scenario or DEFAULT_SCENARIO[args.model]
-        sf = read_scenario_file(scenario_dir.scenario_path(name))
+        scenario = args.scenario or DEFAULT_SCENARIO[args.model]
+        sf = read_scenario_file(scenario_dir.scenario_path(scenario))
         airborne = starts_in_flight(sf)  # the plant's rule too (Scenario.starts_in_flight)
     except (ScenarioError, ValueError) as exc:
         print(f"heli-sitl: {exc}", file=sys.stderr)

@@ -72,6 +72,18 @@ ROW = {r.mode: r for r in MODE_TABLE}
 ARDUCOPTER_INPUT_ALIASES = {17: Mode.HOLD}  # BRAKE (see the module docstring)
 
 
+def model_has_position(model_name: str) -> bool:
+    """Whether a vehicle of this model knows its horizontal position (every model but the
+    2018 paper's altitude/attitude one, ``flapping_attitude``)."""
+    return model_name != "flapping_attitude"
+
+
+def initial_mode(has_position: bool) -> Mode:
+    """The mode a vehicle is in from boot until a command changes it (its heartbeats say so
+    while it still loads, ``autopilot/boot.py``): HOLD, or ALT_ATT without a position."""
+    return Mode.HOLD if has_position else Mode.ALT_ATT
+
+
 def custom_mode(mode: Mode, identity: str) -> int:
     """The heartbeat's custom_mode of ``mode`` for the identity ``"px4"`` (PX4 layout, also used
     by the generic identity) or ``"ardupilot"`` (ArduCopter numbers)."""

@@ -1,6 +1,6 @@
 """Start-up as a ground station sees it: ``heli-sitl`` is heard at once, with a HEARTBEAT that
-says MAV_STATE_BOOT and claims no mode and no arming, until the autopilot has loaded its
-controller; then STANDBY with its mode, never BOOT again; a request sent while it boots is
+says MAV_STATE_BOOT, in the mode it starts in and not armed, until the autopilot has loaded its
+controller; then STANDBY, never BOOT again; a request sent while it boots is
 answered once it is ready, exactly once (``autopilot/boot.py``)."""
 
 from __future__ import annotations
@@ -27,13 +27,14 @@ def test_the_vehicle_boots_in_view_then_stands_by_and_answers_what_came_meanwhil
         with sitl_process(instance, tmp_path, "--lockstep") as proc:
             first = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=60)
             assert first is not None, log_tail(proc.log_path)
-            # GIVEN the first heartbeat: the autopilot, a helicopter, booting, claiming nothing
+            # GIVEN the first heartbeat: the autopilot, a helicopter, booting, in the mode it
+            # starts in, not armed
             assert (first.get_srcSystem(), first.get_srcComponent()) == (ports.sysid, 1)
             assert first.type == d.MAV_TYPE_HELICOPTER
             assert first.autopilot == d.MAV_AUTOPILOT_GENERIC
             assert first.system_status == d.MAV_STATE_BOOT, first
-            assert first.base_mode & (d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-                                      | d.MAV_MODE_FLAG_SAFETY_ARMED) == 0
+            assert first.base_mode == d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            assert first.custom_mode == custom_mode(Mode.HOLD, "generic")
             # WHEN a ground station asks for AUTOPILOT_VERSION while the vehicle boots
             conn.mav.command_long_send(ports.sysid, 1, d.MAV_CMD_REQUEST_MESSAGE, 0,
                                        d.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
@@ -53,12 +54,12 @@ def test_the_vehicle_boots_in_view_then_stands_by_and_answers_what_came_meanwhil
                     acks.append(msg)
                 else:
                     version = msg
-            # THEN it stood by once ready, in its mode, and never booted again
+            # THEN it stood by once ready, in the same mode, and never booted again
             assert statuses[:2] == [d.MAV_STATE_BOOT, d.MAV_STATE_STANDBY], (
                 statuses, log_tail(proc.log_path))
             assert d.MAV_STATE_BOOT not in statuses[1:], statuses
             assert standby.base_mode & d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            assert standby.custom_mode == custom_mode(Mode.HOLD, "px4")
+            assert standby.custom_mode == first.custom_mode
             # AND the request from the boot was answered, once
             assert [(a.command, a.result) for a in acks] == [
                 (d.MAV_CMD_REQUEST_MESSAGE, d.MAV_RESULT_ACCEPTED)], acks
