@@ -52,6 +52,8 @@ class Listener:
             msg = self.conn.recv_match(blocking=True, timeout=0.2)
             if msg is not None and msg.get_srcSystem() == self.sysid \
                     and msg.get_type() in self.arrivals:
+                if msg.get_type() == "HEARTBEAT" and msg.system_status == d.MAV_STATE_BOOT:
+                    continue  # still loading (autopilot/boot.py): not streaming yet
                 self.arrivals[msg.get_type()].append(time.monotonic())
 
     def count(self, kind: str, t0: float, t1: float) -> int:
@@ -61,7 +63,7 @@ class Listener:
         deadline = time.monotonic() + timeout_s
         while not self.arrivals["HEARTBEAT"] and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert self.arrivals["HEARTBEAT"], "no heartbeat on the default remote"
+        assert self.arrivals["HEARTBEAT"], "no heartbeat of a ready vehicle on the default remote"
 
     def command_answered(self, timeout_s: float = 3.0) -> bool:
         """MAV_CMD_REQUEST_MESSAGE (HOME_POSITION) from this listener's own socket, resent
