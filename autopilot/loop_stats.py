@@ -20,23 +20,28 @@ class LoopStats:
     compute_s_max: float = 0.0
     compute_s_sum: float = 0.0
     cpu_s_sum: float = 0.0
+    cpu_ticks: int = 0  # the ticks whose CPU time was measured (a sample: see ``record``)
     overruns: int = 0  # ticks whose compute took longer than the wall period (period/speed)
     bad_frames: int = 0
     handler_errors: int = 0
     foreign_hil: int = 0  # datagrams on the HIL socket from anyone but the plant: dropped
     warnings_suppressed: int = 0  # repeated refusal STATUSTEXTs not sent (rate limit)
 
-    def record(self, compute_s: float, period_s: float, cpu_s: float = 0.0) -> None:
+    def record(self, compute_s: float, period_s: float, cpu_s: float | None = None) -> None:
+        """One tick: its wall compute time, the wall period it must fit in, and its CPU time
+        when measured (the node samples it: reading a thread's CPU clock is a system call)."""
         self.ticks += 1
         self.compute_s_sum += compute_s
-        self.cpu_s_sum += cpu_s
+        if cpu_s is not None:
+            self.cpu_s_sum += cpu_s
+            self.cpu_ticks += 1
         self.compute_s_max = max(self.compute_s_max, compute_s)
         if compute_s > period_s:
             self.overruns += 1
 
     def summary(self) -> str:
         mean_us = 1e6 * self.compute_s_sum / max(self.ticks, 1)
-        cpu_us = 1e6 * self.cpu_s_sum / max(self.ticks, 1)
+        cpu_us = 1e6 * self.cpu_s_sum / max(self.cpu_ticks, 1)
         return (f"loop: {self.ticks} ticks at {1e6 / max(self.period_us, 1):.0f} Hz, compute "
                 f"mean {mean_us:.0f} us max {1e6 * self.compute_s_max:.0f} us (CPU mean "
                 f"{cpu_us:.0f} us), "

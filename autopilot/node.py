@@ -51,6 +51,7 @@ from .clock import Clock, MonotonicClock
 from .loop_stats import LoopStats
 from .mavlink.codec import dialect as d
 from .mavlink.codec import make_codec, parse
+from .mavlink import framing
 from .mavlink.ports import Ports
 from .mavlink.signing import UNSIGNED_ALLOWED, enable_signing
 from .params import ParamStore, check
@@ -78,6 +79,7 @@ GCS_BUDGET_S = 0.001  # ... and at most this much wall time of ground traffic pe
 HEARTBEAT_MIN_GAP_S = 0.05  # a change is sent at once, but not more often than this (a flag
 # toggling at a constraint's edge must not become a heartbeat per tick)
 LOCKSTEP_SPIN_S = 0.002  # after an answer, poll this long for the next state before sleeping
+CPU_SAMPLE_EVERY = 16  # the loop statistics' CPU time per tick: measured on one tick in this
 FAILSAFE_EVERY_S = 0.01  # wall time between failsafe evaluations (and at once on a change)
 WARN_EVERY_S = 1.0  # the same refusal STATUSTEXT at most this often (a NaN setpoint stream)
 HEARTBEAT_PERIOD_S = 1.0  # wall time between HEARTBEATs (MAVLink's 1 Hz)
@@ -162,6 +164,7 @@ class AutopilotNode:
         self._heartbeat_said: tuple = ()
         self._answered_at_s: float | None = None  # wall time of the last HIL answer
         self._last_tick_t_us: int | None = None
+        self._period_at_version: int | None = None  # the store version period_us is of
         self._last_cmd = None
         # the heartbeat watchdog thread (see _heartbeat_watchdog) packs and sends too
         self._tx_lock = threading.Lock()
@@ -247,7 +250,7 @@ class AutopilotNode:
         ground = codec is None
         codec = codec or self.gcs_codec
         with self._tx_lock:  # one sequence counter for the loop and the heartbeat watchdog
-            data = msg.pack(codec)
+            data = framing.pack(msg, codec)  # (the HIL link's messages: a precompiled path)
             codec.seq = (codec.seq + 1) % 256  # pack() alone never advances it
             if ground and self.tlog is not None:
                 self.tlog.record(data)  # under the lock: the watchdog logs too
@@ -281,21 +284,32 @@ class AutopilotNode:
 
     # ------------------------------------------------------------------ receiving
     def _on_hil_datagram(self, now_s: float, data: bytes) -> None:
-        msgs, bad = parse(self.rx_codec, data)
+        msgs, bad = framing.parse(self.rx_codec, data, framing.HIL_STATE)
         self.stats.bad_frames += bad
         for msg in msgs:
             frame = self.hil.on_message(now_s, msg)
             if frame is not None:
                 self._on_state(now_s, frame)
 
+    def _period_us(self) -> int:
+        """The control period of CTL_RATE_HZ [us], recomputed only after a parameter change
+        (the store's ``version``)."""
+        if self._period_at_version != self.store.version:
+            self._period_at_version = self.store.version
+            self.stats.period_us = int(round(1e6 / self.store.get("CTL_RATE_HZ")))
+        return self.stats.period_us
+
     def _on_state(self, now_s: float, frame: HilFrame) -> None:
-        period_us = int(round(1e6 / self.store.get("CTL_RATE_HZ")))
-        self.stats.period_us = period_us
+        period_us = self._period_us()
         due = (self._last_tick_t_us is None or frame.restarted
                or frame.t_us - self._last_tick_t_us >= period_us)
         if due and self._reference_pending(now_s, frame):
             return  # answered once the ground station's sample for this instant is in
-        t0, cpu0 = time.perf_counter(), time.thread_time()
+        # the tick's CPU time is sampled (thread_time is a real system call, ~3 us quiet and
+        # far more when the process is preempted in it): one tick in CPU_SAMPLE_EVERY
+        sample_cpu = due and self.stats.ticks % CPU_SAMPLE_EVERY == 0
+        t0 = time.perf_counter()
+        cpu0 = time.thread_time() if sample_cpu else 0.0
         if due:
             self._last_tick_t_us = frame.t_us
             try:
@@ -314,7 +328,7 @@ class AutopilotNode:
         if due:
             self.stats.record(time.perf_counter() - t0,
                               period_us * 1e-6 / (self.opt.speedup or 1.0),
-                              time.thread_time() - cpu0)
+                              time.thread_time() - cpu0 if sample_cpu else None)
             self._after_tick(frame)
 
     def _reference_pending(self, now_s: float, frame: HilFrame) -> bool:

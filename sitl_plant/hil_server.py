@@ -26,6 +26,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from autopilot.control.base import VehicleState
+from autopilot.mavlink import framing
 from autopilot.mavlink.codec import dialect
 from autopilot.mavlink.frames import unit_quat_from_euler
 from autopilot.protocol.hil import LOCKSTEP_FLAG, N_CONTROLS
@@ -134,7 +135,7 @@ class HilServer:
             msgs.append(origin_message(c, self.home, t_us))
         msgs += [statustext_message(c, text, sev) for text, sev in texts]
         self.latest_sent_t_us = int(t_us)
-        return b"".join(m.pack(c) for m in msgs)
+        return b"".join(framing.pack(m, c) for m in msgs)
 
     def origin_datagram(self) -> bytes:
         return origin_message(self.codec, self.home).pack(self.codec)

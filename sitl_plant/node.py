@@ -53,7 +53,8 @@ from typing import TextIO
 import numpy as np
 
 from autopilot.clock import Clock, MonotonicClock
-from autopilot.mavlink.codec import dialect, make_codec, parse
+from autopilot.mavlink import framing
+from autopilot.mavlink.codec import dialect, make_codec
 from autopilot.mavlink.ports import Ports
 from autopilot.protocol.hil import PLANT_COMPID
 from autopilot.snapshot import GeoOrigin
@@ -340,7 +341,7 @@ class PlantNode:
             self._on_datagram(data, addr)
 
     def _on_datagram(self, data: bytes, addr: Address) -> None:
-        msgs, bad = parse(self.rx, data)
+        msgs, bad = framing.parse(self.rx, data, framing.ACTUATOR_CONTROLS)
         self.bad_frames += bad
         ours = [m for m in msgs if m.get_srcComponent() == AUTOPILOT_COMPID]
         if len(ours) < len(msgs):

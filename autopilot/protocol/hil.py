@@ -64,9 +64,11 @@ def command_problem(u) -> str | None:
     The one rule for a command on its way out: the vehicle applies it to each controller
     output (``Vehicle._run_controller``, the place that can react: hold the last good command,
     LAND) and ``actuator_controls_message`` to what it is asked to send."""
-    values = np.asarray(u, dtype=float)
-    if not np.all(np.abs(values) < FLOAT32_MAX):  # (False for NaN too)
-        return f"non-finite or beyond-float32 actuator command {values.ravel().tolist()}"
+    values = u if isinstance(u, list) else np.asarray(u, dtype=float).ravel().tolist()
+    # plain floats: a handful of values, twice per tick (numpy's ufuncs cost more to call)
+    for v in values:
+        if not -FLOAT32_MAX < v < FLOAT32_MAX:  # (False for NaN too)
+            return f"non-finite or beyond-float32 actuator command {values}"
     return None
 
 
