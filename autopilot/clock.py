@@ -3,8 +3,11 @@ hand. Wall-clock time guards links (heartbeats, timeouts); simulated time comes 
 
 from __future__ import annotations
 
+import sys
 import time
 from typing import Protocol
+
+TIMER_SLACK_NS = 1000  # see tighten_timer_slack
 
 
 class Clock(Protocol):
@@ -40,3 +43,18 @@ class FakeClock:
         if duration_s < 0:
             raise ValueError("time does not run backwards")
         self.t_s += duration_s
+
+
+def tighten_timer_slack(slack_ns: int = TIMER_SLACK_NS) -> bool:
+    """Let this process's sleeps end within ``slack_ns`` of their time (Linux's default timer
+    slack, 50 us, lets the kernel wake a sleeper up to that late to batch wake-ups): a real-time
+    pacer then sleeps closer to its deadline and spins less before it. True if it was set
+    (Linux: prctl PR_SET_TIMERSLACK); elsewhere nothing changes."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes  # (only here: a lockstep process never needs it)
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(29, int(slack_ns), 0, 0, 0) == 0  # 29: PR_SET_TIMERSLACK
+    except (OSError, AttributeError):
+        return False

@@ -73,6 +73,7 @@ from .vehicle import Vehicle
 
 log = logging.getLogger("autopilot")
 
+HIL_DATAGRAMS_PER_PASS = 512  # from the plant's socket, up to its next state (a flood is bounded)
 GCS_DATAGRAMS_PER_PASS = 16  # per link and loop pass: a flood waits in the kernel buffer
 GCS_BUDGET_S = 0.001  # ... and at most this much wall time of ground traffic per pass, so a
 # flood cannot slow the control loop (the kernel drops what overflows its buffer)
@@ -283,13 +284,17 @@ class AutopilotNode:
             self._broadcast(msg)
 
     # ------------------------------------------------------------------ receiving
-    def _on_hil_datagram(self, now_s: float, data: bytes) -> None:
+    def _on_hil_datagram(self, now_s: float, data: bytes) -> bool:
+        """Handle one datagram from the plant; True when it held a new state."""
         msgs, bad = framing.parse(self.rx_codec, data, framing.HIL_STATE)
         self.stats.bad_frames += bad
+        new_state = False
         for msg in msgs:
             frame = self.hil.on_message(now_s, msg)
             if frame is not None:
+                new_state = True
                 self._on_state(now_s, frame)
+        return new_state
 
     def _period_us(self) -> int:
         """The control period of CTL_RATE_HZ [us], recomputed only after a parameter change
@@ -566,11 +571,17 @@ class AutopilotNode:
         hil_fd = self._fds[0]
         if hil_fd in readable:  # the plant first; the ground links then get a bounded share
             try:
-                for data, addr in self.hil_udp.receive(now):
+                for _ in range(HIL_DATAGRAMS_PER_PASS):
+                    got = self.hil_udp.receive(now, 1)
+                    if not got:
+                        break
+                    data, addr = got[0]
                     if addr != self._plant_addr:  # only the plant may feed the control loop
                         self.stats.foreign_hil += 1
                         continue
-                    self._on_hil_datagram(now, data)
+                    if self._on_hil_datagram(now, data):
+                        break  # answered: the plant's next state follows our answer, so the
+                        # read that would find the queue empty (a system call) is not made
             except Exception:  # noqa: BLE001 - the last safety net: log, count, go on
                 self.stats.handler_errors += 1
                 log.exception("error in the HIL link's handling")

@@ -52,7 +52,7 @@ from typing import TextIO
 
 import numpy as np
 
-from autopilot.clock import Clock, MonotonicClock
+from autopilot.clock import Clock, MonotonicClock, tighten_timer_slack
 from autopilot.mavlink import framing
 from autopilot.mavlink.codec import dialect, make_codec
 from autopilot.mavlink.ports import Ports
@@ -254,6 +254,8 @@ class PlantNode:
         deadline in real time)."""
         opts, ls = self.opts, self._pacer
         rt = None if opts.lockstep else DeadlinePacer(self.clock, opts.speedup)
+        if rt is not None:
+            tighten_timer_slack()  # sleep to the deadline rather than spin (pacing.py)
         self._rt_pacer = rt
         period_s = self.period_us * 1e-6
         fds = [self.sock.fileno()]
@@ -339,6 +341,9 @@ class PlantNode:
             except ConnectionRefusedError:  # an ICMP error from an earlier send
                 continue
             self._on_datagram(data, addr)
+            if self._answered:
+                return  # the autopilot's next answer follows our next state: the read that
+                # would find the queue empty (a system call per step) is not made
 
     def _on_datagram(self, data: bytes, addr: Address) -> None:
         msgs, bad = framing.parse(self.rx, data, framing.ACTUATOR_CONTROLS)

@@ -3,9 +3,11 @@
 * ``DeadlinePacer``: real-time mode with a speed factor (what the node uses). Step k is due at
   the absolute deadline t0 + sum of the wall periods (period / speed), so one late step does not
   shift the steps after it. It waits with a coarse sleep to ``spin_s`` before the deadline, then
-  a short busy wait to the deadline itself (a sleep overshoots by 0.05-0.2 ms even on an idle
-  Linux machine; the spin absorbs that). A step late by up to ``max_lag_s`` is caught up: the
-  next steps run back to back until the schedule is met again, so simulated time stays locked
+  a short busy wait to the deadline itself (a sleep overshoots by 0.05-0.2 ms on an idle
+  Linux machine with the default 50 us timer slack; the plant process tightens its slack to
+  1 us, ``autopilot.clock.tighten_timer_slack``, and the 0.1 ms spin absorbs the rest: a
+  spin of 0.3 ms at 250 Hz was 7.5 % of a core by itself). A step late by up to ``max_lag_s``
+  is caught up: the next steps run back to back until the schedule is met again, so simulated time stays locked
   to wall time; a step later than that re-anchors the schedule at its own time instead (an
   overrun: the lag is slipped, counted and never caught up, so a long stall is not followed by
   a burst of unpaced steps). Periods shorter than a sleep (high speed factors) need no special
@@ -51,7 +53,7 @@ class DeadlinePacer:
     ``slipped_s`` the wall time they gave up (simulated time fell behind by that much).
     """
 
-    def __init__(self, clock: Clock, speed: float = 1.0, spin_s: float = 0.0003,
+    def __init__(self, clock: Clock, speed: float = 1.0, spin_s: float = 0.0001,
                  max_lag_s: float = 0.1):
         self.clock = clock
         if not (math.isfinite(speed) and speed > 0):
