@@ -21,6 +21,8 @@ class LoopStats:
     compute_s_sum: float = 0.0
     cpu_s_sum: float = 0.0
     cpu_ticks: int = 0  # the ticks whose CPU time was measured (a sample: see ``record``)
+    work_s_sum: float = 0.0  # wall time of the loop's passes but their waits: per tick, all
+    # the loop does for it (decode, tick, answer, telemetry, failsafes, ground links)
     overruns: int = 0  # ticks whose compute took longer than the wall period (period/speed)
     bad_frames: int = 0
     handler_errors: int = 0
@@ -44,7 +46,8 @@ class LoopStats:
         cpu_us = 1e6 * self.cpu_s_sum / max(self.cpu_ticks, 1)
         return (f"loop: {self.ticks} ticks at {1e6 / max(self.period_us, 1):.0f} Hz, compute "
                 f"mean {mean_us:.0f} us max {1e6 * self.compute_s_max:.0f} us (CPU mean "
-                f"{cpu_us:.0f} us), "
+                f"{cpu_us:.0f} us), loop work per tick mean "
+                f"{1e6 * self.work_s_sum / max(self.ticks, 1):.0f} us, "
                 f"{self.overruns} overruns, {self.bad_frames} bad frames, "
                 f"{self.handler_errors} handler errors, {self.foreign_hil} foreign HIL "
                 f"datagrams, {self.warnings_suppressed} repeated warnings suppressed")

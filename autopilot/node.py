@@ -555,6 +555,7 @@ class AutopilotNode:
         """One pass of the loop: wait (at most ``max_wait_s``, never past the next heartbeat)
         for datagrams, handle them (the plant first: its state is answered before anything
         else happens), then the timers: HIL silence, failsafes, protocol retries."""
+        t_pass = time.perf_counter()
         now = self.clock.now_s()
         said = self._heartbeat_says()
         if now >= self._next_heartbeat_s or (said != self._heartbeat_said and now
@@ -566,7 +567,9 @@ class AutopilotNode:
         # in lockstep the plant's next state follows our answer within a fraction of a ms
         spin = LOCKSTEP_SPIN_S if self.opt.speedup is None and self._answered_at_s is not None \
             and now - self._answered_at_s < LOCKSTEP_SPIN_S else 0.0
+        t_wait = time.perf_counter()
         readable = wait_readable(self._fds, timeout, spin)
+        t_woken = time.perf_counter()
         now = self.clock.now_s()
         hil_fd = self._fds[0]
         if hil_fd in readable:  # the plant first; the ground links then get a bounded share
@@ -625,6 +628,7 @@ class AutopilotNode:
             except Exception:  # noqa: BLE001
                 self.stats.handler_errors += 1
                 log.exception("%s link: error in a protocol tick", link.name)
+        self.stats.work_s_sum += t_wait - t_pass + time.perf_counter() - t_woken
 
     def close(self) -> None:
         self._watchdog_stop.set()

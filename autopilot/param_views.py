@@ -68,6 +68,7 @@ class ParamReader:
         self._values = values if values is not None else {}
         self._store = values if isinstance(values, ParamStore) else None
         self._views: dict[type, tuple[int, Any]] = {}
+        self._problems: dict[str | None, tuple[int, list[str]]] = {}
 
     def __getitem__(self, name: str) -> float:
         if name not in _BY_NAME:
@@ -92,17 +93,23 @@ class ParamReader:
     def problems(self, model_name: str | None = None) -> list[str]:
         """What the table refuses in these values, in words: each value outside its range
         (only a plain mapping can hold one: the store validates on entry) and the cross-field
-        rules (``params.check``)."""
+        rules (``params.check``): of a store, cached until its next change (a disarmed
+        vehicle's telemetry asks for them with every snapshot)."""
+        if self._store is not None:
+            cached = self._problems.get(model_name)
+            if cached is None or cached[0] != self._store.version:
+                cached = self._problems[model_name] = (self._store.version,
+                                                       check(self, model_name))
+            return list(cached[1])
         out = []
-        if self._store is None:
-            for name in self._values:
-                if name in _BY_NAME:
-                    try:
-                        validate(_BY_NAME[name], self._values[name])
-                    except ParamRejected as e:
-                        out.append(f"parameter {e}")
-                else:
-                    out.append(f"parameter {name} is not declared in the table")
+        for name in self._values:
+            if name in _BY_NAME:
+                try:
+                    validate(_BY_NAME[name], self._values[name])
+                except ParamRejected as e:
+                    out.append(f"parameter {e}")
+            else:
+                out.append(f"parameter {name} is not declared in the table")
         return out + check(self, model_name)
 
     def __contains__(self, name: str) -> bool:
