@@ -28,7 +28,7 @@ magic, DO_SET_MODE in the identity's numbering, DO_REPOSITION's conversion), the
 checks (``protocol/setpoints.py``), arming (``guidance/arming.py``). The node reads the vehicle
 through its public methods only (tests/contract/test_vehicle_privacy.py).
 
-Size (about 610 lines, over the ~500 of style.md): the sockets of three links, the two clocks
+Size (about 660 lines, over the ~500 of style.md): the sockets of three links, the two clocks
 (wall time for heartbeats, link timers and pacing; simulated time for ticks and streams), the
 loop with its lockstep hold for a streamed reference, the heartbeat watchdog thread and the
 sending under one lock are one process edge; each piece is small and they share the sockets
@@ -77,6 +77,8 @@ HIL_DATAGRAMS_PER_PASS = 512  # from the plant's socket, up to its next state (a
 GCS_DATAGRAMS_PER_PASS = 16  # per link and loop pass: a flood waits in the kernel buffer
 GCS_BUDGET_S = 0.001  # ... and at most this much wall time of ground traffic per pass, so a
 # flood cannot slow the control loop (the kernel drops what overflows its buffer)
+TELEMETRY_DATAGRAM_BYTES = 1200  # a tick's telemetry frames share datagrams up to this size
+# (under any path MTU; a MAVLink 2 frame is at most 280 bytes)
 HEARTBEAT_MIN_GAP_S = 0.05  # a change is sent at once, but not more often than this (a flag
 # toggling at a constraint's edge must not become a heartbeat per tick)
 LOCKSTEP_SPIN_S = 0.002  # after an answer, poll this long for the next state before sleeping
@@ -371,8 +373,8 @@ class AutopilotNode:
         if t_us // 1_000_000 != (t_us - self.stats.period_us) // 1_000_000:
             self._send_loop_stats(t_us)  # once per simulated second
         packed: dict[int, list[bytes]] = {}  # a message due on both links is built once
-        now = self.clock.now_s()
         for link in self.links:
+            frames = []
             for mid in link.streams.due(t_s):
                 if mid == d.MAVLINK_MSG_ID_HEARTBEAT:
                     continue  # heartbeats run on wall time
@@ -380,13 +382,28 @@ class AutopilotNode:
                     if mid not in packed:
                         packed[mid] = [self._pack(msg) for msg in
                                        telemetry.build(mid, self.current_snapshot(), self.ctx)]
-                    for data in packed[mid]:
-                        link.udp.send(data, now)
+                    frames += packed[mid]
                 except Exception:  # noqa: BLE001 - one bad message never ends the loop
                     packed[mid] = []
                     self.stats.handler_errors += 1
                     if self.stats.handler_errors <= 3:
                         log.exception("%s link: cannot send message %d", link.name, mid)
+            if frames:
+                self._send_frames(link, frames)
+
+    def _send_frames(self, link: GcsLink, frames: list[bytes]) -> None:
+        """A tick's telemetry frames on ``link``, several to a datagram of at most
+        TELEMETRY_DATAGRAM_BYTES (as PX4 fills its UDP buffer): each datagram is one system
+        call per target, and the 20 Hz streams fall due on the same ticks."""
+        now = self.clock.now_s()
+        chunk, size = [], 0
+        for frame in frames:
+            if chunk and size + len(frame) > TELEMETRY_DATAGRAM_BYTES:
+                link.udp.send(b"".join(chunk), now)
+                chunk, size = [], 0
+            chunk.append(frame)
+            size += len(frame)
+        link.udp.send(b"".join(chunk), now)
 
     def current_snapshot(self):
         """The vehicle's snapshot after the latest tick, built only when something reads it

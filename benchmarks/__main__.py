@@ -27,7 +27,8 @@ SUITE = {  # name -> (module, full arguments, quick arguments)
     "closed_loop": (closed_loop_speed, ["--sim-s", "2", "--repeats", "3"],
                     ["--sim-s", "0.5", "--repeats", "1", "--batch", "100"]),
     "sitl": (sitl_speed, ["--seconds", "10", "--realtime-s", "60"],
-             ["--seconds", "2", "--realtime-s", "5", "--cases", "1", "--repeats", "1"]),
+             ["--seconds", "2", "--realtime-s", "5", "--cases", "1", "--repeats", "1",
+              "--idle-s", "3", "--no-flight"]),
     "realtime_load": (realtime_load, ["--sim-s", "20"], ["--sim-s", "3"]),
     "bridge": (bridge_speed, ["--sim-s", "60", "--repeats", "3"], ["--sim-s", "10", "--repeats", "1"]),
     "campaign": (campaign_speed, ["--samples", "128", "--horizon-s", "20"],
@@ -43,14 +44,20 @@ def targets(runs: dict[str, list[dict]]) -> list[dict]:
         out.append({"target": what, "measured": f"{value:.3g}{unit}", "goal": goal,
                     "met": bool(ok), "verdict": "met" if ok else "MISSED"})
 
+    issue17 = ("lockstep six_dof safe_sodo", "lockstep flapping_attitude ppc_nn "
+               "(cja2018_flapping)", "lockstep scripted flight six_dof safe_sodo")
     for row in runs.get("sitl", []):
         if row["case"] == "lockstep six_dof safe_sodo":
             check("lockstep six_dof safe_sodo: real-time factor", row["rtf"], ">= 20",
                   row["rtf"] >= 20)
-            check("lockstep six_dof safe_sodo: step / floor", row["step_over_floor"], "<= 2",
-                  row["step_over_floor"] <= 2)
-            check("lockstep six_dof safe_sodo: step / polling floor",
-                  row["step_over_floor_poll"], "<= 2", row["step_over_floor_poll"] <= 2)
+        if row["case"] in issue17:  # issue 17: beside the floors measured in the same run
+            check(f"{row['case']}: step / floor", row["step_over_floor"], "<= 1.5",
+                  row["step_over_floor"] <= 1.5)
+            check(f"{row['case']}: step / polling floor", row["step_over_floor_poll"],
+                  "<= 2.5", row["step_over_floor_poll"] <= 2.5)
+            check(f"{row['case']}: autopilot work per tick outside the controller",
+                  row["ap_outside_controller_us"], "<= 60 us",
+                  row["ap_outside_controller_us"] <= 60, " us")
         if row["case"].startswith("real time"):
             check("real time x1: step lateness p99 (machine floor "
                   f"{row['floor_lateness_p99_ms']:.3g} ms)", row["lateness_p99_ms"], "<= 1 ms",
@@ -58,6 +65,12 @@ def targets(runs: dict[str, list[dict]]) -> list[dict]:
             check("real time x1: period jitter p99", row["jitter_p99_ms"], "<= 1 ms",
                   row["jitter_p99_ms"] <= 1.0, " ms")
             check("real time x1: overruns", row["overruns"], "0", row["overruns"] == 0)
+            check("real time x1: autopilot work per tick / lockstep's",
+                  row["ap_work_over_lockstep"], "<= 1.3", row["ap_work_over_lockstep"] <= 1.3)
+            for proc in ("plant", "autopilot"):
+                check(f"real time x1, idle on the ground: {proc} CPU",
+                      row[f"idle_cpu_{proc}_pct"], "<= 10 % of a core",
+                      row[f"idle_cpu_{proc}_pct"] <= 10, " %")
             check("COMMAND_LONG -> ACK median", row["cmd_rtt_median_ms"], "<= 5 ms",
                   row["cmd_rtt_median_ms"] <= 5.0, " ms")
             check("COMMAND_LONG -> ACK p99", row["cmd_rtt_p99_ms"], "<= 20 ms",

@@ -24,7 +24,19 @@ pymavlink script on the API link, then measures:
   polling first as the SITL's lockstep waits do (``autopilot.udp.wait_readable``), which skips
   the process wake-ups and is the stricter reference for the SITL's step.
 
-    python benchmarks/sitl_speed.py [--seconds 10] [--realtime-s 60] [--json f]
+* the scripted flight (lockstep six_dof safe_sodo): arm, take off to 10 m, 20 m north, land
+  and auto-disarm, as heli-gcs's four commands do it (``gcs_tools.client``); its real-time
+  factor is simulated over wall time from the arming to the disarming, its step and floors as
+  the hovering cases';
+* the autopilot's loop work per tick, from its own report at exit (every pass of its loop but
+  the wait: decode, tick, answer, telemetry, failsafes, ground links), and of it what is
+  outside the controller (minus the controller's in-process cost); in real time the same
+  figure beside lockstep's;
+* idle CPU: real time x1, disarmed on the ground, each process's share of one core over
+  ``--idle-s`` (from /proc, user + system).
+
+    python benchmarks/sitl_speed.py [--seconds 10] [--realtime-s 60] [--cases N]
+        [--instance N] [--json f]
 """
 
 from __future__ import annotations
@@ -56,17 +68,22 @@ try:
 except ImportError:  # run as a script
     from report import print_table, write_json
 
-CASES = [("six_dof", "safe_sodo"), ("six_dof", "hover"), ("flapping_attitude", "ppc_nn"),
-         ("flapping_attitude", "backstepping")]
+CASES = [("six_dof", "safe_sodo", None),
+         ("flapping_attitude", "ppc_nn", "cja2018_flapping"),  # the 2018 paper's case, 1 kHz
+         ("six_dof", "hover", None), ("flapping_attitude", "ppc_nn", None),
+         ("flapping_attitude", "backstepping", None)]  # (issue 17's cases first: --cases 2)
 SCENARIO = {"six_dof": "sitl_six_dof", "flapping_attitude": "sitl_flapping"}
-INSTANCE = 97
+INSTANCE = 97  # (--instance)
+LOOP_RE = re.compile(r"autopilot: loop: \d+ ticks at (\d+) Hz, compute mean (\d+) us .*?"
+                     r"loop work per tick mean (\d+) us")
 
 
-def _launch(model, controller, *pacing):
+def _launch(model, controller, *pacing, scenario=None):
     state = tempfile.mkdtemp(prefix="heli-bench-")
     env = dict(os.environ, HELI_SITL_STATE=state)
+    extra = ["--scenario", scenario] if scenario else []
     proc = subprocess.Popen([sys.executable, "-m", "sitl_plant.launcher", "-I", str(INSTANCE),
-                             "--model", model, "--controller", controller, *pacing],
+                             "--model", model, "--controller", controller, *extra, *pacing],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=env)
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{Ports(INSTANCE).api_remote}",
@@ -76,8 +93,8 @@ def _launch(model, controller, *pacing):
     return proc, conn
 
 
-def _peak_rss_mb(launcher_pid: int) -> dict[str, float]:
-    """Peak resident memory (VmHWM) of the launcher's plant and autopilot processes [MB]."""
+def _children(launcher_pid: int) -> dict[str, int]:
+    """The launcher's plant and autopilot processes: name -> pid."""
     out = {}
     for pid in os.listdir("/proc"):
         if not pid.isdigit():
@@ -89,14 +106,54 @@ def _peak_rss_mb(launcher_pid: int) -> dict[str, float]:
                 continue
             with open(f"/proc/{pid}/cmdline", "rb") as f:
                 cmd = f.read().split(b"\0")
-            with open(f"/proc/{pid}/status") as f:
-                hwm_kb = next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
-        except (OSError, ValueError, IndexError, StopIteration):
+        except (OSError, ValueError, IndexError):
             continue  # gone meanwhile, or not ours
         name = "plant" if b"sitl_plant" in cmd else "autopilot" if b"autopilot" in cmd else None
         if name:
-            out[name] = hwm_kb / 1024.0
+            out[name] = int(pid)
     return out
+
+
+def _peak_rss_mb(launcher_pid: int) -> dict[str, float]:
+    """Peak resident memory (VmHWM) of the launcher's plant and autopilot processes [MB]."""
+    out = {}
+    for name, pid in _children(launcher_pid).items():
+        try:
+            with open(f"/proc/{pid}/status") as f:
+                hwm_kb = next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
+        except (OSError, ValueError, IndexError, StopIteration):
+            continue
+        out[name] = hwm_kb / 1024.0
+    return out
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time of ``pid`` so far [s]."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _idle_cpu_percent(launcher_pid: int, seconds: float) -> dict[str, float]:
+    """Each process's share of one core [%] over ``seconds`` of wall time, the vehicle
+    disarmed on the ground."""
+    pids = _children(launcher_pid)
+    before = {name: _cpu_s(pid) for name, pid in pids.items()}
+    t0 = time.monotonic()
+    time.sleep(seconds)
+    wall = time.monotonic() - t0
+    return {name: 100.0 * (_cpu_s(pid) - before[name]) / wall for name, pid in pids.items()}
+
+
+def _loop_report(out: str) -> dict[str, float]:
+    """The autopilot's loop summary (printed at exit): rate, the tick's compute (vehicle tick
+    and answer) and the loop's whole work per tick [us]."""
+    m = LOOP_RE.search(out)
+    if m is None:
+        return {"ap_rate_hz": float("nan"), "ap_compute_us": float("nan"),
+                "ap_work_us": float("nan")}
+    return {"ap_rate_hz": float(m.group(1)), "ap_compute_us": float(m.group(2)),
+            "ap_work_us": float(m.group(3))}
 
 
 def _stop(proc, conn) -> str:
@@ -106,12 +163,17 @@ def _stop(proc, conn) -> str:
     return out
 
 
-def _armed_and_up(conn, model):
+def _armable(conn) -> None:
+    """Until SYS_STATUS says the pre-arm checks pass (at most 60 s)."""
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         s = conn.recv_match(type="SYS_STATUS", blocking=True, timeout=5)
         if s and s.onboard_control_sensors_health & mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK:
             break
+
+
+def _armed_and_up(conn, model):
+    _armable(conn)
     conn.mav.command_long_send(conn.target_system, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
     conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=10)
     conn.mav.command_long_send(conn.target_system, 1, 22, 0, 0, 0, 0, float("nan"),
@@ -136,6 +198,27 @@ def _rtf(conn, seconds: float) -> float:
     conn.mav.buf_index = 0
     last = _next_system_time(conn)
     return (last.time_boot_ms - first.time_boot_ms) * 1e-3 / (time.monotonic() - t0)
+
+
+def _scripted_flight() -> tuple[float, float]:
+    """What heli-gcs does in four commands: arm, take off to 10 m, 20 m north, land and
+    auto-disarm, waiting for each; (simulated s, wall s) from the arming to the disarming."""
+    from gcs_tools.client import Vehicle
+    from gcs_tools.link import instance_url
+    v = Vehicle.connect(instance_url(INSTANCE, "api", "udpout"), timeout_s=30.0, quiet=True)
+    try:
+        t0, sim0 = time.monotonic(), v.sim_time_s
+        v.arm()
+        v.wait_armed(sim_timeout_s=None, timeout_s=30.0)
+        v.takeoff(10.0)
+        v.wait_altitude(10.0, sim_timeout_s=120.0)
+        v.goto_local(20.0, 0.0, -10.0)
+        v.wait_position((20.0, 0.0, -10.0), sim_timeout_s=120.0)
+        v.land()
+        v.wait_disarmed(sim_timeout_s=120.0)
+        return v.sim_time_s - sim0, time.monotonic() - t0
+    finally:
+        v.close()
 
 
 def _next_system_time(conn):
@@ -242,9 +325,9 @@ def _start_deadline_floor(seconds: float, period_s: float = 0.004) -> subprocess
                             stdout=subprocess.PIPE, text=True)
 
 
-def _split_us(model, controller) -> dict[str, float]:
+def _split_us(model, controller, scenario=None) -> dict[str, float]:
     """In-process costs of one lockstep step's parts, median of repeats [us]."""
-    sc = load_scenario(SCENARIO[model])
+    sc = load_scenario(scenario or SCENARIO[model])
     plant = sc.make_plant()
     x0, u0 = sc.model.hover_trim(sc.params)
     plant.reset(x0, u0)
@@ -268,21 +351,48 @@ def _split_us(model, controller) -> dict[str, float]:
 
     return {"plant_us": timed(lambda: plant.step(u0, sc.control_period_us)),
             "codec_us": timed(codec_round),
-            "controller_us": timed(lambda: ctrl.update(0.004, plant.vehicle_state(), ref))}
+            "controller_us": timed(lambda: ctrl.update(sc.control_period_us * 1e-6,
+                                                       plant.vehicle_state(), ref)),
+            "period_us": float(sc.control_period_us)}
+
+
+def _lockstep_row(case: str, rtfs: list[float], split: dict, rtt_us: float, rtt_poll_us: float,
+                  loop: dict) -> dict:
+    """One lockstep case's figures: its step beside the two floors, and the autopilot's work
+    per tick outside the controller (its own loop report minus the controller's in-process
+    cost)."""
+    rtf = statistics.median(rtfs)
+    period_us = split["period_us"]
+    step_us = period_us / rtf
+    work = split["plant_us"] + split["codec_us"] + split["controller_us"]
+    floor_us = rtt_us + split["plant_us"] + split["controller_us"]
+    floor_poll_us = rtt_poll_us + split["plant_us"] + split["controller_us"]
+    return {"case": case, "rtf": rtf, "rtf_min": min(rtfs), "rtf_max": max(rtfs),
+            "step_us": step_us, **split, "transport_loop_us": step_us - work,
+            "udp_rtt_us": rtt_us, "floor_us": floor_us, "step_over_floor": step_us / floor_us,
+            "floor_rtf": period_us / floor_us, "udp_rtt_poll_us": rtt_poll_us,
+            "floor_poll_us": floor_poll_us, "step_over_floor_poll": step_us / floor_poll_us,
+            **loop, "ap_outside_controller_us": loop["ap_work_us"] - split["controller_us"]}
 
 
 def main(argv=None) -> list[dict]:
     """Run the benchmark's cases and their same-run floors; the rows (over 80 lines: the cases
     are measured in sequence beside the floor they are compared with)."""
+    global INSTANCE
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=10.0, help="lockstep measuring window")
     ap.add_argument("--realtime-s", type=float, default=60.0, help="real-time window at speed 1")
+    ap.add_argument("--idle-s", type=float, default=10.0,
+                    help="real time x1, disarmed on the ground: CPU measuring window")
     ap.add_argument("--cases", type=int, default=len(CASES), help="only the first N cases")
     ap.add_argument("--repeats", type=int, default=3,
                     help="lockstep windows per case (and floor measurements); medians reported")
+    ap.add_argument("--no-flight", action="store_true", help="skip the scripted flight")
+    ap.add_argument("--instance", type=int, default=INSTANCE, help="the SITL's instance")
     ap.add_argument("--json")
     args = ap.parse_args(argv)
+    INSTANCE = args.instance
     rows = []
     rtt_us = statistics.median(_udp_round_trip_us() for _ in range(args.repeats))
     rtt_poll_us = statistics.median(_udp_round_trip_us(0.002) for _ in range(args.repeats))
@@ -292,29 +402,36 @@ def main(argv=None) -> list[dict]:
         for name, mb in _peak_rss_mb(proc.pid).items():
             rss[name] = max(rss[name], mb)
 
-    for model, controller in CASES[:args.cases]:
-        proc, conn = _launch(model, controller, "--lockstep")
+    for model, controller, scenario in CASES[:args.cases]:
+        proc, conn = _launch(model, controller, "--lockstep", scenario=scenario)
         try:
-            _armed_and_up(conn, model)
+            if scenario is None:  # (the papers' scenarios start in flight, armed)
+                _armed_and_up(conn, model)
             time.sleep(1.0)
             rtfs = [_rtf(conn, args.seconds) for _ in range(args.repeats)]
             note_rss(proc)
         finally:
-            _stop(proc, conn)
-        rtf = statistics.median(rtfs)
-        split = _split_us(model, controller)
-        step_us = 4000.0 / rtf  # the default control period is 4 ms
-        floor_us = rtt_us + split["plant_us"] + split["controller_us"]
-        floor_poll_us = rtt_poll_us + split["plant_us"] + split["controller_us"]
-        rows.append({"case": f"lockstep {model} {controller}", "rtf": rtf, "rtf_min": min(rtfs),
-                     "rtf_max": max(rtfs), "step_us": step_us,
-                     **split, "transport_loop_us": step_us - sum(split.values()),
-                     "udp_rtt_us": rtt_us, "floor_us": floor_us,
-                     "step_over_floor": step_us / floor_us, "floor_rtf": 4000.0 / floor_us,
-                     "udp_rtt_poll_us": rtt_poll_us, "floor_poll_us": floor_poll_us,
-                     "step_over_floor_poll": step_us / floor_poll_us})
+            out = _stop(proc, conn)
+        name = f"lockstep {model} {controller}" + (f" ({scenario})" if scenario else "")
+        rows.append(_lockstep_row(name, rtfs, _split_us(model, controller, scenario), rtt_us,
+                                  rtt_poll_us, _loop_report(out)))
+    if not args.no_flight:
+        proc, conn = _launch("six_dof", "safe_sodo", "--lockstep")
+        try:
+            _armable(conn)
+            flights = [_scripted_flight()]  # (once: a second one would start where it landed)
+            note_rss(proc)
+        finally:
+            out = _stop(proc, conn)
+        rows.append(_lockstep_row("lockstep scripted flight six_dof safe_sodo",
+                                  [sim / wall for sim, wall in flights],
+                                  _split_us("six_dof", "safe_sodo"), rtt_us, rtt_poll_us,
+                                  _loop_report(out)))
+    lockstep_work_us = rows[0]["ap_work_us"] if rows else float("nan")
     proc, conn = _launch("six_dof", "safe_sodo", "--speedup", "1")
     try:
+        _armable(conn)
+        idle = _idle_cpu_percent(proc.pid, args.idle_s)
         _armed_and_up(conn, "six_dof")
         floor = _start_deadline_floor(args.realtime_s)
         t_end = time.monotonic() + args.realtime_s
@@ -334,6 +451,7 @@ def main(argv=None) -> list[dict]:
     def group(m, i, kind=float):
         return kind(m.group(i)) if m else float("nan")
 
+    loop = _loop_report(out)
     rows.append({"case": "real time x1, six_dof safe_sodo",
                  "lateness_p50_ms": group(late, 1), "lateness_p99_ms": group(late, 2),
                  "lateness_max_ms": group(late, 3),
@@ -344,6 +462,9 @@ def main(argv=None) -> list[dict]:
                  "jitter_max_ms": group(jitter, 3),
                  "overruns": group(jitter, 4, int) if jitter else -1,
                  "cmd_rtt_median_ms": rtt_med, "cmd_rtt_p99_ms": rtt_p99,
+                 "idle_cpu_plant_pct": idle.get("plant", float("nan")),
+                 "idle_cpu_autopilot_pct": idle.get("autopilot", float("nan")),
+                 **loop, "ap_work_over_lockstep": loop["ap_work_us"] / lockstep_work_us,
                  "plant_peak_rss_mb": rss["plant"], "autopilot_peak_rss_mb": rss["autopilot"]})
     print_table([("case", "case", "s"), ("real-time factor", "rtf", ".1f"),
                  ("step [us]", "step_us", ".0f"), ("plant [us]", "plant_us", ".0f"),
@@ -352,10 +473,14 @@ def main(argv=None) -> list[dict]:
                  ("floor [us]", "floor_us", ".0f"), ("step / floor", "step_over_floor", ".1f"),
                  ("RTF at the floor", "floor_rtf", ".0f"),
                  ("polling floor [us]", "floor_poll_us", ".0f"),
-                 ("step / polling floor", "step_over_floor_poll", ".1f")], rows[:-1])
+                 ("step / polling floor", "step_over_floor_poll", ".1f"),
+                 ("autopilot loop work / tick [us]", "ap_work_us", ".0f"),
+                 ("of it outside the controller [us]", "ap_outside_controller_us", ".0f")],
+                rows[:-1])
     print(f"\nfloor: one pymavlink message each way between two processes on loopback, "
           f"{rtt_us:.0f} us (median) waiting in select, {rtt_poll_us:.0f} us polling first as "
-          f"the SITL's lockstep does, plus each case's plant and controller arithmetic")
+          f"the SITL's lockstep does, plus each case's plant and controller arithmetic; the "
+          f"autopilot's loop work per tick is its own report (every pass but its wait)")
     rt = rows[-1]
     print(f"\nreal time x1 ({args.realtime_s:.0f} s, six_dof safe_sodo): step lateness p50 "
           f"{rt['lateness_p50_ms']:.3f} ms, p99 {rt['lateness_p99_ms']:.3f} ms, max "
@@ -364,7 +489,11 @@ def main(argv=None) -> list[dict]:
           f"{rt['floor_lateness_p99_ms']:.3f} ms, max {rt['floor_lateness_max_ms']:.3f} ms); "
           f"period jitter p50 {rt['jitter_p50_ms']:.3f} ms, p99 {rt['jitter_p99_ms']:.3f} ms, "
           f"max {rt['jitter_max_ms']:.3f} ms; overruns {rt['overruns']}; COMMAND_LONG -> ACK "
-          f"median {rt['cmd_rtt_median_ms']:.2f} ms, p99 {rt['cmd_rtt_p99_ms']:.2f} ms")
+          f"median {rt['cmd_rtt_median_ms']:.2f} ms, p99 {rt['cmd_rtt_p99_ms']:.2f} ms; "
+          f"autopilot loop work per tick {rt['ap_work_us']:.0f} us "
+          f"({rt['ap_work_over_lockstep']:.2f}x lockstep's); idle on the ground "
+          f"({args.idle_s:.0f} s, disarmed): plant {rt['idle_cpu_plant_pct']:.1f} %, autopilot "
+          f"{rt['idle_cpu_autopilot_pct']:.1f} % of a core")
     print(f"\npeak memory (VmHWM over every run above): plant {rss['plant']:.0f} MB, autopilot "
           f"{rss['autopilot']:.0f} MB")
     write_json(args.json, rows)
