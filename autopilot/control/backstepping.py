@@ -36,7 +36,7 @@ from numba.extending import register_jitable
 
 from . import _compiled as cp
 from .blocks.barrier import barrier_margin_kernel
-from .blocks.filters import filter_step_kernel
+from .blocks.filters import dsc_filter
 from .nominal import FlappingNominalModel
 from .ppc_nn import (CompiledFlappingController, NominalMatrices, check_positive, h_inv, h_t,
                      paper_frame, tracking_error)
@@ -82,11 +82,7 @@ def backstepping_member(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
                                        dx1d[2] - k_a[2] * err[2], dx1d[3] - k_a[3] * err[3]))
     coupling = h_t(sphi, cphi, sth, cth, err)  # c = H^T vartheta
     x2d_dot = z[6:10]  # scratch (no allocation per update)
-    for i in range(4):
-        if first:
-            z[i], x2d_dot[i] = x2d[i], 0.0
-        else:
-            z[i], x2d_dot[i] = filter_step_kernel(z[i], x2d[i], p.filter_gain_per_s, dt_s)
+    dsc_filter(z, 0, x2d, p.filter_gain_per_s, dt_s, first, x2d_dot)  # x2c in z[0:4]
     e2 = (x2[0] - x2d[0], x2[1] - x2d[1], x2[2] - x2d[2], x2[3] - x2d[3])
 
     w_v = p.nom_g_mps2 - p.k_vr_ps[0] * e2[0] + x2d_dot[0] - coupling[0]
@@ -100,12 +96,7 @@ def backstepping_member(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
     bpi = p.nom_b_pq_inv
     x3d = (v_pq[0] * bpi[0, 0] + v_pq[1] * bpi[0, 1], v_pq[0] * bpi[1, 0] + v_pq[1] * bpi[1, 1])
     x3d_dot = z[10:12]
-    for i in range(2):
-        if first:
-            z[4 + i], x3d_dot[i] = x3d[i], 0.0
-        else:
-            z[4 + i], x3d_dot[i] = filter_step_kernel(z[4 + i], x3d[i], p.filter_gain_per_s,
-                                                      dt_s)
+    dsc_filter(z, 4, x3d, p.filter_gain_per_s, dt_s, first, x3d_dot)  # x3c in z[4:6]
 
     e3 = (x3[0] - x3d[0], x3[1] - x3d[1])
     f3 = (-x2[2] - p.nom_inv_tau * x3[0], -x2[1] - p.nom_inv_tau * x3[1])

@@ -92,12 +92,12 @@ from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, 
 from .base import ActuatorCmd, Diag, Reference, VehicleState
 from .nominal import FlappingNominalModel
 from .blocks.barrier import barrier_kernel, barrier_margin_kernel
-from .blocks.filters import filter_step_kernel
+from .blocks.filters import dsc_filter
 from .blocks.discretise import zoh1_coefficients_kernel
 from .blocks.observer import do_estimate_kernel, do_step_kernel
 from .blocks.prescribed import performance_bound, performance_bound_kernel, transform_error_kernel
 from .blocks.rbf import (diagonal_centres, rbf_basis_into, rbf_output_into,
-                         sigma_modification_step_kernel)
+                         sigma_modification_step_kernel, weight_norm_kernel)
 from .blocks.saturation import smooth_saturation_kernel
 
 INPUT_NAMES = ("delta_lat_rad", "delta_lon_rad", "delta_col_rad", "delta_ped_rad")
@@ -375,13 +375,8 @@ def make_ppc_member(ppf_bound, on_saturation):
         coupling = h_t(sphi, cphi, sth, cth, rv)  # c = M1^T varpi = H^T R varpi
 
         # command filter for dx2d/dt
-        x2c = z[o_x2c:o_x2c + 4]
         x2d_dot = tmp[8:12]
-        for i in range(4):
-            if first:
-                x2c[i], x2d_dot[i] = x2d[i], 0.0
-            else:
-                x2c[i], x2d_dot[i] = filter_step_kernel(x2c[i], x2d[i], p.filter_gain_per_s, dt_s)
+        dsc_filter(z, o_x2c, x2d, p.filter_gain_per_s, dt_s, first, x2d_dot)
         e2 = (x2[0] - x2d[0], x2[1] - x2d[1], x2[2] - x2d[2], x2[3] - x2d[3])
 
         # loop 2a: (v, r) -> collective, pedal (31), saturated about trim
@@ -432,13 +427,8 @@ def make_ppc_member(ppf_bound, on_saturation):
                                        x3d[1] - u_pq[1]), g_v, sphi, cphi, sth, cth)
 
         # command filter for dx3d/dt
-        x3c = z[o_x3c:o_x3c + 2]
         x3d_dot = tmp[22:24]
-        for i in range(2):
-            if first:
-                x3c[i], x3d_dot[i] = x3d[i], 0.0
-            else:
-                x3c[i], x3d_dot[i] = filter_step_kernel(x3c[i], x3d[i], p.filter_gain_per_s, dt_s)
+        dsc_filter(z, o_x3c, x3d, p.filter_gain_per_s, dt_s, first, x3d_dot)
 
         # loop 3: flapping with the log-type BLF (43)
         e3 = (x3[0] - x3d[0], x3[1] - x3d[1])
@@ -480,11 +470,7 @@ def make_ppc_member(ppf_bound, on_saturation):
         for i in range(6):
             z[o_x0 + i], z[o_f0 + i] = x_obs[i], f0[i]
         for k in range(3):
-            norm2 = 0.0
-            for j in range(n):
-                for m in range(2):
-                    norm2 += w[k, j, m] * w[k, j, m]
-            d[D_NN_NORM + k] = np.sqrt(norm2)
+            d[D_NN_NORM + k] = weight_norm_kernel(w[k])
 
         u[0], u[1], u[2], u[3] = cyc[0], cyc[1], d_col, d_ped
         for i in range(4):

@@ -101,14 +101,15 @@ from ._compiled import R_ACC, R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_
 from .blocks.barrier import barrier_kernel, barrier_margin_kernel
 from .blocks.discretise import zoh1_coefficients_kernel
 from .blocks.prescribed import performance_bound_kernel, transform_error_kernel
-from .blocks.rbf import diagonal_centres, rbf_basis_into, rbf_output_into
+from .blocks.filters import dsc_filter
+from .blocks.rbf import diagonal_centres, rbf_basis_into, rbf_output_into, weight_norm_kernel
 from .blocks.saturation import smooth_saturation_kernel
 from .nominal import SixDofNominalModel
 from .ppc_nn import BLF_CLIP, RbfNetworkGains, adapt_weights, advance_observer, check_positive
 from .blocks.inverse import (desired_force, euler_rates_to_body, euler_trig, gyroscopic,
                              h_transpose, inverse_solution_2, shaft_thrust, thrust_axis_attitude)
-from .safe_sodo import (STATE_CHANNELS, bound_margins, check_safe_sodo, dsc_filter,
-                        force_lag_step, observer_nominal, protect_group)
+from .safe_sodo import (STATE_CHANNELS, bound_margins, check_safe_sodo, force_lag_step,
+                        observer_nominal, protect_group)
 
 _G_POS, _G_EULER = 0, 3  # first channel of each group in STATE_CHANNELS
 _FLAP = 6  # the flapping channels' first index in STATE_CHANNELS
@@ -300,7 +301,7 @@ def reference_jumped(p, z, o_refp, ref, dt_s):
 
 @register_jitable
 def rate_limited_filter(z, off, x_in, gain_per_s, rate_max, dt_s, first, lam_dot):
-    """The DSC filter (``safe_sodo.dsc_filter``) with its rate clipped to +-``rate_max``, in
+    """The DSC filter (``blocks.filters.dsc_filter``) with its rate clipped to +-``rate_max``, in
     z[off:off + n]; writes lambda_dot, returns the lambda view. OURS: the attitude reference
     then moves no faster than the flapping band lets the attitude follow (a 2 m step of the
     streamed position asked 0.5 rad of pitch within 0.05 s, which the pitch could not follow
@@ -558,11 +559,7 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     for i in range(9):
         d[D_LAMBDA_POS_NED_M + i] = z[o_lam + i]
     for k in range(2):
-        norm2 = 0.0
-        for jj in range(n):
-            for m in range(2):
-                norm2 += w[k, jj, m] * w[k, jj, m]
-        d[D_NN_NORM_PQ + k] = np.sqrt(norm2)
+        d[D_NN_NORM_PQ + k] = weight_norm_kernel(w[k])
     for i in range(4):
         d[D_NN_PQ_RADPS2 + i] = nn[i]
     d[D_T_MR_D_N], d[D_T_TR_D_N] = t_mr, t_tr

@@ -92,7 +92,7 @@ from numba.extending import register_jitable
 from . import _compiled as cp
 from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, X_POS, X_VEL
 from .nominal import SixDofNominalModel, rotor_torque_kernel
-from .blocks.filters import filter_step_kernel
+from .blocks.filters import dsc_filter, filter_step_kernel
 from .blocks.inverse import (desired_force, euler_rates_to_body, euler_trig, gyroscopic,
                              h_transpose, inverse_solution_2, rotate, shaft_thrust,
                              thrust_axis_attitude)
@@ -281,20 +281,6 @@ def check_safe_sodo(xin, ref, bnd, p, chan_idx):
             if p.protection_code == _RBP and not 2.0 * group_params(p, c)[1] <= hi - lo:
                 return cp.STATUS_BUFFER
     return cp.STATUS_OK
-
-
-@register_jitable
-def dsc_filter(z, off, x_in, gain_per_s, dt_s, first, lam_dot):
-    """DSC filter in z[off:off + n]: start at the input on the first update, then the blocks'
-    exact exponential step; writes lambda_dot, returns the lambda view."""
-    n = len(x_in)
-    lam = z[off:off + n]
-    for i in range(n):
-        if first:
-            lam[i], lam_dot[i] = x_in[i], 0.0
-        else:
-            lam[i], lam_dot[i] = filter_step_kernel(lam[i], x_in[i], gain_per_s, dt_s)
-    return lam
 
 
 # -- per-member state vector: SODO states zeta1, zeta2 (8 each: [vel (3), omega (3), alpha (2)]),

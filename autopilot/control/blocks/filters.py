@@ -17,6 +17,9 @@ so the output is exactly the integral of the derivative, a ramp of slope s gives
 K dt -> 0 it tends to the continuous ``K (x_in - lambda)``.
 
 Elementwise; arrays of shape (..., n); the gain is diagonal (scalar or broadcastable to (..., n)).
+The compiled controllers' members call ``dsc_filter``: one loop's filters in their state vector,
+started at their inputs on the first update after reset, then stepped by ``filter_step_kernel``
+(the one copy of that start-or-step loop: both papers' members and their variants use it).
 """
 
 from __future__ import annotations
@@ -33,6 +36,23 @@ def filter_step_kernel(lam, x_in, gain_per_s, dt_s):
     math of :func:`filter_step`)."""
     lam_dot = (x_in - lam) * (-np.expm1(-gain_per_s * dt_s) / dt_s)
     return lam + dt_s * lam_dot, lam_dot
+
+
+@register_jitable
+def dsc_filter(z, off, x_in, gain_per_s, dt_s, first, lam_dot):
+    """The n filters of one loop of a compiled member, their outputs lambda in ``z[off:off + n]``
+    (n = ``len(x_in)``, a tuple or a flat view): at the first update after reset they start at
+    their inputs with zero derivative (the specs' initialisation), after it each takes
+    :func:`filter_step_kernel`'s step under the scalar gain ``gain_per_s``. Writes
+    lambda_dot into ``lam_dot`` (n,) and returns the lambda view; unchecked, no allocation."""
+    n = len(x_in)
+    lam = z[off:off + n]
+    for i in range(n):
+        if first:
+            lam[i], lam_dot[i] = x_in[i], 0.0
+        else:
+            lam[i], lam_dot[i] = filter_step_kernel(lam[i], x_in[i], gain_per_s, dt_s)
+    return lam
 
 
 def filter_rate(lam, x_in, gain_per_s):

@@ -23,7 +23,7 @@ Compiled controllers call the jit-callable kernels: ``rbf_node_kernel`` and
 :class:`AdaptiveRbf` use too (``sigma_modification_kernel`` is the law's continuous-time rate);
 ``rbf_basis_into`` and ``rbf_output_into`` are the loop forms (one member, into given buffers) of
 the squared distance and of ``W^T S``, which the numpy functions write as einsum (a unit test
-compares both to 1e-12).
+compares both to 1e-12); ``weight_norm_kernel`` is the weights' norm the members report.
 """
 
 from __future__ import annotations
@@ -77,6 +77,17 @@ def rbf_output_into(weights, basis, out):
         for j in range(weights.shape[0]):
             acc += weights[j, m] * basis[j]
         out[m] = acc
+
+
+@register_jitable
+def weight_norm_kernel(weights):
+    """The Frobenius norm ``||W||`` of one network's weights W (N, m) (the compiled members'
+    ``nn_norm_*`` diagnostics), summed over the nodes, then the outputs."""
+    norm2 = 0.0
+    for j in range(weights.shape[0]):
+        for m in range(weights.shape[1]):
+            norm2 += weights[j, m] * weights[j, m]
+    return np.sqrt(norm2)
 
 
 def diagonal_centres(n_nodes: int = 11, n_inputs: int = 1, lo: float = -2.0, hi: float = 2.0):
