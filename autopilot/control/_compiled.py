@@ -4,9 +4,9 @@ The papers' controllers write their per-tick math once, as a numba-compiled func
 helicopter over flat float64 arrays (state vector, measured state, reference, a gains record);
 a batch runs the same compiled function on each member in a ``prange`` loop, exactly as the
 plant's ``sitl_plant.integrate`` does, so a batch member equals the single controller bit for
-bit. The controller classes are thin wrappers that keep the ``Controller`` contract: they pack
-the records below, call the compiled function, and unpack the command and the ``Diag``; the
-6-DOF ones that read the bounds share one, ``BoundedController``.
+bit. The controller classes are thin subclasses of one wrapper, ``CompiledController``, that
+keeps the ``Controller`` contract: it packs the records below, calls the compiled function, and
+unpacks the command and the ``Diag``, with or without the reference's bounds.
 
 No math lives here (OURS: implementation plumbing).
 """
@@ -376,24 +376,32 @@ class BoundLayout:
         self.diag_items = diag.items(skip={f"margin_{c}" for c in channels if c not in names})
 
 
-class BoundedController:
-    """The wrapper of a compiled 6-DOF controller that reads the reference's bounds (the 2023
-    paper's, its variants, the 2018 ideas on the 6-DOF helicopter): the ``Controller``
-    contract around ``Kernels``, a gains record, a diagnostic layout over ``channels``
-    (``margin_<channel>`` per bounded channel) and the state vector a subclass's
-    ``_initial_state(xin)`` gives at reset. The member gets the time since reset.
+class CompiledController:
+    """The one wrapper of the compiled controllers (the 2018 paper's two and its variant, the
+    2023 paper's, its variants, the 2018 ideas on the 6-DOF helicopter): the ``Controller``
+    contract around ``Kernels``, a gains record, a diagnostic layout and the state vector a
+    subclass's ``_initial_state(xin)`` gives at reset. The member gets the time since reset
+    (the time origin of a prescribed bound) and one auxiliary array: for a member that reads the
+    reference's bounds over ``channels``, where each channel finds its bound (``BoundLayout``;
+    ``margin_<channel>`` is reported for the bounded channels only); for one that reads no bound
+    (``channels`` None), a fixed ``aux`` (the RBF centres, say), and every diagnostic entry.
 
-    A subclass sets ``_who`` and calls ``_setup`` in its ``__init__``."""
+    A subclass sets ``input_names`` and ``_who`` and calls ``_setup`` in its ``__init__``."""
 
-    input_names = ("t_mr_n", "t_tr_n", "cyc_a", "cyc_b")
-    _who = "BoundedController"
+    input_names: tuple[str, ...] = ()
+    _who = "CompiledController"
     _dt_min_s, _dt_max_s = 1e-4, 0.05
 
     def _setup(self, kernels: Kernels, record: np.ndarray, diag: DiagLayout,
-               channels: tuple[str, ...]) -> None:
+               channels: tuple[str, ...] | None = None, aux: np.ndarray | None = None) -> None:
+        """The kernels, gains record and diagnostic layout; ``channels``: the bounded channels
+        whose bounds the member reads, or None (it reads none and gets ``aux``)."""
+        if (channels is None) == (aux is None):
+            raise TypeError(f"{self._who}: give either the bounded channels or a fixed aux")
         self._kernels, self._record, self._diag, self._channels = kernels, record, diag, channels
         self._one, self._batch_fn = kernels.one, kernels.batch
-        self._layout = BoundLayout(None, channels, diag)
+        self._layout = BoundLayout(None, channels or (), diag)
+        self._aux = aux
         self._z = None
 
     def _initial_state(self, xin: np.ndarray) -> np.ndarray:
@@ -404,6 +412,14 @@ class BoundedController:
         if names != self._layout.names:
             self._layout = BoundLayout(names, self._channels, self._diag)
         return self._layout
+
+    def _aux_for(self, names: tuple[str, ...] | None) -> tuple[np.ndarray, tuple]:
+        """The member's auxiliary array and the diagnostic entries for a reference whose bounds
+        are over ``names`` (None: no bounds)."""
+        if self._channels is None:
+            return self._aux, self._layout.diag_items
+        lay = self._layout_for(names)
+        return lay.chan_idx, lay.diag_items
 
     def reset(self, t_s: float, x: VehicleState) -> None:
         """Start a run at ``t_s`` from the measured state ``x`` (``_initial_state``); the
@@ -422,48 +438,57 @@ class BoundedController:
 
     def update(self, t_s: float, x: VehicleState, ref: Reference):
         """Command ``(..., 4)`` in ``input_names`` order and the diagnostics at ``t_s``."""
+        u, d, items = self._step(t_s, x, ref)
+        diag = self._diag
+        return ActuatorCmd(u, self.input_names), Diag.lazy(lambda: diag.values(d, items))
+
+    def _step(self, t_s: float, x: VehicleState, ref: Reference):
+        """The checked compiled update at ``t_s``: the command ``batch + (4,)``, the raw
+        diagnostic array ``batch + (size,)`` and its entries (``DiagLayout.items``)."""
         who = f"{self._who}.update"
         t = require_finite_time(who, t_s)
         if self._z is None:
             raise RuntimeError(f"{who} called before reset")
-        bounds = ref.bounds
-        lay = self._layout_for(None if bounds is None else tuple(bounds.names))
-        batch, diag = self._batch, self._diag
+        bounds = None if self._channels is None else ref.bounds
+        aux, items = self._aux_for(None if bounds is None else tuple(bounds.names))
+        batch, size = self._batch, self._diag.size
         dt_s = clipped_dt(t, self._t_prev_s, self._dt_min_s, self._dt_max_s)
         t_rel = t - self._t_reset_s
         arrays = ((NO_BOUNDS,) * 4 if bounds is None
                   else (bounds.lo, bounds.hi, bounds.lo_rate, bounds.hi_rate))
         if batch == ():
-            out = np.empty(N_U + diag.size)
+            out = np.empty(N_U + size)
             status = self._one(t_rel, dt_s, self._first, x.pos_ned_m, x.vel_ned_mps,
                                x.euler_rad, x.omega_frd_radps, x.flap_rad, ref.pos_ned_m,
                                ref.vel_ned_mps, ref.acc_ned_mps2, ref.euler_rad,
                                ref.euler_rate_radps, ref.euler_acc_radps2, *arrays,
-                               self._record, lay.chan_idx, self._z, out)
+                               self._record, aux, self._z, out)
             u, d = out[:N_U], out[N_U:]
         else:
             rows, xr, rr = batch_rows(who, x, ref, batch)
-            br = as_rows(who, "bounds", np.concatenate(arrays, -1).astype(float), batch)
-            u, d = np.empty((rows, N_U)), np.empty((rows, diag.size))
-            status = self._batch_fn(t_rel, dt_s, self._first, xr, rr, br, self._record,
-                                    lay.chan_idx, self._z, u, d)
-            u, d = u.reshape(batch + (N_U,)), d.reshape(batch + (diag.size,))
+            br = (np.zeros((rows, 0)) if bounds is None
+                  else as_rows(who, "bounds", np.concatenate(arrays, -1).astype(float), batch))
+            u, d = np.empty((rows, N_U)), np.empty((rows, size))
+            status = self._batch_fn(t_rel, dt_s, self._first, xr, rr, br, self._record, aux,
+                                    self._z, u, d)
+            u, d = u.reshape(batch + (N_U,)), d.reshape(batch + (size,))
         if status != STATUS_OK:
             refuse(who, status, x, ref)
         self._t_prev_s = t
         self._first = False
-        return ActuatorCmd(u, self.input_names), Diag.lazy(lambda: diag.values(d, lay.diag_items))
+        return u, d, items
 
     def compiled_loop(self, bound_names: tuple[str, ...]) -> LoopSpec:
         """The compiled update for a loop that runs it itself (``LoopSpec``), for a reference
-        whose bounds are over ``bound_names`` (empty: none)."""
+        whose bounds are over ``bound_names`` (empty: none; not read by a member without
+        bounded channels)."""
         if self._z is None:
             raise RuntimeError(f"{self._who}.compiled_loop called before reset")
-        lay = self._layout_for(tuple(bound_names) or None)
+        aux, items = self._aux_for(tuple(bound_names) or None)
         z = self._z if self._batch != () else self._z.reshape(1, -1)
-        return LoopSpec(self._kernels, self._record, lay.chan_idx, z, self._t_reset_s,
-                        self._t_prev_s, self._first, self._dt_min_s, self._dt_max_s, True,
-                        self._diag, lay.diag_items, f"{self._who}.update", self._loop_finished)
+        return LoopSpec(self._kernels, self._record, aux, z, self._t_reset_s, self._t_prev_s,
+                        self._first, self._dt_min_s, self._dt_max_s, self._channels is not None,
+                        self._diag, items, f"{self._who}.update", self._loop_finished)
 
     def _loop_finished(self, t_last_s: float) -> None:
         self._t_prev_s = t_last_s

@@ -24,7 +24,8 @@ Batch-aware: leading batch axes on every state and reference field, fixed at ``r
 
 Compiled (OURS, implementation): the law is written once, in ``backstepping_member``, compiled
 with numba for one helicopter and run per member (``prange``) for a batch, through the wrapper
-``ppc_nn.CompiledFlappingController`` it shares with the proposed controller.
+``_compiled.CompiledController`` it shares with the proposed controller (and every compiled
+controller).
 """
 
 from __future__ import annotations
@@ -38,8 +39,8 @@ from . import _compiled as cp
 from .blocks.barrier import barrier_margin_kernel
 from .blocks.filters import dsc_filter
 from .nominal import FlappingNominalModel
-from .ppc_nn import (CompiledFlappingController, NominalMatrices, check_positive, h_inv, h_t,
-                     paper_frame, tracking_error)
+from .ppc_nn import (INPUT_NAMES, NominalMatrices, check_positive, h_inv, h_t, paper_frame,
+                     tracking_error)
 
 
 @dataclass(frozen=True)
@@ -122,7 +123,7 @@ def backstepping_member(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
         d[D_BLF_M + i] = barrier_margin_kernel(e3[i], p.flap_bound_rad[i])
 
 
-class BacksteppingController(CompiledFlappingController):
+class BacksteppingController(cp.CompiledController):
     """Plain backstepping with command filters (spec section 6); see the module docstring.
 
     Parameters
@@ -131,6 +132,7 @@ class BacksteppingController(CompiledFlappingController):
         Gains and nominal model (defaults: spec sections 6, 4.5 and 2).
     """
 
+    input_names = INPUT_NAMES
     _who = "BacksteppingController"
 
     def __init__(self, gains: BacksteppingGains | None = None):
@@ -141,7 +143,8 @@ class BacksteppingController(CompiledFlappingController):
         values = cp.dataclass_values(g)
         values.update(filter_gain_per_s=1.0 / g.cmd_filter_tau_s,
                       **NominalMatrices(g).record_values())
-        self._setup(backstepping_member, cp.gains_record(values), np.zeros((1, 4)), DIAG)
+        self._setup(cp.compiled(backstepping_member), cp.gains_record(values), DIAG,
+                    aux=np.zeros((1, 4)))
 
     def _initial_state(self, xin: np.ndarray) -> np.ndarray:
         """The command filters start at their first inputs (set by the first update)."""

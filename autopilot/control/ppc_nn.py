@@ -69,7 +69,8 @@ Compiled (OURS, implementation): the per-tick math above is written once, in the
 ``make_ppc_member`` makes, a numba-compiled function of one helicopter over flat float64 arrays
 (the blocks' jit-callable kernels do the blocks' math); a batch runs it on each member in a
 ``prange`` loop, so a batch member equals the single controller bit for bit.
-``PpcNnController`` is the thin wrapper that keeps the contract (checks, packing, ``Diag``).
+``PpcNnController`` is the thin wrapper that keeps the contract (checks, packing, ``Diag``:
+``_compiled.CompiledController``, the one wrapper of every compiled controller).
 The member has two seams, loop 1's bound and a look at the inputs' saturation excess: this
 controller's ``ppc_member`` passes the paper's rho(t) unchanged and ignores the excess, so its
 arithmetic is the paper's laws above and nothing else; the variant ``ppc_nn_sat`` (OURS, its own
@@ -89,7 +90,6 @@ from numba.extending import register_jitable
 from . import _compiled as cp
 from ._jit_cache import jit
 from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, X_POS, X_VEL
-from .base import ActuatorCmd, Diag, Reference, VehicleState
 from .nominal import FlappingNominalModel
 from .blocks.barrier import barrier_kernel, barrier_margin_kernel
 from .blocks.filters import dsc_filter
@@ -101,12 +101,9 @@ from .blocks.rbf import (diagonal_centres, rbf_basis_into, rbf_output_into,
 from .blocks.saturation import smooth_saturation_kernel
 
 INPUT_NAMES = ("delta_lat_rad", "delta_lon_rad", "delta_col_rad", "delta_ped_rad")
-DT_MIN_S, DT_MAX_S = 1e-4, 0.05
 BLF_CLIP = 0.999
 """Largest |e3| / barrier passed to the barrier terms (a guard: beyond it nu is evaluated at the
 clip and ``blf_clipped`` is set)."""
-
-batch_shape_of = cp.batch_shape_of
 
 
 @dataclass(frozen=True)
@@ -509,84 +506,7 @@ def check_positive(who: str, gains, names: tuple[str, ...], allow_zero: tuple[st
             raise ValueError(f"{who}: {name} must be finite and {rule}, got {v!r}")
 
 
-class CompiledFlappingController:
-    """The wrapper both 2018 controllers share: the contract around a compiled member function
-    (``_member``), a gains record (``_record``), auxiliary arrays (``_aux``), a state-vector
-    size and a reset (``_initial_state``)."""
-
-    input_names = INPUT_NAMES
-    _who = "CompiledFlappingController"
-
-    def _setup(self, member, record: np.ndarray, aux: np.ndarray, diag: cp.DiagLayout):
-        self._kernels = cp.compiled(member)
-        self._one, self._batch_fn = self._kernels.one, self._kernels.batch
-        self._record, self._aux, self._diag = record, aux, diag
-        self._t_reset_s: float | None = None
-
-    def reset(self, t_s: float, x: VehicleState) -> None:
-        """Start a run at ``t_s`` (the PPF's time origin) from the measured state ``x``."""
-        who = f"{self._who}.reset"
-        batch = batch_shape_of(who, x)
-        t = cp.require_finite_time(who, t_s)
-        xin = cp.pack_state(x)
-        if not np.all(np.isfinite(xin)):
-            cp.refuse(who, cp.STATUS_BAD_STATE, x, None)
-        self._batch = batch
-        self._z = self._initial_state(xin)
-        if batch != ():
-            self._z = np.ascontiguousarray(self._z.reshape(-1, self._z.shape[-1]))
-        self._t_reset_s = self._t_prev_s = t
-        self._first = True
-
-    def update(self, t_s: float, x: VehicleState, ref: Reference) -> tuple[ActuatorCmd, Diag]:
-        """Command ``(..., 4)`` in ``input_names`` order and the diagnostics at ``t_s``."""
-        who = f"{self._who}.update"
-        if self._t_reset_s is None:
-            raise RuntimeError(f"{who} called before reset")
-        t = cp.require_finite_time(who, t_s)
-        batch = self._batch
-        first = self._first
-        dt_s = cp.clipped_dt(t, self._t_prev_s, DT_MIN_S, DT_MAX_S)
-        t_rel = t - self._t_reset_s
-        size = self._diag.size
-        if batch == ():
-            out = np.empty(cp.N_U + size)
-            nb = cp.NO_BOUNDS
-            status = self._one(t_rel, dt_s, first, x.pos_ned_m, x.vel_ned_mps, x.euler_rad,
-                               x.omega_frd_radps, x.flap_rad, ref.pos_ned_m, ref.vel_ned_mps,
-                               ref.acc_ned_mps2, ref.euler_rad, ref.euler_rate_radps,
-                               ref.euler_acc_radps2, nb, nb, nb, nb, self._record, self._aux,
-                               self._z, out)
-            u, d = out[:cp.N_U], out[cp.N_U:]
-        else:
-            rows, xr, rr = cp.batch_rows(who, x, ref, batch)
-            u, d = np.empty((rows, cp.N_U)), np.empty((rows, size))
-            status = self._batch_fn(t_rel, dt_s, first, xr, rr, np.zeros((rows, 0)),
-                                    self._record, self._aux, self._z, u, d)
-            u, d = u.reshape(batch + (cp.N_U,)), d.reshape(batch + (size,))
-        if status != cp.STATUS_OK:
-            cp.refuse(who, status, x, ref)
-        self._t_prev_s = t
-        self._first = False
-        layout = self._diag
-        return ActuatorCmd(u, self.input_names), Diag.lazy(lambda: layout.values(d))
-
-    def compiled_loop(self, bound_names: tuple[str, ...]) -> cp.LoopSpec:
-        """The compiled update for a loop that runs it itself (``cp.LoopSpec``); the bounds
-        are not read."""
-        if self._t_reset_s is None:
-            raise RuntimeError(f"{self._who}.compiled_loop called before reset")
-        z = self._z if self._batch != () else self._z.reshape(1, -1)
-        return cp.LoopSpec(self._kernels, self._record, self._aux, z, self._t_reset_s,
-                           self._t_prev_s, self._first, DT_MIN_S, DT_MAX_S, False, self._diag,
-                           self._diag._all, f"{self._who}.update", self._loop_finished)
-
-    def _loop_finished(self, t_last_s: float) -> None:
-        self._t_prev_s = t_last_s
-        self._first = False
-
-
-class PpcNnController(CompiledFlappingController):
+class PpcNnController(cp.CompiledController):
     """Prescribed-performance NN/DO backstepping with a BLF flapping loop (paper Eqs. (22), (31)
     -(36), (43)-(45)); see the module docstring.
 
@@ -596,6 +516,7 @@ class PpcNnController(CompiledFlappingController):
         Design constants and nominal model (defaults: spec section 4.5 and section 2).
     """
 
+    input_names = INPUT_NAMES
     _who = "PpcNnController"
 
     def __init__(self, gains: PpcNnGains | None = None):
@@ -621,8 +542,8 @@ class PpcNnController(CompiledFlappingController):
         values = cp.dataclass_values(g)
         values.update(rho0=rho0, rho_inf=rho_inf, filter_gain_per_s=1.0 / g.cmd_filter_tau_s,
                       **extra, **nom.record_values())
-        self._setup(member, cp.gains_record(values),
-                    diagonal_centres(g.nn_nodes, 4, g.nn_centre_lo, g.nn_centre_hi), diag)
+        self._setup(cp.compiled(member), cp.gains_record(values), diag,
+                    aux=diagonal_centres(g.nn_nodes, 4, g.nn_centre_lo, g.nn_centre_hi))
 
     def _initial_state(self, xin: np.ndarray) -> np.ndarray:
         """W = 0, zero observer estimates (xi(0) = -Lambda x(0)); filters start at the first

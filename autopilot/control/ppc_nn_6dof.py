@@ -108,8 +108,8 @@ from .nominal import SixDofNominalModel
 from .ppc_nn import BLF_CLIP, RbfNetworkGains, adapt_weights, advance_observer, check_positive
 from .blocks.inverse import (desired_force, euler_rates_to_body, euler_trig, gyroscopic,
                              h_transpose, inverse_solution_2, shaft_thrust, thrust_axis_attitude)
-from .safe_sodo import (STATE_CHANNELS, bound_margins, check_safe_sodo, force_lag_step,
-                        observer_nominal, protect_group)
+from .safe_sodo import (INPUT_NAMES, STATE_CHANNELS, bound_margins, check_safe_sodo,
+                        force_lag_step, observer_nominal, protect_group)
 
 _G_POS, _G_EULER = 0, 3  # first channel of each group in STATE_CHANNELS
 _FLAP = 6  # the flapping channels' first index in STATE_CHANNELS
@@ -566,7 +566,7 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     bound_margins(xin, bnd, chan_idx, d, D_MARGIN_POS_N_M)
 
 
-class PpcNn6DofController(cp.BoundedController):
+class PpcNn6DofController(cp.CompiledController):
     """The 2018 paper's PPF/RBF/BLF inner loop with a 2023-style position loop on the 6-DOF
     helicopter (see the module docstring).
 
@@ -584,6 +584,7 @@ class PpcNn6DofController(cp.BoundedController):
     and moment, and ``margin_<channel>`` per bounded channel.
     """
 
+    input_names = INPUT_NAMES
     _who = "PpcNn6DofController"
 
     def __init__(self, gains: PpcNn6DofGains | None = None):

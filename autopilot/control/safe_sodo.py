@@ -76,7 +76,7 @@ jit-callable helpers that ``safe_sodo_sat_member`` calls too, so the variant rep
 paper's update (numba inlines them: the compiled code and its results are unchanged); a batch runs it on each member in a ``prange`` loop, so a batch
 member equals the single controller bit for bit. ``SafeSodoController`` is the thin wrapper that
 keeps the contract (checks, packing of the state, reference and bounds, ``Diag``: the 6-DOF
-wrappers' ``_compiled.BoundedController``).
+compiled controllers' one wrapper, ``_compiled.CompiledController``).
 
 One file (about 630 lines) because it is one paper's controller: the SPA, the DSC chain and the
 three SODOs are one update; its blocks live in ``blocks/``.
@@ -106,6 +106,8 @@ FLAP_CHANNELS = ("flap_a_rad", "flap_b_rad")
 STATE_CHANNELS = POS_CHANNELS + EULER_CHANNELS + FLAP_CHANNELS
 """The constrainable channels, in the order of the compiled function's channel index."""
 
+INPUT_NAMES = ("t_mr_n", "t_tr_n", "cyc_a", "cyc_b")
+"""The 6-DOF model's inputs, the order of the command (main and tail rotor thrust, cyclic)."""
 PROTECTIONS = ("spa", "none", "rbp")
 _SPA, _NONE, _RBP = 0, 1, 2  # protection codes in the gains record
 _UNBOUNDED_HALF_WIDTH = 1e6  # box given to the SPA for a channel without a bound (case 3 always)
@@ -563,7 +565,7 @@ def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     update_end(p, xin, bnd, chan_idx, z, u, d)
 
 
-class SafeSodoController(cp.BoundedController):
+class SafeSodoController(cp.CompiledController):
     """The paper's SODO-based safe tracking controller (and, by its gains, the Fig. 14 variants).
 
     Parameters
@@ -579,9 +581,10 @@ class SafeSodoController(cp.BoundedController):
     e1..e5, the disturbance estimates and their derivative estimates, the desired force /
     thrust / moment and, per constrained channel, the distance of the measured state to its
     nearer bound (``margin_<channel>``). For one helicopter a scalar entry is a numpy float64.
-    The contract's checks, packing and ``Diag`` are ``cp.BoundedController``'s.
+    The contract's checks, packing and ``Diag`` are ``cp.CompiledController``'s.
     """
 
+    input_names = INPUT_NAMES
     _who = "SafeSodoController"
     # what a variant with its own compiled update replaces (``safe_sodo_sat.py``)
     _gains_type, _member = SafeSodoGains, staticmethod(safe_sodo_member)
