@@ -359,16 +359,15 @@ class SafeSodoSatController(SafeSodoController):
         values.update(act_lo=lo, act_hi=hi, act_rate_per_s=rate)
         return values
 
-    def update(self, t_s, x, ref):
-        cmd, diag = super().update(t_s, x, ref)
-        self._last_diag = diag
-        return cmd, diag
+    def _step(self, t_s, x, ref):
+        u, d, items = super()._step(t_s, x, ref)
+        self._last_d = d  # the raw diagnostics: bound_warning reads two entries every tick
+        return u, d, items
 
     def bound_warning(self) -> tuple[str, float] | None:
         """The soonest predicted crossing of the last update, or None (a batch: None)."""
-        diag = getattr(self, "_last_diag", None)
-        if diag is None or self._batch != ():
+        d = getattr(self, "_last_d", None)
+        if d is None or self._batch != ():
             return None
-        v = diag.values
-        c = int(v["warn_channel"])
-        return (STATE_CHANNELS[c], float(v["warn_in_s"])) if c >= 0 else None
+        c = int(d[D_WARN_CH])
+        return (STATE_CHANNELS[c], float(d[D_WARN_IN])) if c >= 0 else None
