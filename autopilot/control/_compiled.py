@@ -174,15 +174,7 @@ def compile_controller(member, check=check_finite_inputs) -> Kernels:
                 return status
         return STATUS_OK
 
-    def serial(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
-        status = check_all(xin, ref, bnd, p, aux)
-        if status == STATUS_OK:
-            for i in range(xin.shape[0]):
-                member_c(t_rel_s, dt_s, first, xin[i], ref[i], bnd[i], p[0], aux, z[i], u[i],
-                         d[i])
-        return status
-
-    def parallel(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
+    def run_all(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
         status = check_all(xin, ref, bnd, p, aux)
         if status == STATUS_OK:
             for i in numba.prange(xin.shape[0]):  # members are independent: one thread each
@@ -191,8 +183,8 @@ def compile_controller(member, check=check_finite_inputs) -> Kernels:
         return status
 
     one_c = jit(one)
-    serial_c = jit(serial)
-    parallel_c = jit(parallel, parallel=True)
+    serial_c = jit(run_all)  # compiled without parallel=True, prange is a plain range loop
+    parallel_c = jit(run_all, parallel=True)
 
     def batch_dispatch(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
         fn = parallel_c if xin.shape[0] >= PARALLEL_MIN_MEMBERS else serial_c
