@@ -150,3 +150,32 @@ def test_the_warner_speaks_once_per_episode():
     assert len(sent) == 1 and "pos_e_m" in sent[0]
     assert w.update(10.0, ("pos_e_m", 1.0)) is not None and w.episodes == 2
     assert w.update(10.004, ("pos_d_m", 1.0)) is not None and w.episodes == 3
+
+
+def test_bound_warning_names_the_predicted_crossing_of_the_last_update():
+    # GIVEN the controller at the cave's start, its reference with the cave's bounds
+    import dataclasses
+    from autopilot.control.safe_sodo import STATE_CHANNELS
+    sc = load_scenario(SCENARIO)
+    x, ref = sc.make_plant().vehicle_state(), sc.trajectory.at(0.0)
+    ctrl = make_controller("safe_sodo_sat", "six_dof")
+    ctrl.reset(0.0, x)
+    assert ctrl.bound_warning() is None  # no update yet
+    # WHEN it is at rest, then moving east towards the Y bound 4.5 m away, faster each update
+    seen = []
+    for k, vel_e_mps in enumerate((0.0, 5.0, 10.0, 20.0)):
+        moving = dataclasses.replace(x, vel_ned_mps=np.array([0.0, vel_e_mps, 0.0]))
+        _, diag = ctrl.update(0.004 * (k + 1), moving, ref)
+        seen.append(ctrl.bound_warning())
+        # THEN the warning is the soonest crossing its diagnostics predict, or None
+        c = int(diag.values["warn_channel"])
+        assert seen[-1] == ((STATE_CHANNELS[c], float(diag.values["warn_in_s"])) if c >= 0
+                            else None)
+    assert seen[0] is None
+    assert [s[0] for s in seen[1:]] == ["pos_e_m"] * 3
+    assert seen[1][1] > seen[2][1] > seen[3][1] > 0.0  # sooner the faster it goes
+    # AND a batch has no single warning
+    batch = type(x)(*(np.stack([getattr(x, f.name)] * 2) for f in dataclasses.fields(x)))
+    ctrl.reset(0.0, batch)
+    ctrl.update(0.004, batch, ref)
+    assert ctrl.bound_warning() is None
