@@ -24,7 +24,8 @@ in ``LoopStats`` (``loop_stats.py``) and sent as NAMED_VALUE_FLOAT once per simu
 (``heli-sitl`` prints them at exit).
 
 What is not here: the vehicle's commands (``protocol/vehicle_commands.py``: ARM_DISARM's force
-magic, DO_SET_MODE in the identity's numbering, DO_REPOSITION's conversion), the setpoints'
+magic, DO_SET_MODE in the identity's numbering, DO_REPOSITION's conversion, the mission
+server's callbacks with ArduPilot's home at seq 0), the setpoints'
 checks (``protocol/setpoints.py``), arming (``guidance/arming.py``). The node reads the vehicle
 through its public methods only (tests/contract/test_vehicle_privacy.py).
 
@@ -62,8 +63,7 @@ from .protocol.param_server import ParamServer
 from .protocol.setpoints import frame_problem
 from .protocol.streams import StreamScheduler
 from .protocol.telemetry import TelemetryContext
-from .protocol.vehicle_commands import register_vehicle_commands
-from .guidance import mission as msn
+from .protocol.vehicle_commands import plan_callbacks, register_vehicle_commands
 from .mavlink.modes import MODE_TABLE, Mode
 from .tlog import Tlog
 from .udp import UdpLink, wait_readable
@@ -189,41 +189,15 @@ class AutopilotNode:
                                                           p))
         link.missions = MissionServer(
             send, self.mission_stores, sysid=self.sysid, compid=d.MAV_COMP_ID_AUTOPILOT1,
-            on_change=self._plan_changed, vehicle_check=self._plan_check,
-            set_current=self._set_current,
+            **plan_callbacks(self.vehicle, self.opt.identity,
+                             lambda text: self._statustext(d.MAV_SEVERITY_WARNING, text)),
             mission_current=lambda: telemetry.mission_current(self.vehicle.snapshot(), self.ctx))
         register_vehicle_commands(link.commands, self.vehicle, self.opt.identity,
                                   link.missions.do_set_mission_current)
         return link
 
 
-    # ------------------------------------------------------------------ plans and params
-    def _plan_check(self, mission_type: int, items) -> str:
-        """The server has checked the plan rules; what is left is whether this vehicle can
-        fly it (``mission.flight_problem``)."""
-        problem = msn.flight_problem(items, self.vehicle.origin)
-        if problem is not None:
-            return problem.reason
-        if mission_type == msn.MISSION and items and not self.vehicle.has_position:
-            return (f"the {self.vehicle.model_name} model has no horizontal position: "
-                    f"missions cannot be flown")
-        return ""
-
-    def _plan_changed(self, mission_type: int, items) -> None:
-        items = list(items)
-        if mission_type == msn.FENCE:
-            result, reason = self.vehicle.set_fence(items)
-        else:
-            if self.opt.identity == "ardupilot":  # ArduPilot's convention: seq 0 is home
-                items = msn.with_home_item_skipped(items)
-            result, reason = self.vehicle.set_mission(items)
-        if result != d.MAV_RESULT_ACCEPTED:
-            self._statustext(d.MAV_SEVERITY_WARNING, reason)
-
-    def _set_current(self, seq: int, reset: bool) -> str:
-        result, reason = self.vehicle.set_mission_current(seq)
-        return "" if result == d.MAV_RESULT_ACCEPTED else reason
-
+    # ------------------------------------------------------------------ params
     def _param_changed(self, name: str, value: float) -> None:
         for problem in check(self.store, self.vehicle.model_name):
             self._statustext(d.MAV_SEVERITY_WARNING, f"parameters: {problem}")

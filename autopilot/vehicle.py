@@ -55,16 +55,25 @@ Conventions and choices (OURS):
 * Offboard setpoints (SET_POSITION_TARGET_LOCAL_NED, SET_ATTITUDE_TARGET, HELI_REFERENCE) are
   checked and converted by ``protocol/setpoints.py``; the vehicle stores what it returns. The
   MAVLink commands are decoded by ``protocol/vehicle_commands.py`` into the command methods.
+* The mission and the fence (their items, the sequencer, whether the mission finished, the
+  fence's shapes) are ``plans``, a ``guidance/mission_commands.MissionPlans`` with the rules
+  of the mission commands; ``set_mission`` / ``set_fence`` / ``set_mission_current`` /
+  ``mission_start`` here apply them and make the mode change a command implies. The mission
+  server's calls into the vehicle and ArduPilot's home at seq 0 are
+  ``protocol/vehicle_commands.plan_callbacks``.
 * What other modules read or change goes through public methods and properties (``airborne``,
-  ``set_failsafe_flags``, ``runup_active``, ``flight_mode``); no module outside this one
-  touches a ``_`` attribute (tests/contract/test_vehicle_privacy.py).
+  ``set_failsafe_flags``, ``runup_active``, ``flight_mode``, ``plans``); no module outside
+  this one touches a ``_`` attribute (tests/contract/test_vehicle_privacy.py).
 
-Size (about 750 lines, over the ~500 of style.md, on purpose): what is left here is the tick
-with its failure handling and the ~20 command methods the node calls, each a state transition
-of the one vehicle state (mode object, run-up, home, sequencer, shaper, setpoints); the rules
-they apply live beside it (``guidance/arming.py``, ``guidance/modes.py``,
-``guidance/land_detector.py``, ``protocol/setpoints.py``, ``failsafe.py``). Moving the
-transitions out too would hand the private state to another class, which the split removed.
+Size (about 710 lines, over the ~500 of style.md, on purpose): what is left here is the tick
+with its failure handling (about 170 lines), the snapshot, and the command methods the node
+calls (arm, disarm, set_mode, takeoff, reposition, the offboard setpoints and the four
+mission ones), each a state transition of the one flight state (mode object, run-up, home,
+shaper, setpoints) that enters modes through ``_enter``; the rules they apply live beside it
+(``guidance/arming.py``, ``guidance/modes.py``, ``guidance/land_detector.py``,
+``guidance/mission_commands.py``, ``protocol/setpoints.py``, ``failsafe.py``), and the
+mission's state is its own object. Moving the transitions out too would hand the mode object
+and the run-up to another class, which the split removed.
 
 Parameters are read through ``param_views.ParamReader`` (names, defaults, ranges and rules
 are the table's, ``autopilot/params.py``); ``params`` may be any mapping (the node's parameter
@@ -85,10 +94,10 @@ from autopilot.control.registry import make_controller
 from autopilot.crossing_warning import CrossingWarner
 from autopilot.failsafe import constraint_breach
 from autopilot.guidance import mission as msn
-from autopilot.guidance.geofence import Fence, FenceError
 from autopilot.guidance import arming
 from autopilot.guidance.arming import INPUT_NAMES, ground_idle_command, idle_command
 from autopilot.guidance.land_detector import GROUND_CONTACT_M, LandDetector
+from autopilot.guidance.mission_commands import MissionPlans
 from autopilot.mavlink.codec import dialect as d
 from autopilot.mavlink.modes import ROW, Mode
 from autopilot.guidance.modes import (
@@ -162,15 +171,11 @@ class Vehicle:
         self.reference: Reference | None = None
         self._diag = Diag()  # the last controller update's internals (read at telemetry rates)
         self.setpoints = SetpointSource()
-        self.mission_items: list[msn.MissionItem] = []
-        self.fence_items: list[msn.MissionItem] = []
-        self.fence: Fence | None = None
+        self.plans = MissionPlans(origin, model_name, self.has_position)  # mission and fence
         self.fence_breach: str | None = None  # words, while outside the fence
         self.constraint_breach: str | None = None  # words, while outside the bounds
         self.offboard_lost = False  # OFFBOARD fell back to HOLD for lack of setpoints
         self.failsafe_flags = 0  # failsafe.Flag bits (set_failsafe_flags), reported in telemetry
-        self.sequencer: msn.MissionSequencer | None = None
-        self._mission_finished = False
         self._events: deque[tuple[int, str]] = deque(maxlen=EVENTS_KEPT)
         self._limits_warned = False
         self._refresh_limits()
@@ -222,7 +227,7 @@ class Vehicle:
     def _context(self) -> ModeContext:
         ref = self.reference if self.reference is not None else self.shaper.reference()
         return ModeContext(t_s=self.t_s, state=self.state, home_ned_m=self.home_ned_m,
-                           params=self.params.view(ModeParams), mission=self.sequencer,
+                           params=self.params.view(ModeParams), mission=self.plans.sequencer,
                            setpoints=self.setpoints,
                            reference=ref, stopping_point_ned_m=self.shaper.stopping_point_ned_m(),
                            has_position=self.has_position, emit=self._emit,
@@ -314,7 +319,7 @@ class Vehicle:
             if offboard_before and out.switch_to is Mode.HOLD:
                 self.offboard_lost = True  # the offboard failsafe (failsafe.py) reports it
             if self.mode is Mode.MISSION:
-                self._mission_finished = self.sequencer is not None and self.sequencer.done
+                self.plans.left_mission()
             if isinstance(out.switch_to, FlightMode):
                 self._enter(out.switch_to.kind, out.switch_to)
             else:
@@ -342,7 +347,8 @@ class Vehicle:
 
     def _check_limits(self, state: VehicleState, bounds: Bounds | None) -> None:
         """Geofence and constraint breaches of the measured state (failsafe.py acts on them)."""
-        self.fence_breach = self.fence.breach(state.pos_ned_m) if self.fence else None
+        fence = self.plans.fence
+        self.fence_breach = fence.breach(state.pos_ned_m) if fence else None
         self.constraint_breach = constraint_breach(state, bounds)
 
     def failsafe_enter(self, mode: Mode, reason: str) -> None:
@@ -423,17 +429,6 @@ class Vehicle:
                     d.MAV_LANDED_STATE_ON_GROUND)
         return d.MAV_LANDED_STATE_IN_AIR if self.airborne() else d.MAV_LANDED_STATE_ON_GROUND
 
-    def mission_state(self) -> int:
-        if not self.mission_items:
-            return d.MISSION_STATE_NO_MISSION
-        if self._mission_finished:
-            return d.MISSION_STATE_COMPLETE
-        if self.mode is Mode.MISSION and self.armed:
-            return d.MISSION_STATE_ACTIVE
-        if self.sequencer is not None and self.sequencer.current > 0:
-            return d.MISSION_STATE_PAUSED
-        return d.MISSION_STATE_NOT_STARTED
-
     @property
     def diag(self) -> dict[str, np.ndarray]:
         """The last controller update's internals (made now if the controller defers them)."""
@@ -444,15 +439,15 @@ class Vehicle:
                         landed_state=self.landed_state(), origin=self.origin,
                         home_ned_m=self.home_ned_m.copy(),
                         reference=self.reference if self.armed else None,
-                        mission_seq=(min(self.sequencer.current, len(self.mission_items) - 1)
-                                     if self.sequencer is not None and self.mission_items else 0),
-                        mission_total=len(self.mission_items),
-                        mission_state=self.mission_state(), controller=self.controller_name,
+                        mission_seq=self.plans.current_seq(),
+                        mission_total=len(self.plans.mission_items),
+                        mission_state=self.plans.state(self.mode is Mode.MISSION and self.armed),
+                        controller=self.controller_name,
                         diag=dict(self.diag),
                         # armed, nothing blocks arming; the checks cost ~0.1 ms, every tick
                         prearm_problems=() if self.armed else tuple(self.prearm_problems()),
                         failsafe_flags=int(self.failsafe_flags),
-                        fence_loaded=self.fence is not None)
+                        fence_loaded=self.plans.fence is not None)
 
     # ----- commands ------------------------------------------------------------------------
     def prearm_problems(self) -> list[str]:
@@ -462,7 +457,7 @@ class Vehicle:
         return arming.prearm_problems(self.state, self.params.problems(self.model_name)
                                       if self.state is not None else [], self.mode,
                                       self._mode_problem, self.has_position,
-                                      bool(self.mission_items))
+                                      bool(self.plans.mission_items))
 
     def arm(self, force: bool = False, in_flight: bool = False) -> tuple[int, str]:
         """Arm (``force``: despite the pre-arm checks); ``in_flight``: the vehicle is flying
@@ -513,8 +508,8 @@ class Vehicle:
         self.shaper.reset(state.pos_ned_m, float(state.euler_rad[2]))
         self.reference = self.shaper.reference()
         self._t_prev_s = t_s
-        if self.mode is Mode.MISSION and self.sequencer is not None:
-            self.sequencer.start(self.sequencer.current, self.home_ned_m, state.pos_ned_m)
+        if self.mode is Mode.MISSION:
+            self.plans.resume(self.home_ned_m, state.pos_ned_m)
         self._mode_obj.on_enter(self._context())
 
     def _do_disarm(self, why: str) -> None:
@@ -553,7 +548,7 @@ class Vehicle:
         if problem:
             return self._refuse(DENIED, f"mode {mode.value} denied: {problem}")
         if mode is Mode.MISSION and self.armed:
-            self.sequencer.start(self.sequencer.current, self.home_ned_m, self.state.pos_ned_m)
+            self.plans.resume(self.home_ned_m, self.state.pos_ned_m)
         self._enter(mode, obj)
         self.offboard_lost = False
         return ACCEPTED, ""
@@ -608,61 +603,41 @@ class Vehicle:
             *np.where(np.isnan(pos), self.shaper.stopping_point_ned_m(), pos)))
         return ACCEPTED, ""
 
+    # ----- the mission and the fence (their state and rules: guidance/mission_commands.py) ---
     def set_mission(self, items: list[msn.MissionItem]) -> tuple[int, str]:
         """Replace the mission (from a completed upload); refused, old mission kept, if any
         item is invalid. The protocol layer may call ``mission.validate_items`` first for the
         MAV_MISSION_RESULT code."""
-        problem = msn.validate_items(items, msn.MISSION, self.origin)
+        problem = self.plans.mission_problem(items)
         if problem is not None:
-            return self._refuse(DENIED, f"mission rejected: {problem.reason}")
+            return self._refuse(DENIED, f"mission rejected: {problem}")
         if self.mode is Mode.MISSION and self.armed:
             self._enter(Mode.HOLD)
             self._emit(SEV_WARNING, "mission replaced in flight: holding")
-        self.mission_items = list(items)
-        self.sequencer = msn.MissionSequencer(self.mission_items, self.origin,
-                                              self.params["NAV_ACC_RAD"]) if items else None
-        self._mission_finished = False
+        self.plans.replace_mission(items, self.params["NAV_ACC_RAD"])
         return ACCEPTED, ""
 
     def set_fence(self, items: list[msn.MissionItem]) -> tuple[int, str]:
         """Store fence items (validated) and enforce them from the next tick (GF_ACTION)."""
-        problem = msn.validate_items(items, msn.FENCE, self.origin)
+        problem = self.plans.replace_fence(items)
         if problem is not None:
-            return self._refuse(DENIED, f"fence rejected: {problem.reason}")
-        try:
-            fence = Fence.from_items(list(items), self.origin)
-        except FenceError as exc:
-            return self._refuse(DENIED, f"fence rejected: {exc}")
-        self.fence_items = list(items)
-        self.fence = fence if fence else None
+            return self._refuse(DENIED, f"fence rejected: {problem}")
         return ACCEPTED, ""
 
     def set_mission_current(self, seq: int) -> tuple[int, str]:
-        if not self.mission_items:
-            return self._refuse(DENIED, "set current item denied: no mission")
-        if not (0 <= int(seq) < len(self.mission_items)):
-            return self._refuse(DENIED, f"set current item denied: {seq} not in "
-                                        f"0..{len(self.mission_items) - 1}")
-        self._mission_finished = False
         pos = self.state.pos_ned_m if self.state is not None else np.zeros(3)
-        self.sequencer.start(int(seq), self.home_ned_m, pos)
+        problem = self.plans.set_current(seq, self.home_ned_m, pos)
+        if problem is not None:
+            return self._refuse(DENIED, f"set current item denied: {problem}")
         if self.mode is Mode.MISSION and self.armed:
             self._enter(Mode.MISSION, announce=False)
         return ACCEPTED, ""
 
     def mission_start(self, first: int = 0, last: int = -1) -> tuple[int, str]:
-        if not self.mission_items:
-            return self._refuse(DENIED, "mission start denied: no mission uploaded")
-        if not self.has_position:
-            return self._refuse(DENIED, f"mission start denied: the {self.model_name} model "
-                                        f"has no horizontal position")
-        n = len(self.mission_items)
-        if not (0 <= int(first) < n) or (int(last) >= 0 and int(last) < int(first)):
-            return self._refuse(DENIED, f"mission start denied: items {first}..{last} not in "
-                                        f"0..{n - 1}")
-        self._mission_finished = False
         pos = self.state.pos_ned_m if self.state is not None else np.zeros(3)
-        self.sequencer.start(int(first), self.home_ned_m, pos, last=int(last))
+        problem = self.plans.start(first, last, self.home_ned_m, pos)
+        if problem is not None:
+            return self._refuse(DENIED, f"mission start denied: {problem}")
         if self.armed:
             self._enter(Mode.MISSION)
         else:

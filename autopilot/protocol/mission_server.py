@@ -25,7 +25,8 @@ over one shared ``MissionStore`` per type.
   ``do_set_mission_current`` is its command handler) go through the ``set_current`` callback.
 
 Items (``mission_plan.MissionItem``) are stored exactly as received, so a download returns what
-was uploaded. Seq 0 is the first real item (PX4's convention; home is not an item).
+was uploaded. Seq 0 is the first real item (PX4's convention; home is not an item); what the
+vehicle flies of a plan (ArduPilot's home at seq 0) is ``vehicle_commands.plan_callbacks``.
 """
 
 from __future__ import annotations

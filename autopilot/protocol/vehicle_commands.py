@@ -1,4 +1,5 @@
-"""The vehicle's rows of a link's command table: MAV_CMD -> what the vehicle is asked to do.
+"""The vehicle's side of a link's machines: its rows of the command table (MAV_CMD -> what the
+vehicle is asked to do) and the mission server's callbacks into it (``plan_callbacks``).
 
 ``commands.CommandDispatcher`` is the protocol machine (decode, declared ranges, finiteness of
 the parameters, ACKs, retries, the protocol-level requests) and knows no vehicle;
@@ -20,6 +21,12 @@ Conventions (checklist item 9):
   keep the height); p1 the ground speed [m/s] (<= 0 or unset: the cruise speed); p4 the yaw
   [rad] as PX4 and MAVSDK's goto_location send it (checklist item 9; unset: keep the heading).
 * MISSION_START: p1 the first item (unset 0), p2 the last (unset or negative: to the end).
+* Plans (``plan_callbacks``, the mission server's calls into the vehicle): an uploaded plan
+  the vehicle cannot fly is refused (``mission_commands.plan_problem``); a new fence or
+  mission replaces the vehicle's (``Vehicle.set_fence`` / ``set_mission``; a refusal is also
+  sent as a STATUSTEXT). In the ArduPilot identity seq 0 of a mission is home
+  (``mission.with_home_item_skipped``: stored, not flown); the generic identity flies seq 0
+  (PX4's convention).
 """
 
 from __future__ import annotations
@@ -33,6 +40,8 @@ from ..mavlink.codec import dialect as d
 from ..mavlink.conventions import ARM_FORCE_MAGIC
 from ..mavlink.frames import ned_from_geodetic
 from ..mavlink.modes import Mode, mode_from_custom, mode_from_px4_main_sub, mode_from_standard
+from ..guidance import mission as msn
+from ..guidance.mission_commands import plan_problem
 from ..guidance.modes import make_mode
 from ..snapshot import GeoOrigin
 from .commands import Command, CommandDispatcher
@@ -120,3 +129,30 @@ def register_vehicle_commands(dispatcher: CommandDispatcher, vehicle, identity: 
     reg(d.MAV_CMD_DO_REPOSITION, reposition, forms=("int",))
     reg(d.MAV_CMD_MISSION_START, mission_start)
     reg(d.MAV_CMD_DO_SET_MISSION_CURRENT, set_mission_current)
+
+
+def plan_callbacks(vehicle, identity: str, warn: Callable[[str], None]) -> dict:
+    """The ``MissionServer`` callbacks of one link into ``vehicle`` (its public methods):
+    ``vehicle_check``, ``on_change`` and ``set_current`` (see the module docstring); ``warn``
+    sends a refusal's words as a STATUSTEXT."""
+    v = vehicle
+
+    def vehicle_check(mission_type: int, items) -> str:
+        return plan_problem(mission_type, items, v.origin, v.has_position, v.model_name)
+
+    def on_change(mission_type: int, items) -> None:
+        items = list(items)
+        if mission_type == msn.FENCE:
+            result, reason = v.set_fence(items)
+        else:
+            if identity == "ardupilot":  # ArduPilot's convention: seq 0 is home
+                items = msn.with_home_item_skipped(items)
+            result, reason = v.set_mission(items)
+        if result != d.MAV_RESULT_ACCEPTED:
+            warn(reason)
+
+    def set_current(seq: int, reset: bool) -> str:
+        result, reason = v.set_mission_current(seq)
+        return "" if result == d.MAV_RESULT_ACCEPTED else reason
+
+    return {"vehicle_check": vehicle_check, "on_change": on_change, "set_current": set_current}

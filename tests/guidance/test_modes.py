@@ -209,7 +209,7 @@ def test_mission_upload_refused_keeps_the_old_mission():
     bad = [msn.MissionItem(frame=1, command=31000, z=-5.0)]
     result, reason = rig.v.set_mission(bad)
     assert result == DENIED and "not supported" in reason
-    assert rig.v.mission_items == good
+    assert rig.v.plans.mission_items == good
 
 
 def test_mission_with_takeoff_speed_loiter_and_rtl_items():
