@@ -50,7 +50,7 @@ from autopilot.mavlink.frames import ned_from_geodetic
 from autopilot.mavlink.modes import MODE_TABLE
 from autopilot.mavlink.signing import load_key
 
-from . import missions
+from . import missions, param_files
 from .client import CommandRefused, GcsError, MissionError, ParamError, Vehicle, VehicleTimeout
 from .link import LinkError, instance_url
 from .messages import enum_short, join_statustext, parse_mode
@@ -149,12 +149,12 @@ def cmd_params(v: Vehicle, args) -> int:
                 _say(f"{name:16s} {value:g}")
     elif args.action == "save":
         values = v.params(Progress("parameters"))
-        missions.save_params(Path(args.file), values)
+        param_files.save_params(Path(args.file), values)
         _say(f"saved {len(values)} parameters to {args.file}")
     elif args.action in ("load", "diff"):
-        wanted = missions.load_params(Path(args.file))
+        wanted = param_files.load_params(Path(args.file))
         current = v.params(Progress("parameters"))
-        changes = [c for c in missions.diff_params(current, wanted) if c[2] is not None]
+        changes = [c for c in param_files.diff_params(current, wanted) if c[2] is not None]
         for name, old, new in changes:
             _say(f"{name:16s} {old if old is None else f'{old:g}'} -> {new:g}")
         if args.action == "load":
@@ -597,7 +597,7 @@ def main(argv: list[str] | None = None) -> int:
     except (CommandRefused, ParamError, MissionError) as exc:
         print(f"heli-gcs: {exc}", file=sys.stderr)
         return EXIT_REFUSED
-    except (missions.MissionFileError, missions.ParamFileError, ValueError,
+    except (missions.MissionFileError, param_files.ParamFileError, ValueError,
             FileNotFoundError) as exc:
         print(f"heli-gcs: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -1,9 +1,11 @@
-"""Mission, geofence and parameter files: load, validate, save, and the MISSION_ITEM_INT conversion.
+"""Mission, geofence and rally plan files: load, validate, save, and the MISSION_ITEM_INT conversion.
 
 Pure file I/O and arithmetic: no sockets. The client (``gcs_tools.client``) uploads what these
-functions return and saves what it downloads. Longer than 500 lines because the two plan
-formats share the item conversion, the error paths and the atomic writer; the parameter files
-(the last section) share only the writer and could live apart.
+functions return and saves what it downloads. Parameter files are ``param_files.py``; the text
+reading, the atomic writer and the float format both use are ``text_files.py``. Longer than
+500 lines (about 610) because the two plan formats share the ``Plan``, the item checks, the
+wire conversion and the error type, and each format's loader names the line or JSON path of
+every field it refuses.
 
 Formats
 -------
@@ -21,8 +23,6 @@ Formats
   "ComplexItem" patterns (survey, corridor/structure scan, landing patterns) are refused: only
   QGroundControl can expand them into items. A ``.plan`` keeps no ``current`` flag and no item
   frames for fence shapes: they load as ``current=0`` and MAV_FRAME_GLOBAL (z 0).
-* **Parameter files**: MAVProxy/ArduPilot ``NAME VALUE`` (or ``NAME,VALUE``) lines with ``#``
-  comments, and QGroundControl's tab-separated ``sysid compid name value type`` rows.
 
 Conventions
 -----------
@@ -51,15 +51,10 @@ Conventions
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
-import re
-import struct
-import tempfile
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 
@@ -68,10 +63,11 @@ from autopilot.mavlink.mission_plan import (
     FENCE, FENCE_CIRCLES, FENCE_COMMANDS, FENCE_INCLUSIONS, FENCE_POLYGONS, MISSION, RALLY,
     MissionItem, PlanError, carriage_problem, plan_problem)
 
+from gcs_tools.text_files import format_float, read_text, write_atomic
+
 __all__ = ["FENCE", "MISSION", "RALLY", "MissionItem", "PlanError", "Plan", "MissionFileError",
-           "ParamFileError", "load_plan", "load_waypoints", "save_waypoints", "load_qgc_plan",
-           "save_qgc_plan", "item_to_wire_fields", "items_to_wire", "item_from_wire",
-           "load_params", "save_params", "diff_params"]
+           "load_plan", "load_waypoints", "save_waypoints", "load_qgc_plan", "save_qgc_plan",
+           "item_to_wire_fields", "items_to_wire", "item_from_wire"]
 
 _HOME_COMMANDS = (d.MAV_CMD_NAV_WAYPOINT, 0)  # Mission Planner has written home as command 0
 _LISTS = (("mission", MISSION), ("fence", FENCE), ("rally", RALLY))
@@ -104,15 +100,6 @@ class MissionFileError(ValueError):
         elif column is not None:
             where += f":{column}"
         super().__init__(f"{where}: {reason}")
-
-
-class ParamFileError(ValueError):
-    """A parameter file that cannot be loaded: ``path``, ``line`` (1-based), ``field`` (None for
-    the whole line), ``reason``."""
-
-    def __init__(self, path, line: int, field: str | None, reason: str):
-        self.path, self.line, self.field, self.reason = os.fspath(path), line, field, reason
-        super().__init__(f"{self.path}:{line}: " + (f"field '{field}': " if field else "") + reason)
 
 
 # --------------------------------------------------------------------------- item checks
@@ -216,44 +203,12 @@ def item_from_wire(msg) -> MissionItem:
                             for k in ("param1", "param2", "param3", "param4", "z")})
 
 
-# --------------------------------------------------------------------------- shared file helpers
-
-
-def _write_atomic(path, text: str) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
-    try:
-        # mkstemp makes the file private; keep the mode of the file we replace, else rw-r--r--
-        os.chmod(tmp, path.stat().st_mode & 0o777 if path.exists() else 0o644)
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def _format_float(v: float) -> str:
-    """``%f`` as MAVProxy writes when that is exact, else the shortest exact repr."""
-    if math.isnan(v):
-        return "nan"
-    s = "%f" % v
-    return s if float(s) == v else repr(float(v))
-
-
-def _read_text(path, error) -> str:
-    try:
-        return Path(path).read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise error(f"not a text file ({e.reason} at byte {e.start})") from None
+# --------------------------------------------------------------------------- either format
 
 
 def load_plan(path) -> Plan:
     """Load a QGC WPL 110 or a QGroundControl ``.plan`` file, chosen by its content."""
-    text = _read_text(path, lambda r: MissionFileError(path, r))
+    text = read_text(path, lambda r: MissionFileError(path, r))
     first = text.lstrip().split("\n", 1)[0].strip()
     if first.startswith("QGC WPL"):
         return _parse_wpl(path, text)
@@ -275,7 +230,7 @@ _WPL_HEADER = "QGC WPL 110"
 
 def load_waypoints(path) -> Plan:
     """Load a QGC WPL 110 file: a mission (line seq 0 = home) or a MAVProxy fence file."""
-    return _parse_wpl(path, _read_text(path, lambda r: MissionFileError(path, r)))
+    return _parse_wpl(path, read_text(path, lambda r: MissionFileError(path, r)))
 
 
 def _parse_wpl(path, text: str) -> Plan:
@@ -364,7 +319,7 @@ def _wpl_line(seq: int, item: MissionItem) -> str:
 
 def _wpl_row(seq: int, current: int, frame: int, command: int, floats, autocontinue: int) -> str:
     return "\t".join([str(seq), str(current), str(frame), str(command),
-                      *(_format_float(float(v)) for v in floats), str(autocontinue)])
+                      *(format_float(float(v)) for v in floats), str(autocontinue)])
 
 
 def save_waypoints(path, plan: Plan, mission_type: int = MISSION) -> None:
@@ -390,7 +345,7 @@ def save_waypoints(path, plan: Plan, mission_type: int = MISSION) -> None:
             if item.command == d.MAV_CMD_DO_JUMP:
                 item = replace(item, param1=item.param1 + 1)
             lines.append(_wpl_line(i + 1, item))
-    _write_atomic(path, "\n".join(lines) + "\n")
+    write_atomic(path, "\n".join(lines) + "\n")
 
 
 # --------------------------------------------------------------------------- QGroundControl .plan
@@ -400,7 +355,7 @@ _PARAM_PATHS = {"param1": 0, "param2": 1, "param3": 2, "param4": 3, "x": 4, "y":
 
 def load_qgc_plan(path) -> Plan:
     """Load a QGroundControl ``.plan`` (mission, geofence, rally points)."""
-    return _parse_qgc_plan(path, _read_text(path, lambda r: MissionFileError(path, r)))
+    return _parse_qgc_plan(path, read_text(path, lambda r: MissionFileError(path, r)))
 
 
 class _Json:
@@ -652,83 +607,4 @@ def save_qgc_plan(path, plan: Plan, *, firmware_type: int = d.MAV_AUTOPILOT_GENE
                         "version": 2},
         "version": 1,
     }
-    _write_atomic(path, json.dumps(doc, indent=4, sort_keys=True, allow_nan=False) + "\n")
-
-
-# --------------------------------------------------------------------------- parameter files
-
-PARAM_NAME_MAX = 16  # MAVLink param_id is char[16]
-_PARAM_NAME = re.compile(r"[A-Za-z0-9_]+")
-
-
-def load_params(path) -> dict[str, float]:
-    """Load a parameter file: MAVProxy/ArduPilot ``NAME VALUE`` or ``NAME,VALUE`` lines (``#``
-    starts a comment, ``0x`` hex values accepted), or QGroundControl's tab-separated ``sysid
-    compid name value type`` rows. A name given twice is an error."""
-    text = _read_text(path, lambda r: ParamFileError(path, 1, None, r))
-    params: dict[str, float] = {}
-    first_line: dict[str, int] = {}
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        s = raw.split("#", 1)[0].strip()
-        if not s:
-            continue
-        tokens = s.replace(",", " ").split()
-        if len(tokens) == 2:
-            name, value = tokens
-        elif len(tokens) == 5:  # QGroundControl: sysid compid name value type
-            for fld, tok in (("sysid", tokens[0]), ("compid", tokens[1]), ("type", tokens[4])):
-                if not re.fullmatch(r"\d+", tok):
-                    raise ParamFileError(path, lineno, fld, f"{tok!r} is not an integer")
-            name, value = tokens[2], tokens[3]
-        else:
-            raise ParamFileError(path, lineno, None, f"{len(tokens)} fields; expected NAME VALUE "
-                                 "(or QGroundControl's sysid compid name value type)")
-        if not _PARAM_NAME.fullmatch(name) or len(name) > PARAM_NAME_MAX:
-            raise ParamFileError(path, lineno, "name", f"{name!r} is not a parameter name "
-                                 f"(letters, digits, '_', at most {PARAM_NAME_MAX} characters)")
-        try:
-            number = float(int(value[2:], 16)) if value.lower().startswith("0x") else float(value)
-        except ValueError:
-            raise ParamFileError(path, lineno, "value", f"{value!r} is not a number") from None
-        if not math.isfinite(number):
-            raise ParamFileError(path, lineno, "value", f"{value!r} is not a finite number")
-        if name in params:
-            raise ParamFileError(path, lineno, "name", f"{name} is set again (first on line "
-                                 f"{first_line[name]})")
-        params[name], first_line[name] = number, lineno
-    return params
-
-
-def save_params(path, params: dict[str, float]) -> None:
-    """Write ``NAME VALUE`` lines sorted by name, as MAVProxy's ``param save`` does (name padded
-    to 16, ``%f`` values), with the exact repr where ``%f`` would round."""
-    lines = []
-    for name in sorted(params):
-        value = params[name]
-        if not _PARAM_NAME.fullmatch(name) or len(name) > PARAM_NAME_MAX:
-            raise ValueError(f"{name!r} is not a parameter name (letters, digits, '_', at most "
-                             f"{PARAM_NAME_MAX} characters)")
-        if not math.isfinite(value):
-            raise ValueError(f"{name}: {value!r} is not a finite number")
-        lines.append(f"{name:<16} {_format_float(float(value))}")
-    _write_atomic(path, "".join(line + "\n" for line in lines))
-
-
-def _as_float32(v: float) -> float:
-    try:
-        return struct.unpack("<f", struct.pack("<f", v))[0]
-    except OverflowError:  # beyond float32: compare as it is
-        return v
-
-
-def diff_params(a: dict[str, float], b: dict[str, float]
-                ) -> list[tuple[str, float | None, float | None]]:
-    """(name, value in a, value in b) for every name whose values differ, sorted by name; a name
-    missing on one side has None there. Values equal as float32 (what PARAM_VALUE carries) are
-    not differences, so a file and the vehicle it was read from agree."""
-    out = []
-    for name in sorted(set(a) | set(b)):
-        old, new = a.get(name), b.get(name)
-        if old is None or new is None or _as_float32(old) != _as_float32(new):
-            out.append((name, old, new))
-    return out
+    write_atomic(path, json.dumps(doc, indent=4, sort_keys=True, allow_nan=False) + "\n")

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from gcs_tools import missions
+from gcs_tools import missions, param_files
 from tests.e2e.launch import free_instance, log_tail
 
 from .conftest import run_gcs
@@ -90,7 +90,7 @@ def test_params_list_get_set_save_load(sitl, tmp_path):
 
     saved = tmp_path / "vehicle.params"
     ok(sitl.gcs("params", "save", str(saved)), sitl)
-    assert missions.load_params(saved)["RTL_RETURN_ALT"] == 15.0
+    assert param_files.load_params(saved)["RTL_RETURN_ALT"] == 15.0
 
     assert ok(sitl.gcs("params", "set", "RTL_RETURN_ALT", "22.5"), sitl).strip() == \
         "RTL_RETURN_ALT = 22.5"
