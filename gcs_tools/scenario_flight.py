@@ -40,7 +40,6 @@ flapping peaks the vehicle reported; an experiment's recording (``save_recording
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import sys
 import time
@@ -52,7 +51,7 @@ import numpy as np
 
 from autopilot.mavlink.codec import dialect as d
 from autopilot.mavlink.modes import Mode
-from autopilot.mavlink.scenario_file import read_scenario_file
+from autopilot.mavlink.scenario_file import find_scenario, read_scenario_file
 from autopilot.mavlink.signals import REF_CHANNELS, SignalSum
 
 from .client import STALL_S, CommandRefused, Vehicle, VehicleTimeout
@@ -71,23 +70,6 @@ LEAD_S = 0.1
 """How far ahead of the vehicle's newest reported instant the experiment streams its reference
 (simulated time). Enough that the vehicle seldom waits; small enough that the telemetry behind
 it (at most this much, at the control rate) fits the link's receive buffer."""
-
-
-def scenario_path(name: str) -> Path:
-    """A scenario file: ``name`` itself if it is a file, else ``<name>.toml`` among the
-    scenarios the SITL ships (read as data; nothing of the simulator is imported)."""
-    path = Path(name)
-    if path.is_file():
-        return path
-    spec = importlib.util.find_spec("sitl_plant")  # finds the package without running it
-    if spec is not None and spec.submodule_search_locations:
-        shipped = Path(list(spec.submodule_search_locations)[0]) / "scenarios"
-        candidate = shipped / f"{name.removesuffix('.toml')}.toml"
-        if candidate.is_file():
-            return candidate
-        known = sorted(p.stem for p in shipped.glob("*.toml"))
-        raise FileNotFoundError(f"no scenario {name!r}: not a file, and not one of {known}")
-    raise FileNotFoundError(f"no scenario file {name!r}")
 
 
 @dataclass(frozen=True)
@@ -130,7 +112,7 @@ def load_reference(name: str) -> ScenarioReference:
     """The reference to fly of scenario ``name`` (a path or a shipped scenario's name), read
     with the loader the SITL's processes use (``autopilot.mavlink.scenario_file``): a bad file
     is the same ScenarioError, naming the file and the key, as the SITL would give."""
-    sf = read_scenario_file(scenario_path(name))
+    sf = read_scenario_file(find_scenario(name))
     if not sf.reference:
         raise ValueError(f"{sf.source}: the scenario has no [reference] table to fly")
     return ScenarioReference(Path(sf.source).stem, sf.reference, sf.duration_s,

@@ -515,8 +515,10 @@ def main(argv: list[str] | None = None) -> int:
     the run to an ``.npz`` file. Exit 0 completed, 1 stopped early, 2 bad scenario/option."""
     from autopilot.control.registry import make_controller
 
+    from autopilot.mavlink.scenario_file import scenario_names
+
     from .progress import make_progress
-    from .scenario import ScenarioError, load_scenario, scenario_names
+    from .scenario import ScenarioError, load_scenario
 
     ap = argparse.ArgumentParser(prog="python -m sitl_plant.closed_loop",
                                  description=main.__doc__.split("\n")[0])

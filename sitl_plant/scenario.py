@@ -1,4 +1,5 @@
-"""Scenarios as data: TOML files under ``sitl_plant/scenarios/``, validated on load.
+"""Scenarios as data: TOML files (shipped: ``autopilot.mavlink.scenario_file.SCENARIO_DIR``),
+validated on load.
 
 A scenario names a model, its true parameters, initial state, actuator limits, disturbances,
 reference and time-varying constraints, duration and rates. Loading either returns a complete
@@ -9,6 +10,8 @@ What the autopilot and the ground tools read too (the ``[scenario]`` table with 
 reference, the constraints) is read by the one loader they share,
 ``autopilot.mavlink.scenario_file``; this module builds the simulator's part on top of it: the
 model, its parameters and uncertainty, the initial state, actuator limits and disturbances.
+Where the shipped files live and what a scenario name means are that module's too
+(``find_scenario``, ``scenario_names``).
 
 Keys carry their unit as a suffix (``duration_s``); a key whose stem matches an expected key but
 whose unit differs (``duration_ms``) is reported as a wrong unit. See ``README.md`` for the
@@ -24,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from autopilot.guidance.reference import Trajectory
-from autopilot.mavlink.scenario_file import (ScenarioError, ScenarioFile, read_toml,
-                                             scenario_file_from_data)
+from autopilot.mavlink.scenario_file import (ScenarioError, ScenarioFile, find_scenario,
+                                             read_toml, scenario_file_from_data)
 from autopilot.mavlink.spec_check import check_keys, number
 
 from .disturbances import PROFILE_NAMES, Profile, combine, make_profile
@@ -34,7 +37,6 @@ from .models.model import ActuatorLimits
 from .models.six_dof import PRESETS as SIX_DOF_PRESETS
 from .plant import Plant
 
-SCENARIO_DIR = Path(__file__).with_name("scenarios")
 PRESETS = {"flapping_attitude": {}, "six_dof": SIX_DOF_PRESETS}
 
 
@@ -45,8 +47,8 @@ AIRBORNE_START_M = 0.5
 """A scenario that does not say how it starts (``[scenario] start``) starts in flight when its
 initial height is more than this above home's ground plane (down 0), else on the ground."""
 
-__all__ = ["AIRBORNE_START_M", "DEFAULT_CONTROLLER", "PRESETS", "SCENARIO_DIR", "Scenario",
-           "ScenarioError", "load_scenario", "scenario_from_data", "scenario_names"]
+__all__ = ["AIRBORNE_START_M", "DEFAULT_CONTROLLER", "PRESETS", "Scenario", "ScenarioError",
+           "load_scenario", "scenario_from_data"]
 
 
 @dataclass(frozen=True)
@@ -119,14 +121,9 @@ def _string(value: Any, where: str, choices=None) -> str:
 
 
 def load_scenario(name_or_path: str | Path, seed: int | None = None) -> Scenario:
-    """Load a scenario by name (a file in ``sitl_plant/scenarios/``) or by path; ``seed``
+    """Load a scenario by path or by the name of a shipped one (``find_scenario``); ``seed``
     replaces the file's seed (it drives every random disturbance)."""
-    path = Path(name_or_path)
-    if not path.suffix:
-        path = SCENARIO_DIR / f"{name_or_path}.toml"
-    if not path.is_file():
-        known = sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
-        raise ScenarioError(f"{path}: no such scenario file (known scenarios: {known})")
+    path = find_scenario(name_or_path)
     return scenario_from_data(read_toml(path), str(path), seed)
 
 
@@ -215,7 +212,3 @@ def _build(common: ScenarioFile, seed_override: int | None) -> Scenario:
                     duration_s=common.duration_s, control_period_us=common.control_period_us,
                     plant_dt_us=common.plant_dt_us, seed=seed,
                     controller=common.controller or DEFAULT_CONTROLLER, start=common.start)
-
-
-def scenario_names() -> list[str]:
-    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))

@@ -1,8 +1,8 @@
 """Scenario files as every process reads them: one loader of what the SITL's plant, the
 autopilot and the ground tools all take from a scenario TOML.
 
-A scenario file (format: the README's "Scenario files"; the papers' are
-``sitl_plant/scenarios/*.toml``) holds
+A scenario file (format: the README's "Scenario files"; the papers' and the SITL's are
+shipped in ``autopilot/mavlink/scenarios/``, see below) holds
 
 * ``[scenario]``: name, model, ``duration_s``, ``control_rate_hz``, ``plant_rate_hz`` (the
   plant step divides the control period), optional seed, controller, description, paper, and
@@ -19,6 +19,15 @@ the file, the key and what was expected (unknown key, missing field, wrong unit 
 the published MAVLink interface, beside the signals, because the autopilot (control rate,
 bounds, attitude reference) and a ground station (the reference it streams) read the same file
 as the simulator: one parser, not three.
+
+Where the shipped scenario files live, and finding one by name (``SCENARIO_DIR``,
+``scenario_names``, ``find_scenario``), is here too: the only place that knows the folder. The
+files are package data beside this loader (``pyproject.toml``), not in ``sitl_plant``: every
+process reads them through this module, and a ground tool may load nothing of ours but
+``autopilot.mavlink``, so with the files in the simulator's package either the ground tool or
+this published interface would have to reach into the simulator's folder. A name is looked up
+as the simulator, the autopilot and ``heli-gcs fly-scenario`` all take it: a path to an
+existing file is that file, else a bare name (``.toml`` optional) is a shipped scenario.
 """
 
 from __future__ import annotations
@@ -36,6 +45,8 @@ from .signals import SignalSum, bounds_from_spec, channels_from_spec
 TOP_LEVEL = ({"scenario", "plant"}, {"disturbance", "reference", "constraints"})
 SCENARIO_KEYS = ({"name", "model", "duration_s", "control_rate_hz", "plant_rate_hz"},
                  {"description", "paper", "seed", "controller", "start"})
+SCENARIO_DIR = Path(__file__).with_name("scenarios")
+"""The shipped scenario files (package data; see the module docstring)."""
 STARTS = ("in_flight", "on_ground")
 """Values of ``[scenario] start``: the run begins flying (rotor at the trim, armed) or at rest."""
 
@@ -78,6 +89,26 @@ def period_us(rate_hz: float, where: str) -> int:
     if abs(period - round(period)) > 1e-6:
         raise ScenarioError(f"{where}: {rate_hz} Hz has no whole-microsecond period")
     return int(round(period))
+
+
+def scenario_names() -> list[str]:
+    """The shipped scenarios' names (their file stems), sorted."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def find_scenario(name_or_path: str | Path) -> Path:
+    """The scenario file ``name_or_path`` means: an existing file itself, else the shipped
+    ``<name>.toml`` of a bare name (``.toml`` optional); ScenarioError naming the shipped ones
+    otherwise."""
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    if path.parent == Path("."):
+        shipped = SCENARIO_DIR / f"{path.name.removesuffix('.toml')}.toml"
+        if shipped.is_file():
+            return shipped
+    raise ScenarioError(f"{name_or_path}: no such scenario file (shipped scenarios: "
+                        f"{scenario_names()})")
 
 
 def read_toml(path: str | Path) -> dict:

@@ -69,10 +69,10 @@ from pathlib import Path
 from typing import Any
 
 from autopilot.control.registry import controller_names
-from autopilot.mavlink.scenario_file import read_toml
+from autopilot.mavlink.scenario_file import find_scenario, read_toml, scenario_names
 from autopilot.mavlink.spec_check import check_keys, number
 
-from ..scenario import SCENARIO_DIR, ScenarioError, load_scenario
+from ..scenario import ScenarioError, load_scenario
 from .variants import GAP, Variation, check_variation
 
 DISTRIBUTIONS = {"uniform": ("lo", "hi"), "normal": ("mean", "std"), "grid": ("values",),
@@ -217,16 +217,19 @@ def _dist(table, where) -> Dist:
 
 
 def _scenario_file(name: str, campaign_path: Path, where: str) -> Path:
+    """A ``.toml`` path (relative to the campaign file), else a shipped scenario's name
+    (``scenario_file.find_scenario``)."""
     as_path = Path(name)
     if as_path.suffix == ".toml":
         path = as_path if as_path.is_absolute() else campaign_path.parent / as_path
-    else:
-        path = SCENARIO_DIR / f"{name}.toml"
-    if not path.is_file():
-        known = sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+        if path.is_file():
+            return path
         _fail(f"{where}: no scenario {name!r} ({path} does not exist; shipped scenarios: "
-              f"{known})")
-    return path
+              f"{scenario_names()})")
+    try:
+        return find_scenario(name)
+    except ScenarioError as exc:
+        _fail(f"{where}: no scenario {name!r} ({exc})")
 
 
 SET_KEYS = ({"name", "scenario", "controllers"}, {"samples", "seed", "duration_s"})

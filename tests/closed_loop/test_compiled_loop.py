@@ -12,8 +12,8 @@ from autopilot.control.registry import make_controller
 from autopilot.guidance.reference import trajectory_from_spec
 from sitl_plant.closed_loop import (ExitStatus, reference_table, run_closed_loop,
                                     vehicle_index_map)
+from autopilot.mavlink.scenario_file import SCENARIO_DIR
 from sitl_plant.scenario import load_scenario, scenario_from_data
-from sitl_plant.scenario import SCENARIO_DIR
 
 import tomllib
 

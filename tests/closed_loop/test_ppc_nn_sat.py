@@ -20,10 +20,10 @@ from autopilot.control.nominal import FlappingNominalModel
 from autopilot.control.ppc_nn import NominalMatrices, PpcNnGains
 from autopilot.control.ppc_nn_sat import WIDEN_KEYS, PpcNnSatController, PpcNnSatGains
 from autopilot.control.registry import make_controller
-from autopilot.mavlink.scenario_file import read_toml
+from autopilot.mavlink.scenario_file import SCENARIO_DIR, read_toml
 from sitl_plant.closed_loop import ExitStatus, RunResult, run_closed_loop
 from sitl_plant.figures import _table_2018
-from sitl_plant.scenario import SCENARIO_DIR, load_scenario, scenario_from_data
+from sitl_plant.scenario import load_scenario, scenario_from_data
 
 SCENARIO = "cja2018_flapping"
 FLAP_BOUND_RAD = 0.3  # Theorem 1: abar + alpha_b

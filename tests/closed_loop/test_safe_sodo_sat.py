@@ -14,11 +14,11 @@ import pytest
 from autopilot.control.registry import make_controller
 from autopilot.control.safe_sodo_sat import NO_CROSSING
 from autopilot.crossing_warning import CrossingWarner
-from autopilot.mavlink.scenario_file import read_toml
+from autopilot.mavlink.scenario_file import SCENARIO_DIR, read_toml
 from sitl_plant.campaign.sampling import draw_sample, sample_scenario
 from sitl_plant.campaign.spec import Campaign, Dist, Metrics
 from sitl_plant.closed_loop import ExitStatus, run_closed_loop
-from sitl_plant.scenario import SCENARIO_DIR, load_scenario
+from sitl_plant.scenario import load_scenario
 
 SCENARIO = "ma2023_cave"
 HELD_FIRST = ("phi_rad", "theta_rad", "psi_rad", "flap_a_rad", "flap_b_rad")

@@ -8,7 +8,8 @@ import re
 from pathlib import Path
 
 from sitl_plant.disturbances import Constant
-from sitl_plant.scenario import SCENARIO_DIR, load_scenario
+from autopilot.mavlink.scenario_file import SCENARIO_DIR
+from sitl_plant.scenario import load_scenario
 
 
 def still_air_scenario(tmp_path: Path) -> Path:

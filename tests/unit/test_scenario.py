@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sitl_plant.scenario import ScenarioError, load_scenario, scenario_names
+from autopilot.mavlink.scenario_file import scenario_names
+from sitl_plant.scenario import ScenarioError, load_scenario
 
 
 def test_the_papers_scenarios_load_with_the_spec_values():

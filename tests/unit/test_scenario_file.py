@@ -6,16 +6,21 @@ and a bad file is the same clear error wherever it is read."""
 from __future__ import annotations
 
 import argparse
+import fnmatch
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from autopilot.__main__ import scenario_settings
-from autopilot.mavlink.scenario_file import ScenarioError, read_scenario_file
+from autopilot.mavlink.codec import DIALECT_XML
+from autopilot.mavlink.scenario_file import (SCENARIO_DIR, ScenarioError, find_scenario,
+                                             read_scenario_file, scenario_names)
 from gcs_tools.scenario_flight import load_reference
 from sitl_plant import scenario as plant_scenario
 from sitl_plant.launcher import build_commands
-from sitl_plant.scenario import SCENARIO_DIR, load_scenario, scenario_names
+from sitl_plant.scenario import load_scenario
 
 TIMES_S = (0.0, 0.37, 2.0, 4.1, 16.0, 25.0, 55.0)
 
@@ -117,3 +122,35 @@ def test_a_scenario_says_whether_it_starts_in_flight_else_its_height_does(tmp_pa
     bad.write_text(text.replace('start = "in_flight"', 'start = "hovering"'))
     with pytest.raises(ScenarioError, match=r"scenario\.start: 'hovering' is not one of"):
         load_scenario(bad)
+
+
+def test_a_scenario_is_found_by_name_the_same_way_by_every_process(tmp_path, monkeypatch):
+    """``find_scenario`` is the one rule: an existing file is itself, a bare name (``.toml``
+    optional) is a shipped scenario; the plant and the ground tool both find through it."""
+    cave = SCENARIO_DIR / "ma2023_cave.toml"
+    assert find_scenario("ma2023_cave") == cave == find_scenario("ma2023_cave.toml")
+    own = tmp_path / "ma2023_cave.toml"
+    own.write_text(cave.read_text())
+    assert find_scenario(own) == own  # a path is the file it names
+    monkeypatch.chdir(tmp_path)
+    assert find_scenario("ma2023_cave.toml") == Path("ma2023_cave.toml")  # here, not shipped
+    assert load_reference("cja2018_flapping").duration_s == load_scenario(
+        "cja2018_flapping").duration_s
+    for missing in ("nowhere", "sub/ma2023_cave", "nowhere.toml"):
+        with pytest.raises(ScenarioError, match=r"no such scenario file \(shipped scenarios: "
+                                                r".*'ma2023_cave'"):
+            find_scenario(missing)
+
+
+def test_the_shipped_files_the_loaders_read_are_package_data():
+    """An installed (not editable) tree has the shipped scenarios and the dialect: every file
+    the loaders read from the package matches a package-data pattern of pyproject.toml."""
+    root = Path(__file__).resolve().parents[2]
+    data = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "package-data"]
+    patterns = [f"{pkg}/{pattern}" for pkg, pats in data.items() for pattern in pats]
+    files = sorted(SCENARIO_DIR.glob("*.toml")) + [DIALECT_XML]
+    assert len(files) >= 6
+    for f in files:
+        rel = f.relative_to(root).as_posix()
+        assert any(fnmatch.fnmatchcase(rel, p) for p in patterns), f"{rel} is not package data"
