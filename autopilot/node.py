@@ -29,7 +29,7 @@ server's callbacks with ArduPilot's home at seq 0), the setpoints'
 checks (``protocol/setpoints.py``), arming (``guidance/arming.py``). The node reads the vehicle
 through its public methods only (tests/contract/test_vehicle_privacy.py).
 
-Size (about 610 lines, over the ~500 of style.md): the sockets of three links, the two clocks
+Size (about 585 lines, over the ~500 of style.md): the sockets of three links, the two clocks
 (wall time for heartbeats, link timers and pacing; simulated time for ticks and streams), the
 loop with its lockstep hold for a streamed reference, the heartbeat watchdog thread and the
 sending under one lock are one process edge; each piece is small and they share the sockets

@@ -65,7 +65,7 @@ Conventions and choices (OURS):
   ``set_failsafe_flags``, ``runup_active``, ``flight_mode``, ``plans``); no module outside
   this one touches a ``_`` attribute (tests/contract/test_vehicle_privacy.py).
 
-Size (about 710 lines, over the ~500 of style.md, on purpose): what is left here is the tick
+Size (about 720 lines, over the ~500 of style.md, on purpose): what is left here is the tick
 with its failure handling (about 170 lines), the snapshot, and the command methods the node
 calls (arm, disarm, set_mode, takeoff, reposition, the offboard setpoints and the four
 mission ones), each a state transition of the one flight state (mode object, run-up, home,

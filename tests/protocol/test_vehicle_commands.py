@@ -1,6 +1,7 @@
 """The vehicle's commands over the real codec and a real dispatcher and vehicle: DO_REPOSITION's
 geodetic position and altitude frames, ARM_DISARM's force magic, DO_SET_MODE in each identity's
-numbering (``autopilot/protocol/vehicle_commands.py``)."""
+numbering, and the mission server's callbacks into the vehicle with ArduPilot's home at seq 0
+(``autopilot/protocol/vehicle_commands.py``)."""
 
 import math
 
@@ -12,7 +13,9 @@ from autopilot.mavlink.conventions import ARM_FORCE_MAGIC
 from autopilot.mavlink.frames import geodetic_from_ned
 from autopilot.mavlink.modes import Mode
 from autopilot.protocol.commands import Command, CommandDispatcher
-from autopilot.protocol.vehicle_commands import register_vehicle_commands, reposition_target
+from autopilot.guidance import mission as msn
+from autopilot.protocol.vehicle_commands import (plan_callbacks, register_vehicle_commands,
+                                                 reposition_target)
 from protocol_link import link, make_link  # noqa: F401  (fixtures)
 from tests.guidance.test_modes import ORIGIN, Rig, state
 
@@ -108,3 +111,48 @@ def test_set_mode_reads_each_identitys_numbers(link, rig_link):  # noqa: F811
     disp.on_message(0.0, _long(link, d.MAV_CMD_DO_SET_MODE, 0, 6, 0))
     assert _ack(link) == d.MAV_RESULT_DENIED
     assert any("only custom modes" in m.text for m in link.take("STATUSTEXT"))
+
+
+def _wp(seq, north_m, frame=d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, z=10.0):
+    lat, lon, _ = geodetic_from_ned(np.array([north_m, 0.0, 0.0]), ORIGIN.lat_deg,
+                                    ORIGIN.lon_deg, ORIGIN.alt_amsl_m)
+    return msn.MissionItem(seq=seq, frame=frame, command=d.MAV_CMD_NAV_WAYPOINT,
+                           x=int(round(float(lat) * 1e7)), y=int(round(float(lon) * 1e7)), z=z)
+
+
+@pytest.mark.parametrize("identity", ["generic", "ardupilot"])
+def test_plan_callbacks_give_the_vehicle_the_plan_its_identity_flies(identity):
+    """An uploaded mission reaches the vehicle through ``on_change``; in the ArduPilot identity
+    seq 0 is home (AMSL, on the ground): stored, not flown, every other item keeps its seq."""
+    rig, warned = Rig(), []
+    cb = plan_callbacks(rig.v, identity, warned.append)
+    home = _wp(0, 0.0, frame=d.MAV_FRAME_GLOBAL_INT, z=ORIGIN.alt_amsl_m)
+    items = (home, _wp(1, 20.0), _wp(2, 40.0))
+    assert cb["vehicle_check"](msn.MISSION, items) == ""
+    cb["on_change"](msn.MISSION, items)
+    flown = rig.v.plans.mission_items
+    assert [it.seq for it in flown] == [0, 1, 2] and flown[1:] == list(items[1:])
+    if identity == "ardupilot":
+        assert flown[0].command == d.MAV_CMD_DO_CHANGE_SPEED  # home: a no-op in its place
+    else:
+        assert flown[0] == home  # PX4's convention: seq 0 is the first item to fly
+    assert warned == []
+    assert cb["set_current"](2, False) == "" and rig.v.plans.sequencer.current == 2
+    assert "not in 0..2" in cb["set_current"](3, False)
+
+
+def test_plan_callbacks_refuse_what_this_vehicle_cannot_fly_and_say_so():
+    """A mission for the altitude/attitude model (no horizontal position) is refused before the
+    upload is accepted; a fence the vehicle refuses keeps the old one and is sent as a
+    STATUSTEXT (``warn``)."""
+    rig, warned = Rig(model="flapping_attitude", controller="ppc_nn"), []
+    cb = plan_callbacks(rig.v, "generic", warned.append)
+    assert "no horizontal position" in cb["vehicle_check"](msn.MISSION, (_wp(0, 20.0),))
+    assert cb["vehicle_check"](msn.FENCE, ()) == ""
+    far = _wp(0, 2 * msn.MAX_RANGE_M)  # valid MAVLink, beyond the flat-earth map's range
+    assert "limit 20 km" in cb["vehicle_check"](msn.FENCE, (far,))
+    circle = msn.MissionItem(seq=0, frame=d.MAV_FRAME_GLOBAL,
+                             command=d.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, param1=-5.0,
+                             x=_wp(0, 0.0).x, y=_wp(0, 0.0).y)  # a negative radius
+    cb["on_change"](msn.FENCE, (circle,))
+    assert rig.v.plans.fence is None and len(warned) == 1 and "fence rejected" in warned[0]
