@@ -53,12 +53,13 @@ from __future__ import annotations
 import logging
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Mapping
 
 import numpy as np
+
+from autopilot.mavlink.files import write_atomic
 
 log = logging.getLogger(__name__)
 
@@ -303,25 +304,8 @@ class ParamStore:
             v = self._values[p.name]
             if v != p.default:
                 lines.append(f"{p.name} {int(v) if p.type == 'int' else repr(v)}\n")
-        folder = self.path.parent
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{self.path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w", encoding="ascii") as f:
-                f.writelines(lines)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path)
-        except BaseException:
-            with _suppress_oserror():
-                os.unlink(tmp)
-            raise
-        with _suppress_oserror():  # make the rename itself durable (not possible everywhere)
-            dfd = os.open(folder, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(self.path, "".join(lines), durable=True)
 
     def _load(self) -> None:
         try:
@@ -359,14 +343,6 @@ class ParamStore:
     def _problem(self, text: str) -> None:
         self.load_problems.append(text)
         log.warning("parameter file: %s", text)
-
-
-class _suppress_oserror:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, kind, exc, tb):
-        return kind is not None and issubclass(kind, OSError)
 
 
 def table_markdown(table: tuple[P, ...] = TABLE) -> str:

@@ -1,28 +1,14 @@
-"""Files written so that a crash leaves the old file or the new one, never a torn one: write to
-a temporary file beside the target, flush and fsync, then rename over it."""
+"""The simulator's figure files, written with the one atomic writer
+(``autopilot.mavlink.files.write_atomic``, re-exported here for the campaign and the closed
+loop): a crash leaves the old file or the new one, never a torn one."""
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
-from typing import BinaryIO, Callable
 
+from autopilot.mavlink.files import write_atomic
 
-def write_atomic(path: str | Path, write: Callable[[BinaryIO], object]) -> Path:
-    """Call ``write(f)`` on a binary temporary file beside ``path``, then replace ``path``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+__all__ = ["write_atomic", "save_figure"]
 
 
 def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:

@@ -33,6 +33,8 @@ from types import ModuleType
 import pymavlink
 from pymavlink.generator import mavgen
 
+from .files import write_atomic
+
 DIALECT_XML = Path(__file__).with_name("dialect.xml")
 _INCLUDES = ("development.xml", "common.xml", "standard.xml", "minimal.xml")
 _MODULE_NAME = "heli_sitl_dialect"
@@ -62,14 +64,7 @@ def _generate(target: Path, name: str = "generated") -> None:
         if not ok:
             raise RuntimeError(f"pymavlink's generator rejected {DIALECT_XML}:\n{log.getvalue()}")
         target.parent.mkdir(parents=True, exist_ok=True)
-        _write_atomic(target, out.read_bytes())
-
-
-def _write_atomic(target: Path, data: bytes) -> None:
-    fd, part = tempfile.mkstemp(dir=target.parent, suffix=".part")
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
-    os.replace(part, target)
+        write_atomic(target, out.read_bytes())
 
 
 def _code(source: Path):
@@ -89,7 +84,7 @@ def _code(source: Path):
         pass  # absent or damaged: compile again
     code = compile(source.read_bytes(), str(source), "exec")
     try:
-        _write_atomic(cache, magic + marshal.dumps(code))
+        write_atomic(cache, magic + marshal.dumps(code))
     except OSError:
         pass  # a read-only cache still works, just slower
     return code
@@ -137,7 +132,7 @@ def install_for_pymavlink(dialects_dir: Path | None = None) -> Path:
         raise FileNotFoundError(f"no pymavlink dialect directory {d}")
     module = d / f"{PYMAVLINK_NAME}.py"
     _generate(module, name=PYMAVLINK_NAME)
-    _write_atomic(d / f"{PYMAVLINK_NAME}.xml", DIALECT_XML.read_bytes())
+    write_atomic(d / f"{PYMAVLINK_NAME}.xml", DIALECT_XML.read_bytes())
     return module
 
 
