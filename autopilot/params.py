@@ -54,31 +54,17 @@ import logging
 import math
 import os
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Mapping
+from typing import Mapping
 
 import numpy as np
+
+from autopilot.param_rows import Get, P, Rule
+from autopilot.params_gains import GAIN_RULES, GAIN_TABLE
 
 log = logging.getLogger(__name__)
 
 NAME_MAX = 16  # MAVLink param_id is char[16], no terminator needed at 16
-
-
-@dataclass(frozen=True)
-class P:
-    """One parameter: see the module docstring. ``lo``/``hi`` are inclusive, in ``unit``."""
-
-    name: str
-    default: float
-    lo: float
-    hi: float
-    unit: str
-    group: str
-    description: str
-    type: str = "float"
-    index: int = -1
-    reboot_required: bool = False
 
 
 CONTROLLERS: dict[str, tuple[str, ...]] = {
@@ -142,8 +128,9 @@ TABLE: tuple[P, ...] = (
     P("MAV_SIGN_REQ", 0, 0, 1, "", "mavlink",
       "1: GCS/API links accept only correctly signed messages (needs a signing key)", "int",
       21),
-)
-"""Sorted by stable index. Add new parameters at the end with the next index."""
+) + GAIN_TABLE
+"""Sorted by stable index. Add new parameters at the end with the next index (the controllers'
+gains, ``GAIN_TABLE``, follow from index 22: see ``params_gains.py``)."""
 
 RETIRED: tuple[tuple[int, str], ...] = ()
 """(stable index, name) of retired parameters: their indices are never reused."""
@@ -416,20 +403,6 @@ def controller_name(store: ParamStore, model_name: str) -> str:
     return CONTROLLERS[model_name][store.get_int("CTL_CONTROLLER")]
 
 
-Get = Callable[[str], float]
-
-
-@dataclass(frozen=True)
-class Rule:
-    """A cross-field rule: ``problem(get, model)`` is what is wrong, in words (None or "":
-    consistent), reading only ``names`` through ``get`` (``model``: the vehicle's model, or
-    None when unknown). ``on_set``: refused when set (see the module docstring)."""
-
-    names: tuple[str, ...]
-    problem: Callable[[Get, str | None], str | None]
-    on_set: bool = False
-
-
 def _landing_within_descent(g: Get, model: str | None) -> str | None:
     if g("LND_SPEED") > g("MPC_Z_VEL_MAX_DN"):
         return (f"LND_SPEED {g('LND_SPEED'):g} m/s exceeds MPC_Z_VEL_MAX_DN "
@@ -460,7 +433,7 @@ RULES: tuple[Rule, ...] = (
     Rule(("LND_SPEED", "MPC_Z_VEL_MAX_DN"), _landing_within_descent),
     Rule(("GF_ACTION",), _fence_action_supported),
     Rule(("CTL_CONTROLLER",), _controller_in_list, on_set=True),
-)
+) + GAIN_RULES
 """Every cross-field rule; ``check`` and ``ParamStore.validate`` read only this."""
 
 

@@ -81,6 +81,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from autopilot.control.base import ActuatorCmd, Bounds, Diag, Reference, VehicleState
+from autopilot.control.gain_params import LiveGains
 from autopilot.control.registry import make_controller
 from autopilot.crossing_warning import CrossingWarner
 from autopilot.failsafe import constraint_breach
@@ -146,8 +147,9 @@ class Vehicle:
             raise ValueError(f"unknown model {model_name!r}; known: {sorted(INPUT_NAMES)}")
         self.model_name = model_name
         self.controller_name = controller_name
-        self.controller = make_controller(controller_name, model_name)
         self.params = ParamReader(params)
+        self.controller = make_controller(controller_name, model_name)
+        self.live_gains = LiveGains(self.controller, self.params)  # follows the gain params
         self.origin = origin
         self.bounds = bounds if bounds is not None and bounds.bounds else None
         self.attitude_reference = attitude_reference
@@ -278,6 +280,7 @@ class Vehicle:
                                                       self._runup_end_s)
                 return self._last_cmd
             self._start_flight(t_s, state)
+        self._refresh_gains()
         self._refresh_limits()
         bounds = self.bounds.bounds_at(t_s) if self.bounds is not None else None
         self._check_limits(state, bounds)
@@ -356,6 +359,13 @@ class Vehicle:
             return  # (HOLD is entered afresh: a reposition is a HOLD with a far target)
         self._emit(SEV_ERROR, f"Failsafe ({reason}): {mode.value}")
         self._enter(mode)
+
+    def _refresh_gains(self) -> None:
+        """The controller's gains from the parameters at the tick boundary, its states kept
+        (``gain_params.LiveGains``); refused gains keep the old ones and say why."""
+        problem = self.live_gains.refresh(self.params)
+        if problem:
+            self._emit(SEV_WARNING, problem)
 
     def _refresh_limits(self) -> None:
         """Shaper limits from the parameters at each tick (a PARAM_SET takes effect at once;

@@ -37,9 +37,12 @@ from numba.extending import register_jitable
 from . import _compiled as cp
 from .blocks.barrier import barrier_margin_kernel
 from .blocks.filters import filter_step_kernel
+from .gain_params import BacksteppingGainParams, Retunable
 from .nominal import FlappingNominalModel
 from .ppc_nn import (CompiledFlappingController, NominalMatrices, check_positive, h_inv, h_t,
                      paper_frame, tracking_error)
+
+_T = BacksteppingGainParams().changes()  # the gains' defaults: the parameter table's (BS_*)
 
 
 @dataclass(frozen=True)
@@ -48,11 +51,11 @@ class BacksteppingGains(FlappingNominalModel):
     of the nominal model. ``flap_bound_rad`` only sets the reported margin ``blf_margin_rad``
     (the proposed design's alpha_b = beta_b); the law does not use it."""
 
-    k_a_ps: tuple[float, float, float, float] = (2.0, 3.0, 3.0, 2.0)  # K_A (z, phi, theta, psi)
-    k_vr_ps: tuple[float, float] = (3.0, 5.0)  # K_Vr
-    k_pq_ps: tuple[float, float] = (10.0, 10.0)  # K_pq
-    k_ab_ps: tuple[float, float] = (20.0, 20.0)  # k_a, k_b
-    cmd_filter_tau_s: float = 0.01  # tau_c
+    k_a_ps: tuple[float, float, float, float] = _T["k_a_ps"]  # K_A (z, phi, theta, psi)
+    k_vr_ps: tuple[float, float] = _T["k_vr_ps"]  # K_Vr
+    k_pq_ps: tuple[float, float] = _T["k_pq_ps"]  # K_pq
+    k_ab_ps: tuple[float, float] = _T["k_ab_ps"]  # k_a, k_b
+    cmd_filter_tau_s: float = _T["cmd_filter_tau_s"]  # tau_c
     flap_bound_rad: tuple[float, float] = (0.2, 0.2)
 
 
@@ -131,7 +134,7 @@ def backstepping_member(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
         d[D_BLF_M + i] = barrier_margin_kernel(e3[i], p.flap_bound_rad[i])
 
 
-class BacksteppingController(CompiledFlappingController):
+class BacksteppingController(Retunable, CompiledFlappingController):
     """Plain backstepping with command filters (spec section 6); see the module docstring.
 
     Parameters
@@ -141,6 +144,7 @@ class BacksteppingController(CompiledFlappingController):
     """
 
     _who = "BacksteppingController"
+    gain_view = BacksteppingGainParams  # BS_* parameters, live (gain_params.Retunable)
 
     def __init__(self, gains: BacksteppingGains | None = None):
         self.gains = g = gains or BacksteppingGains()

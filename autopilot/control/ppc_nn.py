@@ -90,6 +90,7 @@ from . import _compiled as cp
 from ._jit_cache import jit
 from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, X_POS, X_VEL
 from .base import ActuatorCmd, Diag, Reference, VehicleState
+from .gain_params import PpcNnGainParams, Retunable, shift_estimate
 from .nominal import FlappingNominalModel
 from .blocks.barrier import barrier_kernel, barrier_margin_kernel
 from .blocks.filters import filter_step_kernel
@@ -107,6 +108,7 @@ BLF_CLIP = 0.999
 clip and ``blf_clipped`` is set)."""
 
 batch_shape_of = cp.batch_shape_of
+_T = PpcNnGainParams().changes()  # the gains' defaults: the parameter table's (PPC_*)
 
 
 @dataclass(frozen=True)
@@ -115,8 +117,8 @@ class RbfNetworkGains:
     network's basis (spec 4.4, 4.5, RECONSTRUCTED); the 6-DOF controller's networks take them
     over (``ppc_nn_6dof``)."""
 
-    nn_gain_pq: float = 2.0  # Gamma_pq (scalar x I)
-    nn_gain_ab: float = 0.5
+    nn_gain_pq: float = _T["nn_gain_pq"]  # Gamma_pq (scalar x I)
+    nn_gain_ab: float = _T["nn_gain_ab"]
     nn_sigma_pq: float = 0.5
     nn_sigma_ab: float = 0.5
     nn_nodes: int = 11
@@ -131,27 +133,27 @@ class PpcNnGains(FlappingNominalModel, RbfNetworkGains):
     RECONSTRUCTED) on top of the nominal model, and the networks' (``RbfNetworkGains``).
     Channel order of K_A and the PPF is (z, phi, theta, psi)."""
 
-    rho0_z_m: float = 15.0
-    rho0_att_rad: tuple[float, float, float] = (15.0, 15.0, 15.0)
-    rho_inf_z_m: float = 1.0
-    rho_inf_att_rad: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    ppf_decay_per_s: float = 1.0  # l
-    k_a_ps: tuple[float, float, float, float] = (2.0, 3.0, 3.0, 2.0)  # K_A
-    k_vr_ps: tuple[float, float] = (3.0, 5.0)  # K_Vr
-    k_pq_ps: tuple[float, float] = (10.0, 10.0)  # K_pq
-    k_ab_ps: tuple[float, float] = (20.0, 20.0)  # k_a, k_b
+    rho0_z_m: float = _T["rho0_z_m"]
+    rho0_att_rad: tuple[float, float, float] = _T["rho0_att_rad"]
+    rho_inf_z_m: float = _T["rho_inf_z_m"]
+    rho_inf_att_rad: tuple[float, float, float] = _T["rho_inf_att_rad"]
+    ppf_decay_per_s: float = _T["ppf_decay_per_s"]  # l
+    k_a_ps: tuple[float, float, float, float] = _T["k_a_ps"]  # K_A
+    k_vr_ps: tuple[float, float] = _T["k_vr_ps"]  # K_Vr
+    k_pq_ps: tuple[float, float] = _T["k_pq_ps"]  # K_pq
+    k_ab_ps: tuple[float, float] = _T["k_ab_ps"]  # k_a, k_b
     flap_cmd_limit_rad: float = 0.1  # l_pq = abar = bbar
     col_limit_rad: float = 0.2  # l_col, about trim
     ped_limit_rad: float = 0.1  # l_ped, about trim
     alpha_b_rad: float = 0.2  # BLF bound on e_a
     beta_b_rad: float = 0.2  # BLF bound on e_b
     blf_weight: float = 1.0  # l_ab
-    nn_gain_vr: float = 2.0  # Gamma_Vr (scalar x I)
+    nn_gain_vr: float = _T["nn_gain_vr"]  # Gamma_Vr (scalar x I)
     nn_sigma_vr: float = 0.5
-    do_gain_vr_ps: float = 10.0  # Lambda_Vr (scalar x I)
-    do_gain_pq_ps: float = 10.0
-    do_gain_ab_ps: float = 20.0
-    cmd_filter_tau_s: float = 0.01  # tau_c
+    do_gain_vr_ps: float = _T["do_gain_vr_ps"]  # Lambda_Vr (scalar x I)
+    do_gain_pq_ps: float = _T["do_gain_pq_ps"]
+    do_gain_ab_ps: float = _T["do_gain_ab_ps"]
+    cmd_filter_tau_s: float = _T["cmd_filter_tau_s"]  # tau_c
 
 
 class NominalMatrices:
@@ -600,7 +602,7 @@ class CompiledFlappingController:
         self._first = False
 
 
-class PpcNnController(CompiledFlappingController):
+class PpcNnController(Retunable, CompiledFlappingController):
     """Prescribed-performance NN/DO backstepping with a BLF flapping loop (paper Eqs. (22), (31)
     -(36), (43)-(45)); see the module docstring.
 
@@ -611,6 +613,7 @@ class PpcNnController(CompiledFlappingController):
     """
 
     _who = "PpcNnController"
+    gain_view = PpcNnGainParams  # PPC_* parameters, live (gain_params.Retunable)
 
     def __init__(self, gains: PpcNnGains | None = None):
         self._build(gains or PpcNnGains(), ppc_member, DIAG, {})
@@ -650,3 +653,17 @@ class PpcNnController(CompiledFlappingController):
         xi[..., 2:4] = -g.do_gain_pq_ps * xin[..., X_OMEGA:X_OMEGA + 2]  # p, q
         xi[..., 4:6] = -g.do_gain_ab_ps * xin[..., X_FLAP:X_FLAP + 2]  # a, b
         return z
+
+    def _shift_observers(self, z, x_reset, old, new) -> None:
+        """The DOs' xi for new Lambda (``gain_params.Retunable``): at the last update's
+        observed states (stored in ``z``), or at reset's (v z-up, r, p, q, a, b)."""
+        _, _, o_xi, o_x0, _, _, _, _, _, _, _ = state_layout(old.nn_nodes)
+        if x_reset is None:
+            x = z[..., o_x0:o_x0 + 6].copy()
+        else:
+            x = np.stack([-x_reset[..., X_VEL + 2], x_reset[..., X_OMEGA + 2],
+                          x_reset[..., X_OMEGA], x_reset[..., X_OMEGA + 1],
+                          x_reset[..., X_FLAP], x_reset[..., X_FLAP + 1]], -1)
+        for i, name in enumerate(("do_gain_vr_ps", "do_gain_pq_ps", "do_gain_ab_ps")):
+            shift_estimate(z, o_xi + 2 * i, x[..., 2 * i:2 * i + 2], getattr(old, name),
+                           getattr(new, name))

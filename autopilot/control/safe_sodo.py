@@ -91,6 +91,7 @@ from numba.extending import register_jitable
 
 from . import _compiled as cp
 from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, X_POS, X_VEL
+from .gain_params import Retunable, SafeSodoGainParams, shift_estimate
 from .nominal import SixDofNominalModel, rotor_torque_kernel
 from .blocks.filters import filter_step_kernel
 from .blocks.inverse import (desired_force, euler_rates_to_body, euler_trig, gyroscopic,
@@ -110,6 +111,7 @@ PROTECTIONS = ("spa", "none", "rbp")
 _SPA, _NONE, _RBP = 0, 1, 2  # protection codes in the gains record
 _UNBOUNDED_HALF_WIDTH = 1e6  # box given to the SPA for a channel without a bound (case 3 always)
 _G_POS, _G_EULER, _G_FLAP = 0, 3, 6  # first channel of each group in STATE_CHANNELS
+_T = SafeSodoGainParams().changes()  # the gains' defaults: the parameter table's (SSODO_*)
 
 
 @dataclass(frozen=True)
@@ -132,24 +134,24 @@ class SafeSodoGains(SixDofNominalModel):
     rbp_buffer_att_rad: float = 0.01
     rbp_buffer_flap_rad: float = 0.005
     # DSC filters (22), (27), (42), (47), (61)
-    k_lambda1_ps: float = 5.0
-    k_lambda2_ps: float = 15.0
-    k_lambda3_ps: float = 20.0
-    k_lambda4_ps: float = 60.0
-    k_lambda5_ps: float = 120.0
+    k_lambda1_ps: float = _T["k_lambda1_ps"]
+    k_lambda2_ps: float = _T["k_lambda2_ps"]
+    k_lambda3_ps: float = _T["k_lambda3_ps"]
+    k_lambda4_ps: float = _T["k_lambda4_ps"]
+    k_lambda5_ps: float = _T["k_lambda5_ps"]
     # backstepping gains
-    k1_ps: tuple[float, float, float] = (1.0, 1.0, 1.2)
-    k2_ps: tuple[float, float, float] = (2.0, 2.0, 2.5)
-    k3_ps: tuple[float, float, float] = (3.0, 3.0, 3.0)
-    k4_ps: tuple[float, float, float] = (10.0, 10.0, 8.0)
-    k5_ps: tuple[float, float] = (40.0, 40.0)
+    k1_ps: tuple[float, float, float] = _T["k1_ps"]
+    k2_ps: tuple[float, float, float] = _T["k2_ps"]
+    k3_ps: tuple[float, float, float] = _T["k3_ps"]
+    k4_ps: tuple[float, float, float] = _T["k4_ps"]
+    k5_ps: tuple[float, float] = _T["k5_ps"]
     # SODO gains (kappa_i1 [1/s], kappa_i2 [1/s^2]): double poles at -6, -10, -20
-    kappa11_ps: float = 12.0
-    kappa12_ps2: float = 36.0
-    kappa21_ps: float = 20.0
-    kappa22_ps2: float = 100.0
-    kappa31_ps: float = 40.0
-    kappa32_ps2: float = 400.0
+    kappa11_ps: float = _T["kappa11_ps"]
+    kappa12_ps2: float = _T["kappa12_ps2"]
+    kappa21_ps: float = _T["kappa21_ps"]
+    kappa22_ps2: float = _T["kappa22_ps2"]
+    kappa31_ps: float = _T["kappa31_ps"]
+    kappa32_ps2: float = _T["kappa32_ps2"]
     # inverse solutions
     force_lag_s: float = 0.3
     thrust_floor_weight: float = 0.2  # T_mr >= this x m g
@@ -577,7 +579,7 @@ def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     update_end(p, xin, bnd, chan_idx, z, u, d)
 
 
-class SafeSodoController(cp.BoundedController):
+class SafeSodoController(Retunable, cp.BoundedController):
     """The paper's SODO-based safe tracking controller (and, by its gains, the Fig. 14 variants).
 
     Parameters
@@ -600,6 +602,7 @@ class SafeSodoController(cp.BoundedController):
     # what a variant with its own compiled update replaces (``safe_sodo_sat.py``)
     _gains_type, _member = SafeSodoGains, staticmethod(safe_sodo_member)
     _diag, _n_state = DIAG, N_STATE
+    gain_view = SafeSodoGainParams  # SSODO_* parameters, live (gain_params.Retunable)
 
     def __init__(self, gains: SafeSodoGains | None = None):
         self.gains = g = gains or self._gains_type()
@@ -629,3 +632,14 @@ class SafeSodoController(cp.BoundedController):
         z[..., S_LAG + 1] = g.rotor_torque_nm(weight_n) / g.l_tr_m
         z[..., S_LAG + 2:S_LAG + 4] = xin[..., X_FLAP:X_FLAP + 2]
         return z
+
+    def _shift_observers(self, z, x_reset, old, new) -> None:
+        """The SODOs' zeta1, zeta2 for new kappa (``gain_params.Retunable``): at the last
+        update's observed states (stored in ``z``), or at reset's."""
+        x = (z[..., S_X0:S_X0 + 8].copy() if x_reset is None
+             else x_reset[..., list(_OBS_X)])
+        for c0, n, k1, k2 in ((0, 3, "kappa11_ps", "kappa12_ps2"), (3, 3, "kappa21_ps",
+                              "kappa22_ps2"), (6, 2, "kappa31_ps", "kappa32_ps2")):
+            xs = x[..., c0:c0 + n]
+            shift_estimate(z, S_Z1 + c0, xs, getattr(old, k1), getattr(new, k1))
+            shift_estimate(z, S_Z2 + c0, xs, getattr(old, k2), getattr(new, k2))
