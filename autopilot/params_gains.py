@@ -24,9 +24,10 @@ gain k with k dt > 1 is no longer a continuous-time design sampled fast enough. 
 the cascade's time-scale separation (spec ma2023 section 9: about 3x per loop) inverts against
 the next loop. Observer and network gains may be 0 (switches them off, as the ablations do).
 
-What applies live and what at the next start: every gain here changes at the next control tick
-without resetting the controller's states; an observer's state is re-expressed so that its
-estimate does not jump (``gain_params.Retunable``). The 2018 funnel (PPC_RHO*) is
+What applies live and what at the next start: every gain here changes from the next control
+tick on, as a ramp over CTL_GAIN_RAMP_T (bumpless transfer, ``gain_params.LiveGains``), without
+resetting the controller's states; an observer's state is re-expressed so that its estimate
+does not jump (``gain_params.Retunable``). The 2018 funnel (PPC_RHO*) is
 ``reboot_required``: the prescribed-performance guarantee is a bound rho(t) fixed from the
 reset instant (Bechlioulis and Rovithakis, "Robust adaptive control of feedback linearizable
 MIMO nonlinear systems with prescribed performance", IEEE TAC 53(9), 2008); moving it in flight
@@ -42,7 +43,7 @@ from autopilot.param_rows import Get, P, Rule
 
 FIRST_INDEX = 22  # the next free stable index after params.TABLE's own rows
 
-# (suffix, default, lo, hi, unit, description, reboot_required): the 2018 cascade (spec
+# (suffix, default, lo, hi, unit, description): the 2018 cascade (spec
 # sections 4.5 and 6); K_A's channel order is (z, phi, theta, psi)
 _CASCADE_2018 = (
     ("KA_Z", 2.0, 0.2, 10.0, "1/s", "Loop 1 gain K_A on the height error (Eq. 22)"),
@@ -111,6 +112,10 @@ def _table() -> tuple[P, ...]:
             ("BS", "ctl_backstepping", _CASCADE_2018, False),
             ("SSODO", "ctl_safe_sodo", _SAFE_SODO, False)):
         out += _rows(prefix, group, rows, FIRST_INDEX + len(out), reboot)
+    out.append(P("CTL_GAIN_RAMP_T", 2.0, 0.0, 30.0, "s", "control",
+                 "A gain change applies as a linear ramp over this time (0 = at once); a step "
+                 "of a cascade gain is a step of a virtual control the DSC filters "
+                 "differentiate", "float", FIRST_INDEX + len(out)))
     return tuple(out)
 
 

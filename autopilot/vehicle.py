@@ -267,6 +267,7 @@ class Vehicle:
                 self._emit(SEV_ERROR, f"non-finite vehicle state ({self.bad_states} so far)")
             return self._last_cmd if self.armed else idle_command(self.model_name)
         self.state = state
+        self._refresh_gains(t_s)
         if self._airborne_start:
             self._airborne_start = False
             self._emit(SEV_INFO, "Airborne scenario start: arming in flight")
@@ -280,7 +281,6 @@ class Vehicle:
                                                       self._runup_end_s)
                 return self._last_cmd
             self._start_flight(t_s, state)
-        self._refresh_gains()
         self._refresh_limits()
         bounds = self.bounds.bounds_at(t_s) if self.bounds is not None else None
         self._check_limits(state, bounds)
@@ -360,10 +360,10 @@ class Vehicle:
         self._emit(SEV_ERROR, f"Failsafe ({reason}): {mode.value}")
         self._enter(mode)
 
-    def _refresh_gains(self) -> None:
+    def _refresh_gains(self, t_s: float) -> None:
         """The controller's gains from the parameters at the tick boundary, its states kept
-        (``gain_params.LiveGains``); refused gains keep the old ones and say why."""
-        problem = self.live_gains.refresh(self.params)
+        (``gain_params.LiveGains``: ramped); refused gains keep the old ones and say why."""
+        problem = self.live_gains.refresh(self.params, t_s)
         if problem:
             self._emit(SEV_WARNING, problem)
 

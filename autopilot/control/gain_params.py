@@ -32,6 +32,7 @@ from ._compiled import pack_state
 _REBOOT = {p.name for p in TABLE if p.reboot_required}
 
 
+@dataclass(frozen=True)
 class GainView(TypedView):
     """A view of a controller's gain rows; ``changes()`` maps them to gains fields."""
 
@@ -183,39 +184,58 @@ def shift_estimate(z, o_xi, x, gain_old, gain_new) -> None:
 class LiveGains:
     """The controller's gains followed from the parameters (see the module docstring).
 
-    ``controller`` without a ``gain_view`` (the hover controllers) is left as it is.
+    A change is applied as a ramp (bumpless transfer, OURS; K. J. Astrom and T. Hagglund,
+    "Advanced PID Control", ISA 2006, section 13.5 on bumpless parameter changes): over
+    ``CTL_GAIN_RAMP_T`` seconds of controller time each tick gets the view's values moved
+    linearly from the gains in use to the new ones, the last tick exactly the new ones. Why:
+    in a dynamic-surface or command-filtered cascade a step of a gain is a step of a virtual
+    control, which the next filter differentiates into a spike down the chain (measured on
+    the cave, safe_sodo_nospa at 10 s: a step of SSODO_KLAM1 5 -> 15 diverged, the ramp flies
+    it). ``controller`` without a ``gain_view`` (the hover controllers) is left as it is.
     """
 
     def __init__(self, controller, params: ParamReader):
         self.controller = controller
         self.view_type = getattr(controller, "gain_view", None)
-        self._seen = self._applied = self._start = None
+        self._seen = self._applied = self._start = self._from = self._target = None
+        self._t0_s: float | None = None
         if self.view_type is not None:
             self._start = params.view(self.view_type)
-            problem = self.refresh(params)
+            problem = self.refresh(params, 0.0)
             if problem:
                 raise ValueError(problem)
 
-    def refresh(self, params: ParamReader) -> str | None:
-        """Apply the parameters' gains if they changed since the last call; the reason if the
-        controller refused them (the old gains stay), else None."""
+    def refresh(self, params: ParamReader, t_s: float) -> str | None:
+        """At controller time ``t_s``, the ramp's next gains if the parameters moved; the
+        reason if the controller refused them (the gains in use stay), else None."""
         if self.view_type is None:
             return None
         view = params.view(self.view_type)
-        if view is self._seen:
+        if view is not self._seen:
+            self._seen = view
+            target = replace(view, **{f: getattr(self._start, f)
+                                      for f in self.view_type.reboot_fields()})
+            if target != self._target:
+                self._from, self._target, self._t0_s = self._applied, target, t_s
+        if self._applied == self._target:
             return None
-        self._seen = view
-        live = replace(view, **{f: getattr(self._start, f)
-                                for f in self.view_type.reboot_fields()})
-        if live == self._applied:
-            return None
+        ramp_s = params["CTL_GAIN_RAMP_T"]
+        w = 1.0 if self._from is None or ramp_s <= 0.0 else (t_s - self._t0_s) / ramp_s
+        live = self._target if w >= 1.0 else _blend(self._from, self._target, max(w, 0.0))
         ctrl = self.controller
         try:
             ctrl.set_gains(replace(ctrl.gains, **live.changes()))
         except ValueError as exc:
+            self._target = self._applied  # given up: the gains in use stay
             return f"controller gains unchanged: {exc}"
         self._applied = live
         return None
+
+
+def _blend(a: GainView, b: GainView, w: float) -> GainView:
+    """The view ``a + w (b - a)``, field by field."""
+    return replace(a, **{f: getattr(a, f) + w * (getattr(b, f) - getattr(a, f))
+                         for f in type(a).param_fields()})
 
 
 def gain_field_names(view_type: type[GainView]) -> tuple[str, ...]:

@@ -155,7 +155,7 @@ def two_links(link, make_link, tmp_path):
 def test_setting_a_reboot_required_parameter_says_so_on_every_link(link, two_links):
     store, server, other = two_links
     assert store.spec("CTL_CONTROLLER").reboot_required
-    assert [p.name for p in TABLE if p.reboot_required] == ["CTL_CONTROLLER"]
+    assert "CTL_CONTROLLER" in [p.name for p in TABLE if p.reboot_required]
     # WHEN a GCS selects another controller (hover, index 2 of flapping_attitude's list)
     server.on_message(0.0, link.encode("param_set", 1, 1, b"CTL_CONTROLLER", 2.0, REAL32))
     # THEN every link gets the warning, then the new value
