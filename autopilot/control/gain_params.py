@@ -32,9 +32,9 @@ from ._compiled import pack_state
 _REBOOT = {p.name for p in TABLE if p.reboot_required}
 
 
-@dataclass(frozen=True)
-class GainView(TypedView):
-    """A view of a controller's gain rows; ``changes()`` maps them to gains fields."""
+class GainView:
+    """What a controller's gain view adds to ``TypedView`` (derive from both: ``(GainView,
+    TypedView)``): ``changes()`` maps its fields to gains fields."""
 
     def changes(self) -> dict:
         raise NotImplementedError
@@ -53,7 +53,7 @@ def _cascade_2018(v) -> dict:
 
 
 @dataclass(frozen=True)
-class BacksteppingGainParams(GainView):
+class BacksteppingGainParams(GainView, TypedView):
     """BS_*: the 2018 baseline's gains (``backstepping.BacksteppingGains``)."""
 
     ka_z: float = param("BS_KA_Z")
@@ -70,7 +70,7 @@ class BacksteppingGainParams(GainView):
 
 
 @dataclass(frozen=True)
-class PpcNnGainParams(GainView):
+class PpcNnGainParams(GainView, TypedView):
     """PPC_*: the 2018 controller's gains (``ppc_nn.PpcNnGains``, ``RbfNetworkGains``; also
     ``ppc_nn_sat``'s, whose gains derive from them)."""
 
@@ -107,7 +107,7 @@ class PpcNnGainParams(GainView):
 
 
 @dataclass(frozen=True)
-class SafeSodoGainParams(GainView):
+class SafeSodoGainParams(GainView, TypedView):
     """SSODO_*: the 2023 controller's gains (``safe_sodo.SafeSodoGains``, every variant and
     ``safe_sodo_sat``); each SODO from its double pole w: kappa_1 = 2 w, kappa_2 = w^2."""
 
@@ -221,7 +221,7 @@ class LiveGains:
             return None
         ramp_s = params["CTL_GAIN_RAMP_T"]
         w = 1.0 if self._from is None or ramp_s <= 0.0 else (t_s - self._t0_s) / ramp_s
-        live = self._target if w >= 1.0 else _blend(self._from, self._target, max(w, 0.0))
+        live = self._target if w >= 1.0 else _blend(self._from, self._target, _smooth(w))
         ctrl = self.controller
         try:
             ctrl.set_gains(replace(ctrl.gains, **live.changes()))
@@ -232,13 +232,14 @@ class LiveGains:
         return None
 
 
+def _smooth(w: float) -> float:
+    """The quintic smoothstep 6 w^5 - 15 w^4 + 10 w^3 of w clipped to [0, 1]: 0 to 1 with zero
+    first and second derivatives at both ends."""
+    w = min(max(w, 0.0), 1.0)
+    return w * w * w * (w * (6.0 * w - 15.0) + 10.0)
+
+
 def _blend(a: GainView, b: GainView, w: float) -> GainView:
     """The view ``a + w (b - a)``, field by field."""
     return replace(a, **{f: getattr(a, f) + w * (getattr(b, f) - getattr(a, f))
                          for f in type(a).param_fields()})
-
-
-def gain_field_names(view_type: type[GainView]) -> tuple[str, ...]:
-    """The gains-dataclass fields ``view_type`` sets (for tests and docs)."""
-    return tuple(view_type().changes())
-

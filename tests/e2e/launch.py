@@ -18,9 +18,10 @@ from autopilot.mavlink.ports import Ports
 # pymavlink, 75-77 and 87-89 real time under load, 80-86 lockstep and edges, 90-91 two
 # instances, 92-93 stray datagrams, 94 fly-scenario cja2018_flapping, 95 the plant at a
 # scenario's rate, 96-98 the papers through the SITL and fly-scenario from t = 0, 50-51 ppc_nn
-# on the 6-DOF model, 55 a .plan with a fence return point, 58 the parameter rules and
-# restart); 0-39 belong to other engineers' tests (39: the real-time benchmark)
-_TAKEN = (set(range(40, 52)) | {55, 58} | set(range(60, 70)) | set(range(71, 78))
+# on the 6-DOF model, 52 a gain set in flight, 55 a .plan with a fence return point, 58 the
+# parameter rules and restart); 0-39 belong to other engineers' tests (39: the real-time
+# benchmark)
+_TAKEN = (set(range(40, 53)) | {55, 58} | set(range(60, 70)) | set(range(71, 78))
           | set(range(80, 99)))
 
 

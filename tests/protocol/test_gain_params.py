@@ -27,7 +27,7 @@ from autopilot.protocol.param_server import ParamServer
 from protocol_link import link, make_link  # noqa: F401  (fixtures)
 
 REAL32 = d.MAV_PARAM_TYPE_REAL32
-GAIN_VIEWS = [v for v in VIEWS if issubclass(v, GainView) and v is not GainView]
+GAIN_VIEWS = [v for v in VIEWS if issubclass(v, GainView)]
 
 # The papers' values as the controllers used them before the gains became parameters (spec
 # paper-cja2018-flapping-ppc.md 4.5 and 6, paper-ma2023-spa-sodo.md 9): written out here, on
@@ -199,8 +199,11 @@ def test_a_gain_change_ramps_over_the_ramp_time_to_exactly_the_new_value():
     for t in np.arange(0.0, ramp_s + 0.1, 0.004):
         assert live.refresh(reader, float(t)) is None
         seen.append(ctrl.gains.k5_ps[0])
+    # THEN it starts from the old value, rises smoothly (a quintic: no step in the gain nor in
+    # its rate; 40 over 500 ticks, at most 1.875 x the mean step) and ends exactly at the new
     assert seen[0] == 40.0 and seen[-1] == 80.0
-    assert np.all(np.diff(seen) >= 0.0) and np.max(np.diff(seen)) < 0.1  # 40 over 500 ticks
+    steps = np.diff(seen)
+    assert np.all(steps >= 0.0) and steps.max() < 1.9 * 40.0 / 500 and steps[0] < 1e-3
 
 
 def test_a_reboot_required_funnel_parameter_waits_for_the_next_start(link):

@@ -217,7 +217,8 @@ def test_the_exported_metadata_carries_ranges_and_the_reboot_flag(tmp_path):
     rows = {r["name"]: r for r in meta["parameters"]}
     assert meta["version"] == 1 and set(rows) == DECLARED
     assert rows["CTL_CONTROLLER"]["rebootRequired"] is True
-    assert [n for n, r in rows.items() if r.get("rebootRequired")] == ["CTL_CONTROLLER"]
+    assert [n for n, r in rows.items() if r.get("rebootRequired")] == [
+        p.name for p in TABLE if p.reboot_required]
     lnd = rows["LND_SPEED"]
     assert (lnd["type"], lnd["units"], lnd["default"], lnd["min"], lnd["max"]) == (
         "Float", "m/s", 0.7, 0.2, 3.0)
