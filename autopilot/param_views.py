@@ -13,6 +13,8 @@ parameters.
   ``parameters_updated``): ``param("MPC_YAWRAUTO_MAX", math.radians)``.
 * Fields that are not ``param`` fields (a shaper's loop gains) are the view class's own,
   documented there; making one a parameter is a table row plus ``param(...)`` in its field.
+  The controllers' main gains are parameters this way: their rows are ``params_gains.py``'s,
+  their views ``control/gain_params.py``'s, whose defaults are the gains dataclasses' defaults.
 
 Every ``TypedView`` subclass is listed in ``VIEWS`` (``tests/protocol/test_param_views.py``
 walks them all against the table).

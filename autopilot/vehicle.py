@@ -12,7 +12,8 @@ Conventions and choices (OURS):
 
 * Time: controller time is ``t_us * 1e-6``; the shaper steps by the difference of successive
   ticks (clipped to [0, ``DT_MAX_S``]). The controller is built once (``make_controller``)
-  and reset at each arming.
+  and reset at each arming; its gain parameters follow the store at each tick, without a
+  reset (``control/gain_params.LiveGains``).
 * Arming (``guidance/arming.py``: the pre-arm checks, home, the mode armed into, the idle,
   trim and ground-idle outputs, the rotor run-up's ramp): ``arm`` applies its rules. Commands
   during the run-up are accepted and take effect after it.

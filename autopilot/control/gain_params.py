@@ -14,8 +14,9 @@ the mixin that changes a running controller's gains live, and the follower the v
   (``_shift_observers`` of each controller). A change that would alter the record's layout
   (an array size) is refused: it needs a restart.
 * ``LiveGains`` follows the parameters at each tick boundary: when the view changed, the
-  controller gets the new gains; a ``reboot_required`` field keeps its start value. Refused
-  gains (the controller's own checks) leave the old ones and return the reason.
+  controller's gains move to the new ones over CTL_GAIN_RAMP_T (a smooth ramp, see the class);
+  a ``reboot_required`` field keeps its start value. Refused gains (the controller's own
+  checks) leave the old ones and return the reason.
 """
 
 from __future__ import annotations

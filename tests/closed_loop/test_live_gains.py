@@ -1,8 +1,8 @@
 """A gain set while a papers' controller flies its scenario changes the flight from then on,
 through the same path a PARAM_SET takes to the vehicle (``ParamStore`` -> ``ParamReader`` ->
 ``gain_params.LiveGains`` at each tick boundary, ramped over CTL_GAIN_RAMP_T), without a bump
-and without resetting the controller: a higher position bandwidth of the 2023 controller cuts its tracking error on the
-cave's 2 m/s ramp (the lag of lambda_P behind P_d, about 2 / K_lambda1 m, spec ma2023 section 6),
+and without resetting the controller: a higher position bandwidth of the 2023 controller cuts
+its tracking error on the cave's 2 m/s ramp (the lag of lambda_P behind P_d, about 2 / K_lambda1 m, spec ma2023 section 6),
 and a step of an observer gain leaves the observer's estimate continuous (its state is
 re-expressed; left as it was, the estimate would jump by the gain step times the observed
 state).
