@@ -10,6 +10,9 @@ One prefix per controller family, PX4-style (MC_ROLL_P, MPC_XY_P):
   (``_CASCADE_2018``), so the values are written once.
 * ``SSODO_``: the 2023 paper's SODO-based safe tracking controller (``safe_sodo``, its Fig. 14
   variants and ``safe_sodo_sat``; spec ``paper-ma2023-spa-sodo.md`` section 9).
+* ``PPC6_``: the 2018 ideas on the 6-DOF helicopter (``ppc_nn`` of ``six_dof``, OURS): its
+  outer loop's gains are the 2023 reconstruction's (the ``SSODO_`` list's K1, K2 and
+  K_lambda rows, under this prefix: one list, ``_OUTER_2023``), its inner loop's its own.
 
 Defaults are the papers' (reconstructed) values exactly: the gains dataclasses of the controllers
 take their defaults from these rows (``control/gain_params.py``), so the value lives here only.
@@ -97,6 +100,24 @@ _SAFE_SODO = (
      "kappa32 = w^2 (65)"),
 )
 
+_OUTER_2023 = tuple(r for r in _SAFE_SODO if r[0] in (
+    "K1_XY", "K1_Z", "K2_XY", "K2_Z", "KLAM1", "KLAM2", "KLAM3", "KLAM4", "KLAM5"))
+_PPC6_INNER = (  # OURS (ppc_nn_6dof.PpcNn6DofGains), ranges as above
+    ("KA", 3.0, 0.3, 15.0, "1/s", "Attitude gain K_A on the transformed errors (roll, pitch, "
+     "yaw)"),
+    ("KW_RP", 10.0, 2.0, 50.0, "1/s", "Body rate gain K_omega, roll and pitch rates"),
+    ("KW_YAW", 8.0, 1.5, 50.0, "1/s", "Body rate gain K_omega, yaw rate"),
+    ("KAB", 40.0, 8.0, 180.0, "1/s", "Flapping gains k_a, k_b (BLF loop)"),
+    ("DO_VEL", 6.0, 0.0, 60.0, "1/s", "Disturbance observer gain, velocity; 0 = off"),
+    ("DO_OMG", 10.0, 0.0, 100.0, "1/s", "Disturbance observer gain, body rates; 0 = off"),
+    ("DO_FLAP", 20.0, 0.0, 200.0, "1/s", "Disturbance observer gain, flapping; 0 = off"),
+)
+_PPC6_FUNNEL = (  # reboot required, as the 2018 funnel
+    ("RHO0", 0.3, 0.05, 1.5, "rad", "Prescribed performance rho_0 of the attitude errors"),
+    ("RHOINF", 0.1, 0.01, 1.0, "rad", "Prescribed performance rho_inf of the attitude errors"),
+    ("RHO_DECAY", 1.0, 0.05, 5.0, "1/s", "Prescribed performance decay rate l"),
+)
+
 
 def _rows(prefix: str, group: str, rows, start: int, reboot: bool = False) -> tuple[P, ...]:
     return tuple(P(f"{prefix}_{suffix}", default, lo, hi, unit, group, text, "float",
@@ -110,11 +131,13 @@ def _table() -> tuple[P, ...]:
             ("PPC", "ctl_ppc_nn", _CASCADE_2018 + _PPC_ONLY, False),
             ("PPC", "ctl_ppc_nn", _FUNNEL_2018, True),
             ("BS", "ctl_backstepping", _CASCADE_2018, False),
-            ("SSODO", "ctl_safe_sodo", _SAFE_SODO, False)):
+            ("SSODO", "ctl_safe_sodo", _SAFE_SODO, False),
+            ("PPC6", "ctl_ppc_nn_6dof", _OUTER_2023 + _PPC6_INNER, False),
+            ("PPC6", "ctl_ppc_nn_6dof", _PPC6_FUNNEL, True)):
         out += _rows(prefix, group, rows, FIRST_INDEX + len(out), reboot)
     out.append(P("CTL_GAIN_RAMP_T", 2.0, 0.0, 30.0, "s", "control",
-                 "A gain change applies as a linear ramp over this time (0 = at once); a step "
-                 "of a cascade gain is a step of a virtual control the DSC filters "
+                 "A gain change applies as a smooth ramp over this time (0 = at once): a "
+                 "step of a cascade gain is a step of a virtual control the filters "
                  "differentiate", "float", FIRST_INDEX + len(out)))
     return tuple(out)
 
@@ -153,10 +176,9 @@ def _filter_bandwidth(prefix: str):
     return Rule((tau,) + names, problem, on_set=True)
 
 
-def _funnel_shrinks(which: str):
+def _funnel_shrinks(lo: str, hi: str):
     """rho_inf < rho_0: the prescribed-performance function decreases to its final bound
     (Bechlioulis and Rovithakis 2008; the 2018 paper's rho_0 = 15, rho_inf = 1)."""
-    lo, hi = f"PPC_RHOINF_{which}", f"PPC_RHO0_{which}"
 
     def problem(g: Get, model: str | None) -> str | None:
         if g(lo) >= g(hi):
@@ -170,8 +192,9 @@ _DSC = ("dynamic surface control: a DSC filter faster than the loop it feeds, D.
 GAIN_RULES: tuple[Rule, ...] = (
     _filter_bandwidth("PPC"),
     _filter_bandwidth("BS"),
-    _funnel_shrinks("Z"),
-    _funnel_shrinks("ATT"),
+    _funnel_shrinks("PPC_RHOINF_Z", "PPC_RHO0_Z"),
+    _funnel_shrinks("PPC_RHOINF_ATT", "PPC_RHO0_ATT"),
+    _funnel_shrinks("PPC6_RHOINF", "PPC6_RHO0"),
     # the 2023 cascade: K_lambda(i) filters the input of loop i (spec ma2023 section 6), whose
     # gain it must exceed; the spec's values keep 3-7x (section 9)
     _faster("SSODO_KLAM1", ("SSODO_K1_XY", "SSODO_K1_Z"), _DSC),
@@ -179,5 +202,12 @@ GAIN_RULES: tuple[Rule, ...] = (
     _faster("SSODO_KLAM3", ("SSODO_K3",), _DSC),
     _faster("SSODO_KLAM4", ("SSODO_K4_RP", "SSODO_K4_YAW"), _DSC),
     _faster("SSODO_KLAM5", ("SSODO_K5",), _DSC),
+    # the same on the 6-DOF 2018 ideas: lambda_Omega feeds the PPF attitude loop (K_A),
+    # lambda_omega the body-rate loop (K_omega), lambda_alpha the flapping loop (k_a, k_b)
+    _faster("PPC6_KLAM1", ("PPC6_K1_XY", "PPC6_K1_Z"), _DSC),
+    _faster("PPC6_KLAM2", ("PPC6_K2_XY", "PPC6_K2_Z"), _DSC),
+    _faster("PPC6_KLAM3", ("PPC6_KA",), _DSC),
+    _faster("PPC6_KLAM4", ("PPC6_KW_RP", "PPC6_KW_YAW"), _DSC),
+    _faster("PPC6_KLAM5", ("PPC6_KAB",), _DSC),
 )
 """The gains' cross-field rules (``on_set``: a PARAM_SET that breaks one is refused)."""

@@ -2,7 +2,7 @@
 the mixin that changes a running controller's gains live, and the follower the vehicle ticks.
 
 * One view per controller family (``PpcNnGainParams``, ``BacksteppingGainParams``,
-  ``SafeSodoGainParams``): ``param(...)`` fields, and ``changes()``, the gains-dataclass fields
+  ``SafeSodoGainParams``, ``PpcNn6DofGainParams``): ``param(...)`` fields, and ``changes()``, the gains-dataclass fields
   they set. The gains dataclasses take their defaults from ``changes()`` of the default view,
   so the papers' values are written once, in the table.
 * ``Retunable`` (OURS): ``set_gains(gains)`` builds the new gains record (the compiled kernels
@@ -138,6 +138,41 @@ class SafeSodoGainParams(GainView, TypedView):
                     kappa11_ps=2.0 * self.do1_w, kappa12_ps2=self.do1_w ** 2,
                     kappa21_ps=2.0 * self.do2_w, kappa22_ps2=self.do2_w ** 2,
                     kappa31_ps=2.0 * self.do3_w, kappa32_ps2=self.do3_w ** 2)
+
+
+@dataclass(frozen=True)
+class PpcNn6DofGainParams(GainView, TypedView):
+    """PPC6_*: the 6-DOF 2018 ideas' gains (``ppc_nn_6dof.PpcNn6DofGains``)."""
+
+    k1_xy: float = param("PPC6_K1_XY")
+    k1_z: float = param("PPC6_K1_Z")
+    k2_xy: float = param("PPC6_K2_XY")
+    k2_z: float = param("PPC6_K2_Z")
+    klam1: float = param("PPC6_KLAM1")
+    klam2: float = param("PPC6_KLAM2")
+    klam3: float = param("PPC6_KLAM3")
+    klam4: float = param("PPC6_KLAM4")
+    klam5: float = param("PPC6_KLAM5")
+    ka: float = param("PPC6_KA")
+    kw_rp: float = param("PPC6_KW_RP")
+    kw_yaw: float = param("PPC6_KW_YAW")
+    kab: float = param("PPC6_KAB")
+    do_vel: float = param("PPC6_DO_VEL")
+    do_omega: float = param("PPC6_DO_OMG")
+    do_flap: float = param("PPC6_DO_FLAP")
+    rho0: float = param("PPC6_RHO0")
+    rho_inf: float = param("PPC6_RHOINF")
+    rho_decay: float = param("PPC6_RHO_DECAY")
+
+    def changes(self) -> dict:
+        return dict(k1_ps=(self.k1_xy, self.k1_xy, self.k1_z),
+                    k2_ps=(self.k2_xy, self.k2_xy, self.k2_z), k_lambda1_ps=self.klam1,
+                    k_lambda2_ps=self.klam2, k_lambda3_ps=self.klam3, k_lambda4_ps=self.klam4,
+                    k_lambda5_ps=self.klam5, k_a_ps=(self.ka,) * 3,
+                    k_omega_ps=(self.kw_rp, self.kw_rp, self.kw_yaw), k_ab_ps=(self.kab,) * 2,
+                    do_gain_vel_ps=self.do_vel, do_gain_omega_ps=self.do_omega,
+                    do_gain_flap_ps=self.do_flap, rho0_rad=(self.rho0,) * 3,
+                    rho_inf_rad=(self.rho_inf,) * 3, ppf_decay_per_s=self.rho_decay)
 
 
 class Retunable:

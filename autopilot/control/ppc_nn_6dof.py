@@ -103,6 +103,7 @@ from .blocks.discretise import zoh1_coefficients_kernel
 from .blocks.prescribed import performance_bound_kernel, transform_error_kernel
 from .blocks.rbf import diagonal_centres, rbf_basis_into, rbf_output_into
 from .blocks.saturation import smooth_saturation_kernel
+from .gain_params import PpcNn6DofGainParams, Retunable, shift_estimate
 from .nominal import SixDofNominalModel
 from .ppc_nn import BLF_CLIP, RbfNetworkGains, adapt_weights, advance_observer, check_positive
 from .blocks.inverse import (desired_force, euler_rates_to_body, euler_trig, gyroscopic,
@@ -113,6 +114,7 @@ from .safe_sodo import (STATE_CHANNELS, bound_margins, check_safe_sodo, dsc_filt
 _G_POS, _G_EULER = 0, 3  # first channel of each group in STATE_CHANNELS
 _FLAP = 6  # the flapping channels' first index in STATE_CHANNELS
 _OBS_X = (X_VEL, X_VEL + 1, X_VEL + 2, X_OMEGA, X_OMEGA + 1, X_OMEGA + 2, X_FLAP, X_FLAP + 1)
+_T = PpcNn6DofGainParams().changes()  # the gains' defaults: the parameter table's (PPC6_*)
 """The 8 observed states: velocity (3), body rates (3), flapping (2)."""
 
 
@@ -126,17 +128,17 @@ class PpcNn6DofGains(SixDofNominalModel, RbfNetworkGains):
     lookahead_pos_s: float = 1.0
     lookahead_att_s: float = 0.1
     # DSC filters lambda_P, lambda_V, lambda_Omega
-    k_lambda1_ps: float = 5.0
-    k_lambda2_ps: float = 15.0
-    k_lambda3_ps: float = 20.0
+    k_lambda1_ps: float = _T["k_lambda1_ps"]
+    k_lambda2_ps: float = _T["k_lambda2_ps"]
+    k_lambda3_ps: float = _T["k_lambda3_ps"]
     euler_rate_max_radps: float = 0.6  # lambda_Omega's rate limit (0.47 rad/s in the cave)
-    k1_ps: tuple[float, float, float] = (1.0, 1.0, 1.2)
-    k2_ps: tuple[float, float, float] = (2.0, 2.0, 2.5)
+    k1_ps: tuple[float, float, float] = _T["k1_ps"]
+    k2_ps: tuple[float, float, float] = _T["k2_ps"]
     # prescribed performance on (phi, theta, psi)
-    rho0_rad: tuple[float, float, float] = (0.3, 0.3, 0.3)
-    rho_inf_rad: tuple[float, float, float] = (0.1, 0.1, 0.1)
-    ppf_decay_per_s: float = 1.0
-    k_a_ps: tuple[float, float, float] = (3.0, 3.0, 3.0)  # K_A
+    rho0_rad: tuple[float, float, float] = _T["rho0_rad"]
+    rho_inf_rad: tuple[float, float, float] = _T["rho_inf_rad"]
+    ppf_decay_per_s: float = _T["ppf_decay_per_s"]
+    k_a_ps: tuple[float, float, float] = _T["k_a_ps"]  # K_A
     restart_ratio: float = 0.5  # |vartheta| / rho0 at a restart (at most)
     guard_ratio: float = 0.9  # restart when |vartheta| / rho reaches it
     ppf_coupling_weight: float = 1.0  # weight of c = H^T R varpi in the rate loop
@@ -144,19 +146,19 @@ class PpcNn6DofGains(SixDofNominalModel, RbfNetworkGains):
     jump_vel_mps: float = 0.5
     jump_yaw_rad: float = 0.2
     # body rates, flapping
-    k_omega_ps: tuple[float, float, float] = (10.0, 10.0, 8.0)
-    k_ab_ps: tuple[float, float] = (40.0, 40.0)
-    k_lambda4_ps: float = 60.0  # DSC filters of omega_d, alpha_d (2023 (47), (61))
-    k_lambda5_ps: float = 120.0
+    k_omega_ps: tuple[float, float, float] = _T["k_omega_ps"]
+    k_ab_ps: tuple[float, float] = _T["k_ab_ps"]
+    k_lambda4_ps: float = _T["k_lambda4_ps"]  # DSC filters of omega_d, alpha_d (2023 (47), (61))
+    k_lambda5_ps: float = _T["k_lambda5_ps"]
     flap_rate_max_radps: float = 2.0  # lambda_alpha's rate limit (what +-2.5 cyclic can do)
     flap_cmd_fraction: float = 0.5  # alpha_d band: centre +- this x half-width
     flap_blf_fraction: float = 0.45  # BLF bound: this x half-width
     flap_default_bound_rad: float = 0.2  # +- bound when the reference has none
     blf_weight: float = 1.0  # l_ab
     # RBF networks: the 2018 ones' (RbfNetworkGains); DOs (2018 (35), (36), (45))
-    do_gain_vel_ps: float = 6.0
-    do_gain_omega_ps: float = 10.0
-    do_gain_flap_ps: float = 20.0
+    do_gain_vel_ps: float = _T["do_gain_vel_ps"]
+    do_gain_omega_ps: float = _T["do_gain_omega_ps"]
+    do_gain_flap_ps: float = _T["do_gain_flap_ps"]
     # inverse solution 1, with the thrust vector's limits
     force_lag_s: float = 0.3
     thrust_floor_weight: float = 0.2
@@ -569,7 +571,7 @@ def ppc6_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     bound_margins(xin, bnd, chan_idx, d, D_MARGIN_POS_N_M)
 
 
-class PpcNn6DofController(cp.BoundedController):
+class PpcNn6DofController(Retunable, cp.BoundedController):
     """The 2018 paper's PPF/RBF/BLF inner loop with a 2023-style position loop on the 6-DOF
     helicopter (see the module docstring).
 
@@ -588,6 +590,7 @@ class PpcNn6DofController(cp.BoundedController):
     """
 
     _who = "PpcNn6DofController"
+    gain_view = PpcNn6DofGainParams  # PPC6_* parameters, live (gain_params.Retunable)
 
     def __init__(self, gains: PpcNn6DofGains | None = None):
         self.gains = g = gains or PpcNn6DofGains()
@@ -613,3 +616,13 @@ class PpcNn6DofController(cp.BoundedController):
         z[..., o_lag + 1] = g.rotor_torque_nm(weight_n) / g.l_tr_m
         z[..., o_lag + 2:o_lag + 4] = xin[..., X_FLAP:X_FLAP + 2]
         return z
+
+    def _shift_observers(self, z, x_reset, old, new) -> None:
+        """The DOs' xi for new gains (``gain_params.Retunable``): at the last update's observed
+        states (stored in ``z``), or at reset's."""
+        _, _, o_xi, o_x0, *_ = state_layout(old.nn_nodes)
+        x = z[..., o_x0:o_x0 + 8].copy() if x_reset is None else x_reset[..., list(_OBS_X)]
+        for c0, n, name in ((0, 3, "do_gain_vel_ps"), (3, 3, "do_gain_omega_ps"),
+                            (6, 2, "do_gain_flap_ps")):
+            shift_estimate(z, o_xi + c0, x[..., c0:c0 + n], getattr(old, name),
+                           getattr(new, name))

@@ -11,6 +11,7 @@ state).
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from autopilot.control.gain_params import LiveGains
 from autopilot.control.nominal import six_dof_actuator_limits
@@ -93,10 +94,15 @@ def test_a_step_of_an_observer_gain_leaves_its_estimate_continuous():
     assert np.abs(dhat[i] - dhat[i - 1]).max() < 1e-3 * 12.0 * np.abs(v[i - 1]).max()
 
 
-def test_a_step_of_a_2018_observer_gain_leaves_its_estimate_continuous():
-    # GIVEN the 2018 controller on its scenario; WHEN Lambda_pq is doubled at 10 s as a step
-    t, _, _, dhat, rates = _fly("cja2018_flapping", "ppc_nn", "flapping_attitude",
-                                {"CTL_GAIN_RAMP_T": 0.0, "PPC_DO_PQ": 20.0}, 11.0,
-                                "dhat_pq_radps2", lambda s: np.array(s.omega_frd_radps[:2]))
+@pytest.mark.parametrize("scenario, controller, model, name, value, diag", [
+    ("cja2018_flapping", "ppc_nn", "flapping_attitude", "PPC_DO_PQ", 20.0, "dhat_pq_radps2"),
+    ("ma2023_cave", "ppc_nn", "six_dof", "PPC6_DO_OMG", 20.0, "dhat2_frd_radps2"),
+], ids=["ppc_nn", "ppc_nn-six_dof"])
+def test_a_step_of_a_2018_observer_gain_leaves_its_estimate_continuous(
+        scenario, controller, model, name, value, diag):
+    # GIVEN a controller with the 2018 observers on its scenario; WHEN an observer gain is
+    # doubled at 10 s as a step
+    t, _, _, dhat, _ = _fly(scenario, controller, model, {"CTL_GAIN_RAMP_T": 0.0, name: value},
+                            11.0, diag)
     # THEN its estimate moves over that tick as over the ticks before
     assert _jump_ratio(t, dhat) < 3.0

@@ -17,6 +17,7 @@ from autopilot.control.backstepping import BacksteppingGains
 from autopilot.control.base import Reference, VehicleState
 from autopilot.control.gain_params import GainView, LiveGains
 from autopilot.control.ppc_nn import PpcNnGains
+from autopilot.control.ppc_nn_6dof import PpcNn6DofGains
 from autopilot.control.registry import make_controller, registered
 from autopilot.control.safe_sodo import SafeSodoGains
 from autopilot.mavlink.codec import dialect as d
@@ -30,8 +31,8 @@ REAL32 = d.MAV_PARAM_TYPE_REAL32
 GAIN_VIEWS = [v for v in VIEWS if issubclass(v, GainView)]
 
 # The papers' values as the controllers used them before the gains became parameters (spec
-# paper-cja2018-flapping-ppc.md 4.5 and 6, paper-ma2023-spa-sodo.md 9): written out here, on
-# purpose, so that a changed table default fails this test.
+# paper-cja2018-flapping-ppc.md 4.5 and 6, paper-ma2023-spa-sodo.md 9; the 6-DOF combination's
+# own): written out here, on purpose, so that a changed table default fails this test.
 PAPER = {
     PpcNnGains: dict(k_a_ps=(2.0, 3.0, 3.0, 2.0), k_vr_ps=(3.0, 5.0), k_pq_ps=(10.0, 10.0),
                      k_ab_ps=(20.0, 20.0), cmd_filter_tau_s=0.01, do_gain_vr_ps=10.0,
@@ -46,6 +47,14 @@ PAPER = {
                         k_lambda5_ps=120.0, kappa11_ps=12.0, kappa12_ps2=36.0,
                         kappa21_ps=20.0, kappa22_ps2=100.0, kappa31_ps=40.0,
                         kappa32_ps2=400.0),
+    # OURS (ppc_nn_6dof: the 2023 outer loop's values, its own inner loop's)
+    PpcNn6DofGains: dict(k1_ps=(1.0, 1.0, 1.2), k2_ps=(2.0, 2.0, 2.5), k_lambda1_ps=5.0,
+                         k_lambda2_ps=15.0, k_lambda3_ps=20.0, k_lambda4_ps=60.0,
+                         k_lambda5_ps=120.0, k_a_ps=(3.0, 3.0, 3.0),
+                         k_omega_ps=(10.0, 10.0, 8.0), k_ab_ps=(40.0, 40.0),
+                         do_gain_vel_ps=6.0, do_gain_omega_ps=10.0, do_gain_flap_ps=20.0,
+                         rho0_rad=(0.3, 0.3, 0.3), rho_inf_rad=(0.1, 0.1, 0.1),
+                         ppf_decay_per_s=1.0),
 }
 
 
