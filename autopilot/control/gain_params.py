@@ -247,7 +247,7 @@ class LiveGains:
         if self.view_type is None:
             return None
         view = params.view(self.view_type)
-        if view is not self._seen:
+        if view is not self._seen and view != self._seen:  # (a plain mapping: a new equal view)
             self._seen = view
             target = replace(view, **{f: getattr(self._start, f)
                                       for f in self.view_type.reboot_fields()})
