@@ -76,9 +76,9 @@ jit-callable helpers that ``safe_sodo_sat_member`` calls too, so the variant rep
 paper's update (numba inlines them: the compiled code and its results are unchanged); a batch runs it on each member in a ``prange`` loop, so a batch
 member equals the single controller bit for bit. ``SafeSodoController`` is the thin wrapper that
 keeps the contract (checks, packing of the state, reference and bounds, ``Diag``: the 6-DOF
-wrappers' ``_compiled.BoundedController``).
+compiled controllers' one wrapper, ``_compiled.CompiledController``).
 
-One file (about 630 lines) because it is one paper's controller: the SPA, the DSC chain and the
+One file (about 620 lines) because it is one paper's controller: the SPA, the DSC chain and the
 three SODOs are one update; its blocks live in ``blocks/``.
 """
 
@@ -93,7 +93,7 @@ from . import _compiled as cp
 from ._compiled import R_EUL, R_EUL_RATE, R_POS, R_VEL, X_EUL, X_FLAP, X_OMEGA, X_POS, X_VEL
 from .gain_params import Retunable, SafeSodoGainParams, shift_estimate
 from .nominal import SixDofNominalModel, rotor_torque_kernel
-from .blocks.filters import filter_step_kernel
+from .blocks.filters import dsc_filter, filter_step_kernel
 from .blocks.inverse import (desired_force, euler_rates_to_body, euler_trig, gyroscopic,
                              h_transpose, inverse_solution_2, rotate, shaft_thrust,
                              thrust_axis_attitude)
@@ -107,6 +107,8 @@ FLAP_CHANNELS = ("flap_a_rad", "flap_b_rad")
 STATE_CHANNELS = POS_CHANNELS + EULER_CHANNELS + FLAP_CHANNELS
 """The constrainable channels, in the order of the compiled function's channel index."""
 
+INPUT_NAMES = ("t_mr_n", "t_tr_n", "cyc_a", "cyc_b")
+"""The 6-DOF model's inputs, the order of the command (main and tail rotor thrust, cyclic)."""
 PROTECTIONS = ("spa", "none", "rbp")
 _SPA, _NONE, _RBP = 0, 1, 2  # protection codes in the gains record
 _UNBOUNDED_HALF_WIDTH = 1e6  # box given to the SPA for a channel without a bound (case 3 always)
@@ -283,20 +285,6 @@ def check_safe_sodo(xin, ref, bnd, p, chan_idx):
             if p.protection_code == _RBP and not 2.0 * group_params(p, c)[1] <= hi - lo:
                 return cp.STATUS_BUFFER
     return cp.STATUS_OK
-
-
-@register_jitable
-def dsc_filter(z, off, x_in, gain_per_s, dt_s, first, lam_dot):
-    """DSC filter in z[off:off + n]: start at the input on the first update, then the blocks'
-    exact exponential step; writes lambda_dot, returns the lambda view."""
-    n = len(x_in)
-    lam = z[off:off + n]
-    for i in range(n):
-        if first:
-            lam[i], lam_dot[i] = x_in[i], 0.0
-        else:
-            lam[i], lam_dot[i] = filter_step_kernel(lam[i], x_in[i], gain_per_s, dt_s)
-    return lam
 
 
 # -- per-member state vector: SODO states zeta1, zeta2 (8 each: [vel (3), omega (3), alpha (2)]),
@@ -579,7 +567,7 @@ def safe_sodo_member(t_rel_s, dt_s, first, xin, ref, bnd, p, chan_idx, z, u, d):
     update_end(p, xin, bnd, chan_idx, z, u, d)
 
 
-class SafeSodoController(Retunable, cp.BoundedController):
+class SafeSodoController(Retunable, cp.CompiledController):
     """The paper's SODO-based safe tracking controller (and, by its gains, the Fig. 14 variants).
 
     Parameters
@@ -595,9 +583,10 @@ class SafeSodoController(Retunable, cp.BoundedController):
     e1..e5, the disturbance estimates and their derivative estimates, the desired force /
     thrust / moment and, per constrained channel, the distance of the measured state to its
     nearer bound (``margin_<channel>``). For one helicopter a scalar entry is a numpy float64.
-    The contract's checks, packing and ``Diag`` are ``cp.BoundedController``'s.
+    The contract's checks, packing and ``Diag`` are ``cp.CompiledController``'s.
     """
 
+    input_names = INPUT_NAMES
     _who = "SafeSodoController"
     # what a variant with its own compiled update replaces (``safe_sodo_sat.py``)
     _gains_type, _member = SafeSodoGains, staticmethod(safe_sodo_member)
