@@ -12,7 +12,8 @@ Conventions and choices (OURS):
 
 * Time: controller time is ``t_us * 1e-6``; the shaper steps by the difference of successive
   ticks (clipped to [0, ``DT_MAX_S``]). The controller is built once (``make_controller``)
-  and reset at each arming.
+  and reset at each arming; its gain parameters follow the store at each tick, without a
+  reset (``control/gain_params.LiveGains``).
 * Arming (``guidance/arming.py``: the pre-arm checks, home, the mode armed into, the idle,
   trim and ground-idle outputs, the rotor run-up's ramp): ``arm`` applies its rules. Commands
   during the run-up are accepted and take effect after it.
@@ -90,6 +91,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from autopilot.control.base import ActuatorCmd, Bounds, Diag, Reference, VehicleState
+from autopilot.control.gain_params import LiveGains
 from autopilot.control.registry import make_controller
 from autopilot.crossing_warning import CrossingWarner
 from autopilot.failsafe import constraint_breach
@@ -155,8 +157,9 @@ class Vehicle:
             raise ValueError(f"unknown model {model_name!r}; known: {sorted(INPUT_NAMES)}")
         self.model_name = model_name
         self.controller_name = controller_name
-        self.controller = make_controller(controller_name, model_name)
         self.params = ParamReader(params)
+        self.controller = make_controller(controller_name, model_name)
+        self.live_gains = LiveGains(self.controller, self.params)  # follows the gain params
         self.origin = origin
         self.bounds = bounds if bounds is not None and bounds.bounds else None
         self.attitude_reference = attitude_reference
@@ -270,6 +273,7 @@ class Vehicle:
                 self._emit(SEV_ERROR, f"non-finite vehicle state ({self.bad_states} so far)")
             return self._last_cmd if self.armed else idle_command(self.model_name)
         self.state = state
+        self._refresh_gains(t_s)
         if self._airborne_start:
             self._airborne_start = False
             self._emit(SEV_INFO, "Airborne scenario start: arming in flight")
@@ -362,6 +366,13 @@ class Vehicle:
             return  # (HOLD is entered afresh: a reposition is a HOLD with a far target)
         self._emit(SEV_ERROR, f"Failsafe ({reason}): {mode.value}")
         self._enter(mode)
+
+    def _refresh_gains(self, t_s: float) -> None:
+        """The controller's gains from the parameters at the tick boundary, its states kept
+        (``gain_params.LiveGains``: ramped); refused gains keep the old ones and say why."""
+        problem = self.live_gains.refresh(self.params, t_s)
+        if problem:
+            self._emit(SEV_WARNING, problem)
 
     def _refresh_limits(self) -> None:
         """Shaper limits from the parameters at each tick (a PARAM_SET takes effect at once;
