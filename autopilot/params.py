@@ -9,8 +9,11 @@ Every parameter is one ``P`` row: name (at most 16 ASCII characters, MAVLink's `
 limit, with a subsystem prefix), default, range ``[lo, hi]``, unit, group, description, type
 (``"float"`` or ``"int"``), a stable index and ``reboot_required`` (as PX4's metadata flag:
 the value is read once, at start; a change applies at the next start and the parameter server
-says so in a STATUSTEXT). Controller gains, when they become parameters, are rows like any
-other (a per-controller prefix) read through a view of the controller's gains dataclass.
+says so in a STATUSTEXT). The controllers' main gains are rows like any other, with a prefix
+per controller (``PPC_``, ``BS_``, ``SSODO_``), declared in ``params_gains.py`` (``GAIN_TABLE``,
+``GAIN_RULES``: the papers' stability conditions between gains) and read through the views of
+``control/gain_params.py``, which also apply them live. ``P`` and ``Rule`` are declared in
+``param_rows.py`` (so that file can declare rows without importing this one).
 
 Stable indices are never reused: a retired parameter moves to ``RETIRED`` with its index. On
 the wire every parameter travels as MAV_PARAM_TYPE_REAL32 (the one encoding every client reads
@@ -53,32 +56,18 @@ from __future__ import annotations
 import logging
 import math
 import os
-import tempfile
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Mapping
+from typing import Mapping
 
 import numpy as np
+
+from autopilot.mavlink.files import write_atomic
+from autopilot.param_rows import Get, P, Rule
+from autopilot.params_gains import GAIN_RULES, GAIN_TABLE
 
 log = logging.getLogger(__name__)
 
 NAME_MAX = 16  # MAVLink param_id is char[16], no terminator needed at 16
-
-
-@dataclass(frozen=True)
-class P:
-    """One parameter: see the module docstring. ``lo``/``hi`` are inclusive, in ``unit``."""
-
-    name: str
-    default: float
-    lo: float
-    hi: float
-    unit: str
-    group: str
-    description: str
-    type: str = "float"
-    index: int = -1
-    reboot_required: bool = False
 
 
 CONTROLLERS: dict[str, tuple[str, ...]] = {
@@ -142,8 +131,9 @@ TABLE: tuple[P, ...] = (
     P("MAV_SIGN_REQ", 0, 0, 1, "", "mavlink",
       "1: GCS/API links accept only correctly signed messages (needs a signing key)", "int",
       21),
-)
-"""Sorted by stable index. Add new parameters at the end with the next index."""
+) + GAIN_TABLE
+"""Sorted by stable index. Add new parameters at the end with the next index (the controllers'
+gains, ``GAIN_TABLE``, follow from index 22: see ``params_gains.py``)."""
 
 RETIRED: tuple[tuple[int, str], ...] = ()
 """(stable index, name) of retired parameters: their indices are never reused."""
@@ -303,25 +293,8 @@ class ParamStore:
             v = self._values[p.name]
             if v != p.default:
                 lines.append(f"{p.name} {int(v) if p.type == 'int' else repr(v)}\n")
-        folder = self.path.parent
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{self.path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w", encoding="ascii") as f:
-                f.writelines(lines)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path)
-        except BaseException:
-            with _suppress_oserror():
-                os.unlink(tmp)
-            raise
-        with _suppress_oserror():  # make the rename itself durable (not possible everywhere)
-            dfd = os.open(folder, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(self.path, "".join(lines), durable=True)
 
     def _load(self) -> None:
         try:
@@ -359,14 +332,6 @@ class ParamStore:
     def _problem(self, text: str) -> None:
         self.load_problems.append(text)
         log.warning("parameter file: %s", text)
-
-
-class _suppress_oserror:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, kind, exc, tb):
-        return kind is not None and issubclass(kind, OSError)
 
 
 def table_markdown(table: tuple[P, ...] = TABLE) -> str:
@@ -416,20 +381,6 @@ def controller_name(store: ParamStore, model_name: str) -> str:
     return CONTROLLERS[model_name][store.get_int("CTL_CONTROLLER")]
 
 
-Get = Callable[[str], float]
-
-
-@dataclass(frozen=True)
-class Rule:
-    """A cross-field rule: ``problem(get, model)`` is what is wrong, in words (None or "":
-    consistent), reading only ``names`` through ``get`` (``model``: the vehicle's model, or
-    None when unknown). ``on_set``: refused when set (see the module docstring)."""
-
-    names: tuple[str, ...]
-    problem: Callable[[Get, str | None], str | None]
-    on_set: bool = False
-
-
 def _landing_within_descent(g: Get, model: str | None) -> str | None:
     if g("LND_SPEED") > g("MPC_Z_VEL_MAX_DN"):
         return (f"LND_SPEED {g('LND_SPEED'):g} m/s exceeds MPC_Z_VEL_MAX_DN "
@@ -460,7 +411,7 @@ RULES: tuple[Rule, ...] = (
     Rule(("LND_SPEED", "MPC_Z_VEL_MAX_DN"), _landing_within_descent),
     Rule(("GF_ACTION",), _fence_action_supported),
     Rule(("CTL_CONTROLLER",), _controller_in_list, on_set=True),
-)
+) + GAIN_RULES
 """Every cross-field rule; ``check`` and ``ParamStore.validate`` read only this."""
 
 

@@ -24,7 +24,8 @@ Batch-aware: leading batch axes on every state and reference field, fixed at ``r
 
 Compiled (OURS, implementation): the law is written once, in ``backstepping_member``, compiled
 with numba for one helicopter and run per member (``prange``) for a batch, through the wrapper
-``ppc_nn.CompiledFlappingController`` it shares with the proposed controller.
+``_compiled.CompiledController`` it shares with the proposed controller (and every compiled
+controller).
 """
 
 from __future__ import annotations
@@ -36,10 +37,13 @@ from numba.extending import register_jitable
 
 from . import _compiled as cp
 from .blocks.barrier import barrier_margin_kernel
-from .blocks.filters import filter_step_kernel
+from .blocks.filters import dsc_filter
+from .gain_params import BacksteppingGainParams, Retunable
 from .nominal import FlappingNominalModel
-from .ppc_nn import (CompiledFlappingController, NominalMatrices, check_positive, h_inv, h_t,
-                     paper_frame, tracking_error)
+from .ppc_nn import (INPUT_NAMES, NominalMatrices, check_positive, h_inv, h_t, paper_frame,
+                     tracking_error)
+
+_T = BacksteppingGainParams().changes()  # the gains' defaults: the parameter table's (BS_*)
 
 
 @dataclass(frozen=True)
@@ -48,11 +52,11 @@ class BacksteppingGains(FlappingNominalModel):
     of the nominal model. ``flap_bound_rad`` only sets the reported margin ``blf_margin_rad``
     (the proposed design's alpha_b = beta_b); the law does not use it."""
 
-    k_a_ps: tuple[float, float, float, float] = (2.0, 3.0, 3.0, 2.0)  # K_A (z, phi, theta, psi)
-    k_vr_ps: tuple[float, float] = (3.0, 5.0)  # K_Vr
-    k_pq_ps: tuple[float, float] = (10.0, 10.0)  # K_pq
-    k_ab_ps: tuple[float, float] = (20.0, 20.0)  # k_a, k_b
-    cmd_filter_tau_s: float = 0.01  # tau_c
+    k_a_ps: tuple[float, float, float, float] = _T["k_a_ps"]  # K_A (z, phi, theta, psi)
+    k_vr_ps: tuple[float, float] = _T["k_vr_ps"]  # K_Vr
+    k_pq_ps: tuple[float, float] = _T["k_pq_ps"]  # K_pq
+    k_ab_ps: tuple[float, float] = _T["k_ab_ps"]  # k_a, k_b
+    cmd_filter_tau_s: float = _T["cmd_filter_tau_s"]  # tau_c
     flap_bound_rad: tuple[float, float] = (0.2, 0.2)
 
 
@@ -82,11 +86,7 @@ def backstepping_member(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
                                        dx1d[2] - k_a[2] * err[2], dx1d[3] - k_a[3] * err[3]))
     coupling = h_t(sphi, cphi, sth, cth, err)  # c = H^T vartheta
     x2d_dot = z[6:10]  # scratch (no allocation per update)
-    for i in range(4):
-        if first:
-            z[i], x2d_dot[i] = x2d[i], 0.0
-        else:
-            z[i], x2d_dot[i] = filter_step_kernel(z[i], x2d[i], p.filter_gain_per_s, dt_s)
+    dsc_filter(z, 0, x2d, p.filter_gain_per_s, dt_s, first, x2d_dot)  # x2c in z[0:4]
     e2 = (x2[0] - x2d[0], x2[1] - x2d[1], x2[2] - x2d[2], x2[3] - x2d[3])
 
     w_v = p.nom_g_mps2 - p.k_vr_ps[0] * e2[0] + x2d_dot[0] - coupling[0]
@@ -100,12 +100,7 @@ def backstepping_member(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
     bpi = p.nom_b_pq_inv
     x3d = (v_pq[0] * bpi[0, 0] + v_pq[1] * bpi[0, 1], v_pq[0] * bpi[1, 0] + v_pq[1] * bpi[1, 1])
     x3d_dot = z[10:12]
-    for i in range(2):
-        if first:
-            z[4 + i], x3d_dot[i] = x3d[i], 0.0
-        else:
-            z[4 + i], x3d_dot[i] = filter_step_kernel(z[4 + i], x3d[i], p.filter_gain_per_s,
-                                                      dt_s)
+    dsc_filter(z, 4, x3d, p.filter_gain_per_s, dt_s, first, x3d_dot)  # x3c in z[4:6]
 
     e3 = (x3[0] - x3d[0], x3[1] - x3d[1])
     f3 = (-x2[2] - p.nom_inv_tau * x3[0], -x2[1] - p.nom_inv_tau * x3[1])
@@ -131,7 +126,7 @@ def backstepping_member(t_rel_s, dt_s, first, xin, ref, bnd, p, aux, z, u, d):
         d[D_BLF_M + i] = barrier_margin_kernel(e3[i], p.flap_bound_rad[i])
 
 
-class BacksteppingController(CompiledFlappingController):
+class BacksteppingController(Retunable, cp.CompiledController):
     """Plain backstepping with command filters (spec section 6); see the module docstring.
 
     Parameters
@@ -140,7 +135,9 @@ class BacksteppingController(CompiledFlappingController):
         Gains and nominal model (defaults: spec sections 6, 4.5 and 2).
     """
 
+    input_names = INPUT_NAMES
     _who = "BacksteppingController"
+    gain_view = BacksteppingGainParams  # BS_* parameters, live (gain_params.Retunable)
 
     def __init__(self, gains: BacksteppingGains | None = None):
         self.gains = g = gains or BacksteppingGains()
@@ -150,7 +147,8 @@ class BacksteppingController(CompiledFlappingController):
         values = cp.dataclass_values(g)
         values.update(filter_gain_per_s=1.0 / g.cmd_filter_tau_s,
                       **NominalMatrices(g).record_values())
-        self._setup(backstepping_member, cp.gains_record(values), np.zeros((1, 4)), DIAG)
+        self._setup(cp.compiled(backstepping_member), cp.gains_record(values), DIAG,
+                    aux=np.zeros((1, 4)))
 
     def _initial_state(self, xin: np.ndarray) -> np.ndarray:
         """The command filters start at their first inputs (set by the first update)."""
