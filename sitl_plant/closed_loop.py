@@ -30,6 +30,7 @@ from numba.extending import register_jitable
 from autopilot.control import kernels as cp
 from autopilot.control.kernels import jit
 from autopilot.control.base import Controller, Reference, VehicleState
+from autopilot.guidance.compiled_reference import pack_trajectory, reference_rows
 from autopilot.guidance.reference import Trajectory
 from autopilot.mavlink.signals import REF_CHANNELS
 
@@ -362,25 +363,15 @@ def reference_table(trajectory: Trajectory, t_s: np.ndarray, with_bounds: bool
     """The reference at each of the times ``t_s`` (K,), packed as the compiled controllers
     read it (``cp.pack_reference``, (K, 18)), its bounds [lo, hi, lo_rate, hi_rate] (K, 4 nb),
     or (K, 0) without ``with_bounds``, and the bounds' (lo, hi) (K, 2, nb) as recorded.
-    Evaluated from ``trajectory.at``'s channels directly (a test checks it equals ``at``)."""
-    times = t_s.tolist()
+    Evaluated in compiled code from the trajectory's own term functions
+    (``compiled_reference``; a test checks it equals ``at`` bit for bit)."""
+    codes, params = pack_trajectory(trajectory)
+    t_s = np.ascontiguousarray(t_s, dtype=float)
+    refs, bnds = reference_rows(codes, params, t_s, True)
     nb = len(trajectory.bounds)
-    vals = np.zeros((len(times), 3, len(REF_CHANNELS)))  # value, rate, acceleration
-    for j, name in enumerate(REF_CHANNELS):  # a missing channel is zero
-        if name in trajectory.channels:
-            vals[:, :, j] = [trajectory.channels[name].eval(t) for t in times]
-    bnd = np.empty((len(times), 4, nb))  # lo, hi, lo rate, hi rate
-    for j, (lo, hi) in enumerate(trajectory.bounds.values()):
-        bnd[:, 0::2, j] = [lo.eval(t)[:2] for t in times]
-        bnd[:, 1::2, j] = [hi.eval(t)[:2] for t in times]
-    refs = np.empty((len(t_s), cp.N_REF))
-    for off, (row, cols) in zip((cp.R_POS, cp.R_VEL, cp.R_ACC, cp.R_EUL, cp.R_EUL_RATE,
-                                 cp.R_EUL_ACC),
-                                ((0, slice(0, 3)), (1, slice(0, 3)), (2, slice(0, 3)),
-                                 (0, slice(3, 6)), (1, slice(3, 6)), (2, slice(3, 6)))):
-        refs[:, off:off + 3] = vals[:, row, cols]
-    table = (bnd.reshape(len(t_s), 4 * nb) if with_bounds else np.empty((len(t_s), 0)))
-    return refs, np.ascontiguousarray(table), bnd[:, :2]
+    box = bnds.reshape(len(t_s), 4, nb)[:, :2]
+    table = bnds if with_bounds else np.empty((len(t_s), 0))
+    return refs, table, box
 
 
 def _run_compiled(plant: Plant, spec: cp.LoopSpec, vmap: np.ndarray, trajectory: Trajectory,

@@ -30,12 +30,59 @@ REF_CHANNELS = ("pos_n_m", "pos_e_m", "pos_d_m", "phi_rad", "theta_rad", "psi_ra
 BOUND_CHANNELS = REF_CHANNELS + ("flap_a_rad", "flap_b_rad")
 
 
+# The math of each term kind, as plain functions of time and the term's parameters (in its
+# dataclass's field order): the dataclasses below evaluate through them, and
+# ``autopilot.guidance.compiled_reference`` compiles these same functions with numba.
+
+def constant_math(t_s, value):
+    return value, 0.0, 0.0
+
+
+def sine_math(t_s, amplitude, freq_radps, phase_rad, offset):
+    arg = freq_radps * t_s + phase_rad
+    a, w = amplitude, freq_radps
+    return offset + a * math.sin(arg), a * w * math.cos(arg), -a * w * w * math.sin(arg)
+
+
+def gaussian_math(t_s, height, center_s, width_s):
+    s = (t_s - center_s) / width_s
+    g = height * math.exp(-s * s)
+    w = width_s
+    return g, g * (-2.0 * s / w), g * (4.0 * s * s - 2.0) / (w * w)
+
+
+def smooth_ramp_math(t_s, speed, tau_s):
+    e = math.exp(-t_s / tau_s)
+    v, tau = speed, tau_s
+    return v * (t_s - tau * (1.0 - e)), v * (1.0 - e), v * e / tau
+
+
+def filtered_square_math(t_s, amplitude, period_s, omega_f_radps):
+    if t_s < 0.0:
+        return 0.0, 0.0, 0.0
+    half = 0.5 * period_s
+    w = omega_f_radps
+    k_now = int(t_s // half)
+    # switches older than 60/w contribute below e^-60; skip them
+    k_first = max(0, k_now - int(60.0 / (w * half)) - 1)
+    y = amplitude if k_now % 2 == 0 else -amplitude
+    yd = ydd = 0.0
+    for k in range(k_first, k_now + 1):
+        jump = amplitude if k == 0 else (2.0 * amplitude * (-1.0 if k % 2 else 1.0))
+        tau = t_s - k * half
+        e = math.exp(-w * tau)
+        y -= jump * (1.0 + w * tau) * e
+        yd += jump * w * w * tau * e
+        ydd += jump * w * w * e * (1.0 - w * tau)
+    return y, yd, ydd
+
+
 @dataclass(frozen=True)
 class Constant:
     value: float
 
     def eval(self, t_s: float) -> tuple[float, float, float]:
-        return self.value, 0.0, 0.0
+        return constant_math(t_s, self.value)
 
 
 @dataclass(frozen=True)
@@ -46,9 +93,7 @@ class Sine:
     offset: float = 0.0
 
     def eval(self, t_s):
-        arg = self.freq_radps * t_s + self.phase_rad
-        a, w = self.amplitude, self.freq_radps
-        return self.offset + a * math.sin(arg), a * w * math.cos(arg), -a * w * w * math.sin(arg)
+        return sine_math(t_s, self.amplitude, self.freq_radps, self.phase_rad, self.offset)
 
 
 @dataclass(frozen=True)
@@ -58,10 +103,7 @@ class Gaussian:
     width_s: float
 
     def eval(self, t_s):
-        s = (t_s - self.center_s) / self.width_s
-        g = self.height * math.exp(-s * s)
-        w = self.width_s
-        return g, g * (-2.0 * s / w), g * (4.0 * s * s - 2.0) / (w * w)
+        return gaussian_math(t_s, self.height, self.center_s, self.width_s)
 
 
 @dataclass(frozen=True)
@@ -72,9 +114,7 @@ class SmoothRamp:
     tau_s: float
 
     def eval(self, t_s):
-        e = math.exp(-t_s / self.tau_s)
-        v, tau = self.speed, self.tau_s
-        return v * (t_s - tau * (1.0 - e)), v * (1.0 - e), v * e / tau
+        return smooth_ramp_math(t_s, self.speed, self.tau_s)
 
 
 @dataclass(frozen=True)
@@ -87,23 +127,7 @@ class FilteredSquare:
     omega_f_radps: float
 
     def eval(self, t_s):
-        if t_s < 0.0:
-            return 0.0, 0.0, 0.0
-        half = 0.5 * self.period_s
-        w = self.omega_f_radps
-        k_now = int(t_s // half)
-        # switches older than 60/w contribute below e^-60; skip them
-        k_first = max(0, k_now - int(60.0 / (w * half)) - 1)
-        y = self.amplitude if k_now % 2 == 0 else -self.amplitude
-        yd = ydd = 0.0
-        for k in range(k_first, k_now + 1):
-            jump = self.amplitude if k == 0 else (2.0 * self.amplitude * (-1.0 if k % 2 else 1.0))
-            tau = t_s - k * half
-            e = math.exp(-w * tau)
-            y -= jump * (1.0 + w * tau) * e
-            yd += jump * w * w * tau * e
-            ydd += jump * w * w * e * (1.0 - w * tau)
-        return y, yd, ydd
+        return filtered_square_math(t_s, self.amplitude, self.period_s, self.omega_f_radps)
 
 
 @dataclass(frozen=True)
@@ -118,6 +142,11 @@ class SignalSum:
             yd += b
             ydd += c
         return y, yd, ydd
+
+
+TERM_MATH = ((Constant, constant_math), (Sine, sine_math), (Gaussian, gaussian_math),
+             (SmoothRamp, smooth_ramp_math), (FilteredSquare, filtered_square_math))
+"""Each term class and its math function; a term's code is its index here."""
 
 
 _KINDS: dict[str, tuple[type, tuple[str, ...], dict[str, float]]] = {
