@@ -11,7 +11,7 @@ bit for bit with ``Trajectory.at``.
 
 from __future__ import annotations
 
-from dataclasses import astuple
+from dataclasses import fields
 
 import numpy as np
 
@@ -101,7 +101,7 @@ def pack_trajectory(traj: Trajectory, n_terms: int | None = None
             raise ValueError(f"a signal has {len(s.terms)} terms, more than {t}")
         for j, term in enumerate(s.terms):
             codes[i, j] = _CODE[type(term)]
-            values = astuple(term)
+            values = [getattr(term, f.name) for f in fields(term)]
             params[i, j, :len(values)] = values
     return codes, params
 

@@ -28,13 +28,20 @@ from typing import Callable
 import numba
 import numpy as np
 
+from autopilot.control import kernels as cp
 from autopilot.control.base import Bounds, Reference, VehicleState
 from autopilot.control.registry import make_controller
+from autopilot.guidance.compiled_reference import (pack_trajectories, pack_trajectory,
+                                                   reference_rows)
 
-from ..closed_loop import VEHICLE_CHANNELS, ExitStatus, RunResult
+from ..closed_loop import (STOP_ATTITUDE, STOP_BAD_COMMAND, STOP_NONE, STOP_NONFINITE,
+                           STOP_REFUSED, VEHICLE_CHANNELS, ExitStatus, RunResult,
+                           vehicle_index_map)
 from ..ground import HOP_M, GroundContact
 from ..integrate import compile_stepper, substep_times_s
 from ..scenario import Scenario
+from .compiled import (STOP_GROUND, STOP_TILT, compile_campaign_loop, diag_ratio_indices,
+                       pack_metrics, record_array, unpack_metrics)
 from .spec import Loss
 
 DIST_BLOCK = 250  # control periods of disturbance samples computed per profile call
@@ -230,7 +237,8 @@ def _disturbance_block(scs: list[Scenario], t_us: int, period_us: int, h_s: floa
 
 
 def simulate(scs: list[Scenario], controller: str, duration_s: float, transient_s: float,
-             bands: dict[str, float], loss: Loss | None = None) -> list[dict]:
+             bands: dict[str, float], loss: Loss | None = None, compiled: bool = True
+             ) -> list[dict]:
     """Fly ``scs`` (one scenario per member, same model and rates; references and bounds
     shared or each its own) as one batch under a fresh ``controller``; a row of metrics per
     member, with its exit status. A controller that cannot be made, or raises, raises
@@ -260,13 +268,34 @@ def simulate(scs: list[Scenario], controller: str, duration_s: float, transient_
     status = [ExitStatus.COMPLETED.name] * B
     message = [""] * B
     stop_s = np.full(B, np.nan)
-    active = np.ones(B, dtype=bool)
     ned = model.to_vehicle_ned(x)
     try:
         ctrl = make_controller(controller, model.name)
         ctrl.reset(0.0, VehicleState(**ned))
     except Exception as exc:
         raise ControllerFailure(f"t = 0 s: {controller} could not start: {exc!r}") from exc
+    state = dict(scs=scs, model=model, B=B, n_steps=n_steps, period_us=period_us, n_sub=n_sub,
+                 h_s=h_s, x=x, u_act=u_act, lo=lo, hi=hi, rate=rate, acc=acc, lost=lost,
+                 status=status, message=message, stop_s=stop_s)
+    vmap = vehicle_index_map(model) if compiled else None
+    if vmap is not None and hasattr(ctrl, "compiled_loop"):
+        _fly_compiled(ctrl.compiled_loop(tuple(traj.bounds)), vmap, trajs, shared, u_trim,
+                      [sc.kernel_params() for sc in scs], **state)
+    else:
+        _fly_python(ctrl, ned, traj, trajs, shared, step, p, **state)
+    rows = acc.rows()
+    for i, row in enumerate(rows):
+        row["status"], row["message"] = status[i], message[i]
+        row["lost"], row["stop_s"] = status[i] in LOSS_STATUSES, float(stop_s[i])
+    return rows
+
+
+def _fly_python(ctrl, ned, traj, trajs, shared, step, p, *, scs, model, B, n_steps, period_us,
+                n_sub, h_s, x, u_act, lo, hi, rate, acc, lost, status, message, stop_s):
+    """``simulate``'s loop in Python, one numpy/numba call per control period: any
+    controller (``Controller.update`` on the batch). Fills ``acc``, ``status``, ``message``
+    and ``stop_s``. Over 80 lines: one period's sequence of checks, as the compiled loop's."""
+    active = np.ones(B, dtype=bool)
     t_us = 0
     dist = None
     for k in range(n_steps):
@@ -313,11 +342,81 @@ def simulate(scs: list[Scenario], controller: str, duration_s: float, transient_
         ned = model.to_vehicle_ned(x)
         if not active.any():
             break
-    rows = acc.rows()
-    for i, row in enumerate(rows):
-        row["status"], row["message"] = status[i], message[i]
-        row["lost"], row["stop_s"] = status[i] in LOSS_STATUSES, float(stop_s[i])
-    return rows
+
+
+_FIELD_AT = {"pos_ned_m": cp.X_POS, "euler_rad": cp.X_EUL, "flap_rad": cp.X_FLAP}
+_STOP_NAMES = {STOP_BAD_COMMAND: ExitStatus.BAD_COMMAND.name,
+               STOP_NONFINITE: ExitStatus.NONFINITE_STATE.name,
+               STOP_ATTITUDE: ExitStatus.ATTITUDE_LIMIT.name, STOP_TILT: TILT_LIMIT,
+               STOP_GROUND: GROUND_CONTACT}
+
+
+def _fly_compiled(spec: cp.LoopSpec, vmap, trajs, shared, u_trim, kernel_params, *, scs, model,
+                  B, n_steps, period_us, n_sub, h_s, x, u_act, lo, hi, rate, acc, lost, status,
+                  message, stop_s):
+    """``_fly_python``'s loop compiled (``compiled.compile_campaign_loop``), a block of
+    ``DIST_BLOCK`` periods of every member per call, for a controller that offers its
+    compiled update; the same ``acc``, ``status``, ``message`` and ``stop_s``. A refusal
+    raises ``ControllerFailure`` for the batch, as ``Controller.update`` does."""
+    fly = compile_campaign_loop(spec.kernels.member, spec.kernels.check,
+                                compile_stepper(model.rates).one)
+    traj = trajs[0]
+    nb = len(traj.bounds)
+    codes, params = (pack_trajectory(traj) if shared else pack_trajectories(trajs))
+    if shared:
+        codes, params = codes[None], params[None]
+    rows = pack_metrics(acc)
+    bidx = np.array([_FIELD_AT[f] + i for f, i in acc.bound_ch], dtype=np.int64)
+    ridx = np.array([_FIELD_AT[f] + i for f, i in acc.ref_ch], dtype=np.int64)
+    rref = np.array([cp.R_POS + i if i < 3 else cp.R_EUL + i - 3 for i in acc.ref_idx],
+                    dtype=np.int64)
+    err_idx, rho_idx = diag_ratio_indices(spec.diag, spec.diag_items)
+    loss = np.array([lost.max_tilt_rad, HOP_M, 1.0 if lost.ground else 0.0])
+    ground_d = lost.ground_d_m.astype(float) if lost.ground else np.zeros(B)
+    airborne = lost.airborne.copy() if lost.ground else np.zeros(B, dtype=bool)
+    prec = record_array(kernel_params)
+    x, u_act = np.ascontiguousarray(x), np.ascontiguousarray(u_act)
+    active = np.ones(B, dtype=bool)
+    x_last, u_last = np.empty_like(x), np.empty_like(u_act)
+    first, t_prev = spec.first, spec.t_prev_s
+    ctrl_nb4 = 4 * nb if spec.takes_bounds else 0
+    for k0 in range(0, n_steps, DIST_BLOCK):
+        n = min(DIST_BLOCK, n_steps - k0)
+        t0_us = k0 * period_us
+        dists = _disturbance_block(scs, t0_us, period_us, h_s, n_sub, n)
+        t_s = (t0_us + period_us * np.arange(n, dtype=np.int64)) * 1e-6
+        refs, bnds = (reference_rows(codes[0], params[0], t_s, True) if shared
+                      else (np.empty((1, cp.N_REF)), np.empty((1, 4 * nb))))
+        clock = np.array([spec.t_origin_s, t_prev, spec.dt_min_s, spec.dt_max_s])
+        k_stop, why, st = fly(n, t0_us, period_us, first, clock, active, x, u_act, lo, hi, rate,
+                              prec, h_s, n_sub, vmap, shared, refs, bnds, codes, params, dists,
+                              spec.record, spec.aux, spec.z, spec.diag.size, acc.dt,
+                              acc.transient_s, bidx, ridx, rref, acc.band, u_trim, err_idx,
+                              rho_idx, loss, ground_d, airborne, rows, x_last, u_last, ctrl_nb4)
+        first, t_prev = False, float(t_s[-1])
+        stopped = np.nonzero(active & (why != STOP_NONE))[0]
+        for i in stopped[why[stopped] == STOP_REFUSED]:
+            t_fail = float(t_s[k_stop[i]])
+            ref = trajs[i].at(t_fail)
+            exc = spec.refusal(int(st[i]), VehicleState(**model.to_vehicle_ned(x[i:i + 1])),
+                               ref)
+            raise ControllerFailure(f"t = {t_fail:.4f} s: {exc!r}") from exc
+        if len(stopped):
+            ned_last = model.to_vehicle_ned(x_last)
+        for i in stopped:
+            name = _STOP_NAMES[int(why[i])]
+            t_at = float(t_s[k_stop[i]])
+            if name == ExitStatus.BAD_COMMAND.name:
+                message[i] = f"t = {t_at:.4f} s: command {u_last[i]!r}"
+            else:
+                t_at = (t0_us + (int(k_stop[i]) + 1) * period_us) * 1e-6
+                message[i] = (lost.message(t_at, ned_last, i, name)
+                              if name in (TILT_LIMIT, GROUND_CONTACT) else f"t = {t_at:.4f} s")
+            status[i], stop_s[i] = name, t_at
+        active[stopped] = False
+        if not active.any():
+            break
+    unpack_metrics(acc, rows)
 
 
 def metrics_of_run(res: RunResult, sc: Scenario, transient_s: float,
