@@ -69,12 +69,25 @@ def targets(runs: dict[str, list[dict]]) -> list[dict]:
     for row in runs.get("realtime_load", []):
         check(f"{row['case']}: trajectory vs lockstep", row["max_diff_vs_lockstep"], "0",
               row["max_diff_vs_lockstep"] == 0.0)
+    goals = {"cja2018_flapping": (100, 2000), "ma2023_cave": (200, 3000)}  # issue 17
     for row in runs.get("closed_loop", []):
+        one, many = goals.get(row["scenario"], (50, 1000))
         name = f"in-process {row['scenario']} {row['controller']}"
-        check(f"{name}, 1 helicopter: sim-s / wall-s", row["one_sim_s_per_wall_s"], ">= 50",
-              row["one_sim_s_per_wall_s"] >= 50)
-        check(f"{name}, {row['batch']} helicopters: heli-s / wall-s",
-              row["batch_heli_s_per_wall_s"], ">= 1000", row["batch_heli_s_per_wall_s"] >= 1000)
+        check(f"{name}, 1 helicopter: sim-s / wall-s (floor {row['one_floor']:.0f})",
+              row["one_sim_s_per_wall_s"], f">= {one}", row["one_sim_s_per_wall_s"] >= one)
+        check(f"{name}, {row['batch']} helicopters: heli-s / wall-s (floor "
+              f"{row['batch_floor']:.0f})", row["batch_heli_s_per_wall_s"], f">= {many}",
+              row["batch_heli_s_per_wall_s"] >= many)
+    camp = {r["backend"]: r for r in runs.get("campaign", [])}
+    inproc = next((r for k, r in camp.items() if k.startswith("in-process")), None)
+    if inproc is not None:
+        check("campaign in-process: heli-s / wall-s, writing included (floor "
+              f"{inproc['floor_heli_s_per_wall_s']:.0f})", inproc["heli_s_per_wall_s"],
+              ">= 900", inproc["heli_s_per_wall_s"] >= 900)
+        dask = camp.get("Dask LocalCluster, 2 workers")
+        if dask is not None:
+            ratio = dask["heli_s_per_wall_s"] / inproc["heli_s_per_wall_s"]
+            check("campaign Dask 2 workers / in-process", ratio, ">= 0.85", ratio >= 0.85)
     return out
 
 

@@ -1,10 +1,13 @@
 """Monte Carlo campaign throughput on the 2023 cave scenario (``campaigns/ma2023_comparison``
-shortened): samples per second (one sample = one controller flying one draw for the horizon)
-vectorized in this process, with local worker processes, and on a Dask LocalCluster with 2
-workers; and the fraction of the workers' time spent outside the simulation (process start-up,
-scheduling, serialisation, Parquet writing). Each worker process compiles the plant and
-controller kernels once, in its first chunk: that time is in the wall time (short runs
-understate the workers' speed) and counts as simulation time in the fraction.
+shortened, one controller): samples per second (one sample = one controller flying one draw
+for the horizon) in this process (the compiled batch on both cores), with 1 and 2 local worker
+processes, and on a Dask LocalCluster with 1 and 2 workers (the scaling); and the fraction of
+the workers' time spent outside the simulation (process start-up, scheduling, serialisation,
+Parquet writing). Each worker process loads (or compiles) the plant and controller kernels
+once, in its first chunk: that time is in the wall time (short runs understate the workers'
+speed) and counts as simulation time in the fraction. The floor, measured in the same run: the
+cave's plant alone in one compiled loop on both cores (``floors.plant_floor``), a batch of one
+chunk, in helicopter-seconds per wall second.
 
     python benchmarks/campaign_speed.py [--samples 64] [--horizon-s 10] [--workers 2]
 """
@@ -19,8 +22,10 @@ from pathlib import Path
 from sitl_plant.campaign import load_campaign, run_campaign
 
 try:
+    from .floors import plant_floor
     from .report import print_table, write_json
 except ImportError:  # run as a script
+    from floors import plant_floor
     from report import print_table, write_json
 
 CAMPAIGN = Path(__file__).resolve().parents[1] / "campaigns" / "ma2023_comparison.toml"
@@ -42,25 +47,31 @@ def main(argv=None) -> list[dict]:
                  tempfile.mkdtemp(prefix="warm-"), progress=False)  # compile in this process
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        cases = [("in-process (vectorized)", dict(workers=0)),
-                 (f"{args.workers} worker processes", dict(workers=args.workers))]
+        cases = [("in-process (compiled batch, both cores)", dict(workers=0))]
+        cases += [(f"{n} worker process{'es' if n > 1 else ''}", dict(workers=n))
+                  for n in sorted({1, args.workers})]
         for label, kw in cases:
-            s = run_campaign(c, Path(tmp) / label.split()[0], progress=False, **kw)
+            s = run_campaign(c, Path(tmp) / label.replace(" ", "_"), progress=False, **kw)
             rows.append(_row(label, c, s))
         try:
             from dask.distributed import LocalCluster
         except ImportError:
             print("(dask.distributed not installed: no Dask figure)")
         else:
-            with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                              dashboard_address=None, silence_logs=50) as cluster:
-                s = run_campaign(c, Path(tmp) / "dask", scheduler=cluster.scheduler_address,
-                                 progress=False)
-            rows.append(_row("Dask LocalCluster, 2 workers", c, s))
+            for n in sorted({1, args.workers}):
+                with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                  dashboard_address=None, silence_logs=50) as cluster:
+                    s = run_campaign(c, Path(tmp) / f"dask{n}",
+                                     scheduler=cluster.scheduler_address, progress=False)
+                rows.append(_row(f"Dask LocalCluster, {n} worker{'s' if n > 1 else ''}", c, s))
+    floor = plant_floor(c.scenario_name, args.horizon_s / 4, args.chunk_size)
+    for row in rows:
+        row["floor_heli_s_per_wall_s"] = floor
     print_table([("backend", "backend", "s"), ("samples", "samples", "d"),
                  ("horizon [s]", "horizon_s", ".0f"), ("wall [s]", "wall_s", ".1f"),
                  ("samples / s", "samples_per_s", ".2f"),
                  ("heli-s / wall-s", "heli_s_per_wall_s", ".0f"),
+                 ("floor (plant alone)", "floor_heli_s_per_wall_s", ".0f"),
                  ("outside simulation", "outside_pct", ".0f")], rows)
     if args.json:
         write_json(args.json, rows)

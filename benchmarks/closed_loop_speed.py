@@ -2,8 +2,9 @@
 
 For each paper controller on its paper scenario: the controller's update cost (microseconds per
 call, one helicopter, median over calls along a real trajectory), the closed loop's speed with
-one helicopter (sim-s per wall-s) and with a batch (helicopter-s per wall-s). Compile and
-warm-up excluded; median of ``--repeats`` runs.
+one helicopter (sim-s per wall-s) and with a batch (helicopter-s per wall-s), each beside its
+floor measured in the same run (``floors.plant_floor``: the plant alone in one compiled loop,
+the same periods and members). Compile and warm-up excluded; median of ``--repeats`` runs.
 
     python benchmarks/closed_loop_speed.py [--sim-s 2] [--batch 1000] [--repeats 3] [--json f]
 """
@@ -21,8 +22,10 @@ from sitl_plant.closed_loop import run_closed_loop
 from sitl_plant.scenario import load_scenario
 
 try:
+    from .floors import plant_floor
     from .report import print_table, write_json
 except ImportError:  # run as a script
+    from floors import plant_floor
     from report import print_table, write_json
 
 CASES = [("cja2018_flapping", "ppc_nn"), ("cja2018_flapping", "backstepping"),
@@ -72,14 +75,21 @@ def main(argv=None) -> list[dict]:
                                 for _ in range(args.repeats))
         many = statistics.median(loop_speed(scenario, controller, args.sim_s / 10, args.batch)
                                  for _ in range(args.repeats))
+        floor_one = statistics.median(plant_floor(scenario, args.sim_s, 1)
+                                      for _ in range(args.repeats))
+        floor_many = statistics.median(plant_floor(scenario, args.sim_s / 10, args.batch)
+                                       for _ in range(args.repeats))
         rows.append({"scenario": scenario, "controller": controller,
                      "control_rate_hz": 1e6 / sc.control_period_us, "update_us": cost,
-                     "one_sim_s_per_wall_s": one, "batch_heli_s_per_wall_s": many,
+                     "one_sim_s_per_wall_s": one, "one_floor": floor_one,
+                     "batch_heli_s_per_wall_s": many, "batch_floor": floor_many,
                      "batch": args.batch})
     print_table([("scenario", "scenario", "s"), ("controller", "controller", "s"),
                  ("control rate [Hz]", "control_rate_hz", ".0f"), ("update [us]", "update_us", ".0f"),
                  ("1 heli: sim-s / wall-s", "one_sim_s_per_wall_s", ".1f"),
-                 (f"{args.batch} helis: heli-s / wall-s", "batch_heli_s_per_wall_s", ".0f")], rows)
+                 ("floor (plant alone)", "one_floor", ".0f"),
+                 (f"{args.batch} helis: heli-s / wall-s", "batch_heli_s_per_wall_s", ".0f"),
+                 ("floor (plant alone)", "batch_floor", ".0f")], rows)
     write_json(args.json, rows)
     return rows
 

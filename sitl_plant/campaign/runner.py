@@ -25,13 +25,14 @@ from .simulate import evaluate
 from .spec import Campaign
 
 
-def _sample_columns(c: Campaign, index: int) -> tuple[dict, object]:
+def _sample_columns(c: Campaign, index: int, nominal=None) -> tuple[dict, object]:
     """A sample's identity and drawn values, and its scenario (or the exception that made
-    building it fail)."""
+    building it fail); ``nominal``: the campaign's scenario, unsampled, if already built."""
     s = draw_sample(c, index)
     cols = {"sample": index, "scenario_seed": s.scenario_seed, **s.values}
     try:
-        nominal = scenario_from_data(c.scenario_data, c.scenario_name)
+        if nominal is None:
+            nominal = scenario_from_data(c.scenario_data, c.scenario_name)
         return cols, sample_scenario(c, s, nominal)[0]
     except Exception as exc:  # a sampled plant the model refuses (e.g. no hover trim)
         return cols, exc
@@ -42,7 +43,11 @@ def evaluate_samples(c: Campaign, indices, controllers=None) -> tuple[list[dict]
     spent flying them. Samples fly as one batch per controller; a sample whose scenario cannot
     be built, or whose evaluation raised, gets a row with status ERROR and the error."""
     controllers = list(controllers or c.controllers)
-    built = [_sample_columns(c, i) for i in indices]
+    try:  # built once for the chunk (its hover trim is a Newton solve)
+        nominal = scenario_from_data(c.scenario_data, c.scenario_name)
+    except Exception:  # then each sample records the error
+        nominal = None
+    built = [_sample_columns(c, i, nominal) for i in indices]
     ok = [k for k, (_, sc) in enumerate(built) if not isinstance(sc, Exception)]
     duration = (c.duration_s or built[ok[0]][1].duration_s) if ok else 0.0
     results: dict[tuple[int, str], dict] = {}
@@ -70,8 +75,15 @@ def evaluate_samples(c: Campaign, indices, controllers=None) -> tuple[list[dict]
     return out, sim_s
 
 
-def run_chunk(c: Campaign, chunk: int) -> tuple[int, list[dict], float]:
-    """Chunk ``chunk``'s rows and the seconds spent flying them (the task every backend runs)."""
+def run_chunk(c: Campaign, chunk: int, threads: int | None = None
+              ) -> tuple[int, list[dict], float]:
+    """Chunk ``chunk``'s rows and the seconds spent flying them (the task every backend runs).
+    ``threads``: the compiled batch's threads in this task (a Dask task: one, since each
+    worker thread runs a chunk; default: numba's, both cores in this process)."""
+    if threads is not None:
+        import numba
+
+        numba.set_num_threads(threads)  # per calling thread: a Dask task sets it itself
     rows, sim_s = evaluate_samples(c, c.chunk_samples(chunk))
     return chunk, rows, sim_s
 
@@ -155,7 +167,7 @@ def _run_dask(c: Campaign, todo: list[int], scheduler, record) -> int:
     client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
     try:
         n_workers = max(1, len(client.nthreads()))
-        futures = [client.submit(run_chunk, c, k, pure=False) for k in todo]
+        futures = [client.submit(run_chunk, c, k, 1, pure=False) for k in todo]
         try:
             for fut in as_completed(futures):
                 record(*fut.result())
