@@ -1,4 +1,5 @@
-"""Fly a batch of campaign samples in one numpy/numba call per control period, and their metrics.
+"""Fly a batch of campaign samples, compiled a block of control periods per call, and their
+metrics.
 
 The in-process closed loop (``sitl_plant.closed_loop``) steps one plant whose members share
 parameters and disturbance and records every sample. A campaign needs neither: here each member
@@ -17,6 +18,12 @@ step per member, the controller's member function), and the metrics are element-
 sample's row does not depend on which batch, process or machine it ran in: ``simulate`` of a
 batch equals ``simulate`` of each member alone, bit for bit. A controller that raises for the
 batch makes ``evaluate`` fly each member alone, so that only the member at fault records it.
+
+Two ways fly that loop: for a controller that offers its compiled update (``compiled_loop``,
+the papers' controllers) ``_fly_compiled`` runs it in ``compiled``'s loop, every member a block
+of periods per call on both cores, the reference evaluated in compiled code; any other
+controller (and ``simulate(..., compiled=False)``) runs ``_fly_python``, one numpy/numba call
+per period. Both give the same rows (a test compares them).
 """
 
 from __future__ import annotations
