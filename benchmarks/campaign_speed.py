@@ -43,8 +43,9 @@ def main(argv=None) -> list[dict]:
     base = load_campaign(CAMPAIGN)
     c = dataclasses.replace(base, samples=args.samples, duration_s=args.horizon_s,
                             chunk_size=args.chunk_size, controllers=("safe_sodo",))
-    run_campaign(dataclasses.replace(c, samples=1, chunk_size=1),
-                 tempfile.mkdtemp(prefix="warm-"), progress=False)  # compile in this process
+    for n in (1, 2):  # compile (or load) the serial and the parallel batch in this process
+        run_campaign(dataclasses.replace(c, samples=n, chunk_size=n, duration_s=0.1),
+                     tempfile.mkdtemp(prefix="warm-"), progress=False)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         cases = [("in-process (compiled batch, both cores)", dict(workers=0))]

@@ -143,6 +143,25 @@ def scenario_from_data(data: dict, source: str, seed: int | None = None) -> Scen
         raise ScenarioError(msg if msg.startswith(source) else f"{source}: {msg}") from None
 
 
+_TRIMS: dict = {}
+
+
+def _hover_trim(model, params) -> tuple[np.ndarray, np.ndarray]:
+    """``model.hover_trim(params)``, remembered per model and parameters (a Newton solve: a
+    campaign builds each sample's scenario twice, and every chunk its nominal one); copies."""
+    key = (model.hover_trim, params)
+    try:
+        hash(key)
+    except TypeError:  # parameters that do not hash: solve each time
+        return model.hover_trim(params)
+    if key not in _TRIMS:
+        if len(_TRIMS) > 256:
+            _TRIMS.clear()
+        _TRIMS[key] = model.hover_trim(params)
+    x0, u0 = _TRIMS[key]
+    return x0.copy(), u0.copy()
+
+
 def _build(common: ScenarioFile, seed_override: int | None) -> Scenario:
     data, src = common.data, common.source
     try:
@@ -171,7 +190,7 @@ def _build(common: ScenarioFile, seed_override: int | None) -> Scenario:
     uncertainty = None if unc_name == "none" else model.uncertainties[unc_name](unc_scale)
     model.kernel_params(params, uncertainty)  # the model's own consistency checks
 
-    x0, u0 = model.hover_trim(params)
+    x0, u0 = _hover_trim(model, params)
     init = pl.get("initial_state", {})
     _check_keys(init, f"{w}.initial_state", set(), set(model.state_names))
     for k, v in init.items():
