@@ -4,8 +4,9 @@ periods), under its hover-trim input and no disturbance, for the same periods an
 
     plant_floor(scenario, sim_s, batch) -> helicopter-seconds per wall second
 
-The best of three runs. A closed loop can at best match it (its plant does the same work, plus a controller update per
-period); ``loop / floor`` says how much of the loop's time the plant takes.
+The best of three runs. A closed loop can at best match it (its plant does the same work, plus
+a controller update per period); ``loop / floor`` says how much of the loop's time the plant
+takes.
 """
 
 from __future__ import annotations

@@ -9,10 +9,10 @@ flat vectors that update reads, its status codes and its step rule. Everything e
 """
 
 from ._compiled import (N_REF, N_X, R_ACC, R_EUL, R_EUL_ACC, R_EUL_RATE, R_POS, R_VEL,
-                        STATUS_OK, X_EUL, X_FLAP, X_POS, Kernels, LoopSpec, all_finite, clipped_dt,
-                        pack_reference, pack_state)
+                        STATUS_OK, X_EUL, X_FLAP, X_POS, Kernels, LoopSpec, all_finite,
+                        clipped_dt, pack_reference, pack_state)
 from ._jit_cache import jit
 
 __all__ = ["N_REF", "N_X", "R_ACC", "R_EUL", "R_EUL_ACC", "R_EUL_RATE", "R_POS", "R_VEL",
-           "STATUS_OK", "X_EUL", "X_FLAP", "X_POS", "Kernels", "LoopSpec", "all_finite", "clipped_dt", "jit",
-           "pack_reference", "pack_state"]
+           "STATUS_OK", "X_EUL", "X_FLAP", "X_POS", "Kernels", "LoopSpec", "all_finite",
+           "clipped_dt", "jit", "pack_reference", "pack_state"]

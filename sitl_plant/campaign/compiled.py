@@ -222,8 +222,8 @@ def compile_campaign_loop(member, check, plant_one):
         for i in numba.prange(b):  # members are independent over the block
             if active[i]:
                 k_stop[i], why[i], status[i] = fly_member(
-                    np.int64(i), n_steps, t0_us, period_us, first, clock, x[i], u_act[i], lo[i], hi[i],
-                    rate[i], prec[i], h_s, n_sub, vmap, shared, refs, bnds, codes, params,
+                    np.int64(i), n_steps, t0_us, period_us, first, clock, x[i], u_act[i], lo[i],
+                    hi[i], rate[i], prec[i], h_s, n_sub, vmap, shared, refs, bnds, codes, params,
                     dists, record, aux, z[i], n_diag, dt, transient_s, bidx, ridx, rref, band,
                     u_trim[i], err_idx, rho_idx, loss, ground_d[i], airborne[i:i + 1],
                     rows[i], x_last[i], u_last[i], ctrl_nb4)
