@@ -7,7 +7,8 @@ import pytest
 from autopilot.guidance.compiled_reference import (fill_reference, pack_trajectories,
                                                    pack_trajectory, reference_rows)
 from autopilot.guidance.reference import trajectory_from_spec
-from sitl_plant.scenario import load_scenario, scenario_names
+from autopilot.mavlink.scenario_file import scenario_names
+from sitl_plant.scenario import load_scenario
 
 
 def _packed_at(traj, t):
