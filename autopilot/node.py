@@ -24,11 +24,12 @@ in ``LoopStats`` (``loop_stats.py``) and sent as NAMED_VALUE_FLOAT once per simu
 (``heli-sitl`` prints them at exit).
 
 What is not here: the vehicle's commands (``protocol/vehicle_commands.py``: ARM_DISARM's force
-magic, DO_SET_MODE in the identity's numbering, DO_REPOSITION's conversion), the setpoints'
+magic, DO_SET_MODE in the identity's numbering, DO_REPOSITION's conversion, the mission
+server's callbacks with ArduPilot's home at seq 0), the setpoints'
 checks (``protocol/setpoints.py``), arming (``guidance/arming.py``). The node reads the vehicle
 through its public methods only (tests/contract/test_vehicle_privacy.py).
 
-Size (about 610 lines, over the ~500 of style.md): the sockets of three links, the two clocks
+Size (about 630 lines, over the ~500 of style.md): the sockets of three links, the two clocks
 (wall time for heartbeats, link timers and pacing; simulated time for ticks and streams), the
 loop with its lockstep hold for a streamed reference, the heartbeat watchdog thread and the
 sending under one lock are one process edge; each piece is small and they share the sockets
@@ -52,6 +53,7 @@ from .clock import Clock, MonotonicClock
 from .loop_stats import LoopStats
 from .mavlink.codec import dialect as d
 from .mavlink.codec import make_codec, parse
+from .mavlink import framing
 from .mavlink.ports import Ports
 from .mavlink.signing import UNSIGNED_ALLOWED, enable_signing
 from .params import ParamStore, check
@@ -63,8 +65,7 @@ from .protocol.param_server import ParamServer
 from .protocol.setpoints import frame_problem
 from .protocol.streams import StreamScheduler
 from .protocol.telemetry import TelemetryContext
-from .protocol.vehicle_commands import register_vehicle_commands
-from .guidance import mission as msn
+from .protocol.vehicle_commands import plan_callbacks, register_vehicle_commands
 from .mavlink.modes import MODE_TABLE, Mode
 from .tlog import Tlog
 from .udp import UdpLink, wait_readable
@@ -73,12 +74,16 @@ from .vehicle import Vehicle
 
 log = logging.getLogger("autopilot")
 
+HIL_DATAGRAMS_PER_PASS = 512  # from the plant's socket, up to its next state (a flood is bounded)
 GCS_DATAGRAMS_PER_PASS = 16  # per link and loop pass: a flood waits in the kernel buffer
 GCS_BUDGET_S = 0.001  # ... and at most this much wall time of ground traffic per pass, so a
 # flood cannot slow the control loop (the kernel drops what overflows its buffer)
+TELEMETRY_DATAGRAM_BYTES = 1200  # a tick's telemetry frames share datagrams up to this size
+# (under any path MTU; a MAVLink 2 frame is at most 280 bytes)
 HEARTBEAT_MIN_GAP_S = 0.05  # a change is sent at once, but not more often than this (a flag
 # toggling at a constraint's edge must not become a heartbeat per tick)
 LOCKSTEP_SPIN_S = 0.002  # after an answer, poll this long for the next state before sleeping
+CPU_SAMPLE_EVERY = 16  # the loop statistics' CPU time per tick: measured on one tick in this
 FAILSAFE_EVERY_S = 0.01  # wall time between failsafe evaluations (and at once on a change)
 WARN_EVERY_S = 1.0  # the same refusal STATUSTEXT at most this often (a NaN setpoint stream)
 HEARTBEAT_PERIOD_S = 1.0  # wall time between HEARTBEATs (MAVLink's 1 Hz)
@@ -166,6 +171,7 @@ class AutopilotNode:
         self._heartbeat_said: tuple = ()
         self._answered_at_s: float | None = None  # wall time of the last HIL answer
         self._last_tick_t_us: int | None = None
+        self._period_at_version: int | None = None  # the store version period_us is of
         self._last_cmd = None
         # the heartbeat watchdog thread (see _heartbeat_watchdog) packs and sends too
         self._tx_lock = threading.Lock()
@@ -193,41 +199,15 @@ class AutopilotNode:
                                                           p))
         link.missions = MissionServer(
             send, self.mission_stores, sysid=self.sysid, compid=d.MAV_COMP_ID_AUTOPILOT1,
-            on_change=self._plan_changed, vehicle_check=self._plan_check,
-            set_current=self._set_current,
+            **plan_callbacks(self.vehicle, self.opt.identity,
+                             lambda text: self._statustext(d.MAV_SEVERITY_WARNING, text)),
             mission_current=lambda: telemetry.mission_current(self.vehicle.snapshot(), self.ctx))
         register_vehicle_commands(link.commands, self.vehicle, self.opt.identity,
                                   link.missions.do_set_mission_current)
         return link
 
 
-    # ------------------------------------------------------------------ plans and params
-    def _plan_check(self, mission_type: int, items) -> str:
-        """The server has checked the plan rules; what is left is whether this vehicle can
-        fly it (``mission.flight_problem``)."""
-        problem = msn.flight_problem(items, self.vehicle.origin)
-        if problem is not None:
-            return problem.reason
-        if mission_type == msn.MISSION and items and not self.vehicle.has_position:
-            return (f"the {self.vehicle.model_name} model has no horizontal position: "
-                    f"missions cannot be flown")
-        return ""
-
-    def _plan_changed(self, mission_type: int, items) -> None:
-        items = list(items)
-        if mission_type == msn.FENCE:
-            result, reason = self.vehicle.set_fence(items)
-        else:
-            if self.opt.identity == "ardupilot":  # ArduPilot's convention: seq 0 is home
-                items = msn.with_home_item_skipped(items)
-            result, reason = self.vehicle.set_mission(items)
-        if result != d.MAV_RESULT_ACCEPTED:
-            self._statustext(d.MAV_SEVERITY_WARNING, reason)
-
-    def _set_current(self, seq: int, reset: bool) -> str:
-        result, reason = self.vehicle.set_mission_current(seq)
-        return "" if result == d.MAV_RESULT_ACCEPTED else reason
-
+    # ------------------------------------------------------------------ params
     def _param_changed(self, name: str, value: float) -> None:
         for problem in check(self.store, self.vehicle.model_name):
             self._statustext(d.MAV_SEVERITY_WARNING, f"parameters: {problem}")
@@ -251,7 +231,7 @@ class AutopilotNode:
         ground = codec is None
         codec = codec or self.gcs_codec
         with self._tx_lock:  # one sequence counter for the loop and the heartbeat watchdog
-            data = msg.pack(codec)
+            data = framing.pack(msg, codec)  # (the HIL link's messages: a precompiled path)
             codec.seq = (codec.seq + 1) % 256  # pack() alone never advances it
             if ground and self.tlog is not None:
                 self.tlog.record(data)  # under the lock: the watchdog logs too
@@ -284,22 +264,37 @@ class AutopilotNode:
             self._broadcast(msg)
 
     # ------------------------------------------------------------------ receiving
-    def _on_hil_datagram(self, now_s: float, data: bytes) -> None:
-        msgs, bad = parse(self.rx_codec, data)
+    def _on_hil_datagram(self, now_s: float, data: bytes) -> bool:
+        """Handle one datagram from the plant; True when it held a new state."""
+        msgs, bad = framing.parse(self.rx_codec, data, framing.HIL_STATE)
         self.stats.bad_frames += bad
+        new_state = False
         for msg in msgs:
             frame = self.hil.on_message(now_s, msg)
             if frame is not None:
+                new_state = True
                 self._on_state(now_s, frame)
+        return new_state
+
+    def _period_us(self) -> int:
+        """The control period of CTL_RATE_HZ [us], recomputed only after a parameter change
+        (the store's ``version``)."""
+        if self._period_at_version != self.store.version:
+            self._period_at_version = self.store.version
+            self.stats.period_us = int(round(1e6 / self.store.get("CTL_RATE_HZ")))
+        return self.stats.period_us
 
     def _on_state(self, now_s: float, frame: HilFrame) -> None:
-        period_us = int(round(1e6 / self.store.get("CTL_RATE_HZ")))
-        self.stats.period_us = period_us
+        period_us = self._period_us()
         due = (self._last_tick_t_us is None or frame.restarted
                or frame.t_us - self._last_tick_t_us >= period_us)
         if due and self._reference_pending(now_s, frame):
             return  # answered once the ground station's sample for this instant is in
-        t0, cpu0 = time.perf_counter(), time.thread_time()
+        # the tick's CPU time is sampled (thread_time is a real system call, ~3 us quiet and
+        # far more when the process is preempted in it): one tick in CPU_SAMPLE_EVERY
+        sample_cpu = due and self.stats.ticks % CPU_SAMPLE_EVERY == 0
+        t0 = time.perf_counter()
+        cpu0 = time.thread_time() if sample_cpu else 0.0
         if due:
             self._last_tick_t_us = frame.t_us
             try:
@@ -318,7 +313,7 @@ class AutopilotNode:
         if due:
             self.stats.record(time.perf_counter() - t0,
                               period_us * 1e-6 / (self.opt.speedup or 1.0),
-                              time.thread_time() - cpu0)
+                              time.thread_time() - cpu0 if sample_cpu else None)
             self._after_tick(frame)
 
     def _reference_pending(self, now_s: float, frame: HilFrame) -> bool:
@@ -356,8 +351,8 @@ class AutopilotNode:
         if t_us // 1_000_000 != (t_us - self.stats.period_us) // 1_000_000:
             self._send_loop_stats(t_us)  # once per simulated second
         packed: dict[int, list[bytes]] = {}  # a message due on both links is built once
-        now = self.clock.now_s()
         for link in self.links:
+            frames = []
             for mid in link.streams.due(t_s):
                 if mid == d.MAVLINK_MSG_ID_HEARTBEAT:
                     continue  # heartbeats run on wall time
@@ -365,13 +360,28 @@ class AutopilotNode:
                     if mid not in packed:
                         packed[mid] = [self._pack(msg) for msg in
                                        telemetry.build(mid, self.current_snapshot(), self.ctx)]
-                    for data in packed[mid]:
-                        link.udp.send(data, now)
+                    frames += packed[mid]
                 except Exception:  # noqa: BLE001 - one bad message never ends the loop
                     packed[mid] = []
                     self.stats.handler_errors += 1
                     if self.stats.handler_errors <= 3:
                         log.exception("%s link: cannot send message %d", link.name, mid)
+            if frames:
+                self._send_frames(link, frames)
+
+    def _send_frames(self, link: GcsLink, frames: list[bytes]) -> None:
+        """A tick's telemetry frames on ``link``, several to a datagram of at most
+        TELEMETRY_DATAGRAM_BYTES (as PX4 fills its UDP buffer): each datagram is one system
+        call per target, and the 20 Hz streams fall due on the same ticks."""
+        now = self.clock.now_s()
+        chunk, size = [], 0
+        for frame in frames:
+            if chunk and size + len(frame) > TELEMETRY_DATAGRAM_BYTES:
+                link.udp.send(b"".join(chunk), now)
+                chunk, size = [], 0
+            chunk.append(frame)
+            size += len(frame)
+        link.udp.send(b"".join(chunk), now)
 
     def current_snapshot(self):
         """The vehicle's snapshot after the latest tick, built only when something reads it
@@ -540,6 +550,7 @@ class AutopilotNode:
         """One pass of the loop: wait (at most ``max_wait_s``, never past the next heartbeat)
         for datagrams, handle them (the plant first: its state is answered before anything
         else happens), then the timers: HIL silence, failsafes, protocol retries."""
+        t_pass = time.perf_counter()
         now = self.clock.now_s()
         said = self._heartbeat_says()
         if now >= self._next_heartbeat_s or (said != self._heartbeat_said and now
@@ -551,16 +562,24 @@ class AutopilotNode:
         # in lockstep the plant's next state follows our answer within a fraction of a ms
         spin = LOCKSTEP_SPIN_S if self.opt.speedup is None and self._answered_at_s is not None \
             and now - self._answered_at_s < LOCKSTEP_SPIN_S else 0.0
+        t_wait = time.perf_counter()
         readable = wait_readable(self._fds, timeout, spin)
+        t_woken = time.perf_counter()
         now = self.clock.now_s()
         hil_fd = self._fds[0]
         if hil_fd in readable:  # the plant first; the ground links then get a bounded share
             try:
-                for data, addr in self.hil_udp.receive(now):
+                for _ in range(HIL_DATAGRAMS_PER_PASS):
+                    got = self.hil_udp.receive(now, 1)
+                    if not got:
+                        break
+                    data, addr = got[0]
                     if addr != self._plant_addr:  # only the plant may feed the control loop
                         self.stats.foreign_hil += 1
                         continue
-                    self._on_hil_datagram(now, data)
+                    if self._on_hil_datagram(now, data):
+                        break  # answered: the plant's next state follows our answer, so the
+                        # read that would find the queue empty (a system call) is not made
             except Exception:  # noqa: BLE001 - the last safety net: log, count, go on
                 self.stats.handler_errors += 1
                 log.exception("error in the HIL link's handling")
@@ -604,6 +623,7 @@ class AutopilotNode:
             except Exception:  # noqa: BLE001
                 self.stats.handler_errors += 1
                 log.exception("%s link: error in a protocol tick", link.name)
+        self.stats.work_s_sum += t_wait - t_pass + time.perf_counter() - t_woken
 
     def close(self) -> None:
         self._watchdog_stop.set()

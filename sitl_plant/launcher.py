@@ -41,9 +41,8 @@ from pathlib import Path
 # nothing else (numpy, the models and numba are the processes' own; the launcher loads them
 # only for the few options and scenario files that need them)
 from autopilot.mavlink.ports import instances, table_of
-from autopilot.mavlink.scenario_file import ScenarioError, ScenarioFile, read_scenario_file
-
-from . import scenario_dir
+from autopilot.mavlink.scenario_file import (ScenarioError, ScenarioFile, find_scenario,
+                                             read_scenario_file)
 
 DEFAULT_SCENARIO = {"six_dof": "sitl_six_dof", "flapping_attitude": "sitl_flapping"}
 
@@ -251,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
         # the parts every process reads, checked here; the plant checks its own ([plant],
         # disturbances) and a mistake there stops both with the plant's message
         scenario = args.scenario or DEFAULT_SCENARIO[args.model]
-        sf = read_scenario_file(scenario_dir.scenario_path(scenario))
+        sf = read_scenario_file(find_scenario(scenario))
         airborne = starts_in_flight(sf)  # the plant's rule too (Scenario.starts_in_flight)
     except (ScenarioError, ValueError) as exc:
         print(f"heli-sitl: {exc}", file=sys.stderr)

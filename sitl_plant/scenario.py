@@ -1,4 +1,5 @@
-"""Scenarios as data: TOML files under ``sitl_plant/scenarios/``, validated on load.
+"""Scenarios as data: TOML files (shipped: ``autopilot.mavlink.scenario_file.SCENARIO_DIR``),
+validated on load.
 
 A scenario names a model, its true parameters, initial state, actuator limits, disturbances,
 reference and time-varying constraints, duration and rates. Loading either returns a complete
@@ -9,6 +10,8 @@ What the autopilot and the ground tools read too (the ``[scenario]`` table with 
 reference, the constraints) is read by the one loader they share,
 ``autopilot.mavlink.scenario_file``; this module builds the simulator's part on top of it: the
 model, its parameters and uncertainty, the initial state, actuator limits and disturbances.
+Where the shipped files live and what a scenario name means are that module's too
+(``find_scenario``, ``scenario_names``).
 
 Keys carry their unit as a suffix (``duration_s``); a key whose stem matches an expected key but
 whose unit differs (``duration_ms``) is reported as a wrong unit. See ``README.md`` for the
@@ -24,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from autopilot.guidance.reference import Trajectory
-from autopilot.mavlink.scenario_file import (ScenarioError, ScenarioFile, read_toml,
-                                             scenario_file_from_data)
+from autopilot.mavlink.scenario_file import (ScenarioError, ScenarioFile, find_scenario,
+                                             read_toml, scenario_file_from_data)
 from autopilot.mavlink.spec_check import check_keys, number
 
 from .disturbances import PROFILE_NAMES, Profile, combine, make_profile
@@ -33,7 +36,6 @@ from .models import Model, get_model
 from .models.model import ActuatorLimits
 from .models.six_dof import PRESETS as SIX_DOF_PRESETS
 from .plant import Plant
-from .scenario_dir import SCENARIO_DIR, scenario_names, scenario_path
 
 PRESETS = {"flapping_attitude": {}, "six_dof": SIX_DOF_PRESETS}
 
@@ -45,8 +47,8 @@ AIRBORNE_START_M = 0.5
 """A scenario that does not say how it starts (``[scenario] start``) starts in flight when its
 initial height is more than this above home's ground plane (down 0), else on the ground."""
 
-__all__ = ["AIRBORNE_START_M", "DEFAULT_CONTROLLER", "PRESETS", "SCENARIO_DIR", "Scenario",
-           "ScenarioError", "load_scenario", "scenario_from_data", "scenario_names"]
+__all__ = ["AIRBORNE_START_M", "DEFAULT_CONTROLLER", "PRESETS", "Scenario", "ScenarioError",
+           "load_scenario", "scenario_from_data"]
 
 
 @dataclass(frozen=True)
@@ -119,9 +121,9 @@ def _string(value: Any, where: str, choices=None) -> str:
 
 
 def load_scenario(name_or_path: str | Path, seed: int | None = None) -> Scenario:
-    """Load a scenario by name (a file in ``sitl_plant/scenarios/``) or by path; ``seed``
+    """Load a scenario by path or by the name of a shipped one (``find_scenario``); ``seed``
     replaces the file's seed (it drives every random disturbance)."""
-    path = scenario_path(name_or_path)
+    path = find_scenario(name_or_path)
     return scenario_from_data(read_toml(path), str(path), seed)
 
 
@@ -136,6 +138,25 @@ def scenario_from_data(data: dict, source: str, seed: int | None = None) -> Scen
     except ValueError as exc:  # from the signal, profile and model builders
         msg = str(exc)
         raise ScenarioError(msg if msg.startswith(source) else f"{source}: {msg}") from None
+
+
+_TRIMS: dict = {}
+
+
+def _hover_trim(model, params) -> tuple[np.ndarray, np.ndarray]:
+    """``model.hover_trim(params)``, remembered per model and parameters (a Newton solve: a
+    campaign builds each sample's scenario twice, and every chunk its nominal one); copies."""
+    key = (model.hover_trim, params)
+    try:
+        hash(key)
+    except TypeError:  # parameters that do not hash: solve each time
+        return model.hover_trim(params)
+    if key not in _TRIMS:
+        if len(_TRIMS) > 256:
+            _TRIMS.clear()
+        _TRIMS[key] = model.hover_trim(params)
+    x0, u0 = _TRIMS[key]
+    return x0.copy(), u0.copy()
 
 
 def _build(common: ScenarioFile, seed_override: int | None) -> Scenario:
@@ -166,7 +187,7 @@ def _build(common: ScenarioFile, seed_override: int | None) -> Scenario:
     uncertainty = None if unc_name == "none" else model.uncertainties[unc_name](unc_scale)
     model.kernel_params(params, uncertainty)  # the model's own consistency checks
 
-    x0, u0 = model.hover_trim(params)
+    x0, u0 = _hover_trim(model, params)
     init = pl.get("initial_state", {})
     _check_keys(init, f"{w}.initial_state", set(), set(model.state_names))
     for k, v in init.items():

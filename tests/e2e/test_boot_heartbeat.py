@@ -38,7 +38,8 @@ def test_the_vehicle_boots_in_view_then_stands_by_and_answers_what_came_meanwhil
             # WHEN a ground station asks for AUTOPILOT_VERSION while the vehicle boots
             conn.mav.command_long_send(ports.sysid, 1, d.MAV_CMD_REQUEST_MESSAGE, 0,
                                        d.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
-            statuses, acks, version, ready_at, standby = [], [], None, float("inf"), None
+            statuses, acks, version = [first.system_status], [], None
+            ready_at, standby = float("inf"), None
             deadline = time.monotonic() + 180.0
             while time.monotonic() < deadline and time.monotonic() < ready_at + 3.0:
                 msg = conn.recv_match(type=["HEARTBEAT", "COMMAND_ACK", "AUTOPILOT_VERSION"],
