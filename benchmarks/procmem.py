@@ -18,9 +18,9 @@ def memory_mb(pid: int) -> dict[str, float]:
     return out
 
 
-def sitl_children_mb(launcher_pid: int) -> dict[str, dict[str, float]]:
-    """``memory_mb`` of the launcher's children, named ``plant`` and ``autopilot`` (one
-    instance: a later child of the same name replaces an earlier one)."""
+def sitl_children(launcher_pid: int) -> dict[str, int]:
+    """The plant and autopilot processes a launcher started: name -> pid (one instance: a
+    later child of the same name replaces an earlier one)."""
     out = {}
     for pid in os.listdir("/proc"):
         if not pid.isdigit():
@@ -32,10 +32,20 @@ def sitl_children_mb(launcher_pid: int) -> dict[str, dict[str, float]]:
                 continue
             with open(f"/proc/{pid}/cmdline", "rb") as f:
                 cmd = f.read().split(b"\0")
-            mem = memory_mb(int(pid))
         except (OSError, ValueError, IndexError):
             continue  # gone meanwhile, or not ours
         name = "plant" if b"sitl_plant" in cmd else "autopilot" if b"autopilot" in cmd else None
         if name:
-            out[name] = mem
+            out[name] = int(pid)
+    return out
+
+
+def sitl_children_mb(launcher_pid: int) -> dict[str, dict[str, float]]:
+    """``memory_mb`` of the launcher's plant and autopilot (``sitl_children``)."""
+    out = {}
+    for name, pid in sitl_children(launcher_pid).items():
+        try:
+            out[name] = memory_mb(pid)
+        except OSError:
+            continue  # gone meanwhile
     return out

@@ -64,8 +64,10 @@ from sitl_plant.hil_server import hil_state_message  # noqa: E402
 from sitl_plant.scenario import load_scenario  # noqa: E402
 
 try:
+    from .procmem import sitl_children, sitl_children_mb
     from .report import print_table, write_json
 except ImportError:  # run as a script
+    from procmem import sitl_children, sitl_children_mb
     from report import print_table, write_json
 
 CASES = [("six_dof", "safe_sodo", None),
@@ -93,38 +95,10 @@ def _launch(model, controller, *pacing, scenario=None):
     return proc, conn
 
 
-def _children(launcher_pid: int) -> dict[str, int]:
-    """The launcher's plant and autopilot processes: name -> pid."""
-    out = {}
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            with open(f"/proc/{pid}/stat") as f:
-                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
-            if ppid != launcher_pid:
-                continue
-            with open(f"/proc/{pid}/cmdline", "rb") as f:
-                cmd = f.read().split(b"\0")
-        except (OSError, ValueError, IndexError):
-            continue  # gone meanwhile, or not ours
-        name = "plant" if b"sitl_plant" in cmd else "autopilot" if b"autopilot" in cmd else None
-        if name:
-            out[name] = int(pid)
-    return out
-
-
 def _peak_rss_mb(launcher_pid: int) -> dict[str, float]:
     """Peak resident memory (VmHWM) of the launcher's plant and autopilot processes [MB]."""
-    out = {}
-    for name, pid in _children(launcher_pid).items():
-        try:
-            with open(f"/proc/{pid}/status") as f:
-                hwm_kb = next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
-        except (OSError, ValueError, IndexError, StopIteration):
-            continue
-        out[name] = hwm_kb / 1024.0
-    return out
+    return {name: mem["hwm"] for name, mem in sitl_children_mb(launcher_pid).items()
+            if "hwm" in mem}
 
 
 def _cpu_s(pid: int) -> float:
@@ -137,7 +111,7 @@ def _cpu_s(pid: int) -> float:
 def _idle_cpu_percent(launcher_pid: int, seconds: float) -> dict[str, float]:
     """Each process's share of one core [%] over ``seconds`` of wall time, the vehicle
     disarmed on the ground."""
-    pids = _children(launcher_pid)
+    pids = sitl_children(launcher_pid)
     before = {name: _cpu_s(pid) for name, pid in pids.items()}
     t0 = time.monotonic()
     time.sleep(seconds)
