@@ -75,7 +75,7 @@ CASES = [("six_dof", "safe_sodo", None),
          ("six_dof", "hover", None), ("flapping_attitude", "ppc_nn", None),
          ("flapping_attitude", "backstepping", None)]  # (issue 17's cases first: --cases 2)
 SCENARIO = {"six_dof": "sitl_six_dof", "flapping_attitude": "sitl_flapping"}
-INSTANCE = 97  # (--instance)
+INSTANCE = 38  # (--instance; below the tests' 40-99, beside realtime_load's 39)
 LOOP_RE = re.compile(r"autopilot: loop: \d+ ticks at (\d+) Hz, compute mean (\d+) us .*?"
                      r"loop work per tick mean (\d+) us")
 

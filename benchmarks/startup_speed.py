@@ -19,7 +19,7 @@ machine's absolute times move 3-5x from day to day: the ratios are the figures t
   running a compiled kernel pays: the wall time and memory floor of the plant and the
   autopilot).
 
-    python -m benchmarks.startup_speed [--repeats 5] [--instance 57] [--json f]
+    python -m benchmarks.startup_speed [--repeats 5] [--instance 37] [--json f]
 """
 
 from __future__ import annotations
@@ -151,7 +151,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--instance", type=int, default=57)
+    ap.add_argument("--instance", type=int, default=37)  # below the tests' 40-99
     ap.add_argument("--settle-s", type=float, default=3.0)
     ap.add_argument("--timeout-s", type=float, default=300.0)
     ap.add_argument("--json")
