@@ -35,7 +35,7 @@ are counted and ignored (a non-finite one still lets a step go, on the held comm
 as bad). ``state_log`` writes every state (``state_log.py``). Every count appears in the
 summary printed on exit (SIGINT, SIGTERM).
 
-One file (about 560 lines): the plant process's loop, its receiving and its reporting share the
+One file (about 570 lines): the plant process's loop, its receiving and its reporting share the
 node's state; the policies it wires (pacing, HIL answers, ground, state log) live in their own
 modules.
 """

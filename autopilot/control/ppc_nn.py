@@ -76,7 +76,7 @@ controller's ``ppc_member`` passes the paper's rho(t) unchanged and ignores the 
 arithmetic is the paper's laws above and nothing else; the variant ``ppc_nn_sat`` (OURS, its own
 file) passes its saturation-widened bound through the same seams.
 
-One file (about 560 lines) because it is one paper's controller and its baseline, which share
+One file (about 580 lines) because it is one paper's controller and its baseline, which share
 the cascade; its blocks live in ``blocks/``.
 """
 

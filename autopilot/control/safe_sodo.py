@@ -78,7 +78,7 @@ member equals the single controller bit for bit. ``SafeSodoController`` is the t
 keeps the contract (checks, packing of the state, reference and bounds, ``Diag``: the 6-DOF
 compiled controllers' one wrapper, ``_compiled.CompiledController``).
 
-One file (about 620 lines) because it is one paper's controller: the SPA, the DSC chain and the
+One file (about 630 lines) because it is one paper's controller: the SPA, the DSC chain and the
 three SODOs are one update; its blocks live in ``blocks/``.
 """
 

@@ -151,7 +151,12 @@ def compile_campaign_loop(member, check, plant_one):
     at its first failure (``why``, ``status`` the controller's refusal, at period ``k_stop``);
     ``x``, ``u_act``, ``z``, ``airborne`` and ``rows`` are updated in place up to there, and
     ``x_last`` / ``u_last`` hold the state after its last step and its last command (for the
-    stop's message)."""
+    stop's message).
+
+    Over 80 lines because it is one closure: numba compiles ``fly_member`` and ``fly`` over
+    the controller's and the plant's kernels, so they are defined where those are in scope;
+    the member's loop reads in the Python loop's order (state, reference, check, update,
+    metrics, plant step, stop checks)."""
     key = (member, check, plant_one)
     if key in _LOOPS:
         return _LOOPS[key]
