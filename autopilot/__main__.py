@@ -35,6 +35,7 @@ from pathlib import Path
 # and the node load in ``_start``, while the beacon already answers (autopilot/boot.py)
 from .boot import BootBeacon
 from .mavlink.ports import Ports
+from .mavlink.conventions import IDENTITIES
 from .mavlink.modes import initial_mode, model_has_position
 from .mavlink.scenario_file import ScenarioFile, read_scenario_file
 from .mavlink.signing import load_key
@@ -119,7 +120,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--model", choices=sorted(CONTROLLERS),
                     help=f"the model (default: the scenario file's, else {DEFAULT_MODEL})")
     ap.add_argument("--controller", help="controller name (sets CTL_CONTROLLER)")
-    ap.add_argument("--identity", choices=("generic", "px4", "ardupilot"), default="generic")
+    ap.add_argument("--identity", choices=IDENTITIES, default="generic")
     ap.add_argument("--scenario-file", help="scenario TOML whose model, control rate, "
                     "constraints and attitude reference to take")
     ap.add_argument("--control-rate-hz", type=float, help="control loop rate (sets "

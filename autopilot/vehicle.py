@@ -297,8 +297,8 @@ class Vehicle:
         except Exception as exc:  # noqa: BLE001 - a guidance bug must not stop the loop
             self._emit(SEV_ERROR, f"mode {self.mode.value} failed ({type(exc).__name__}: "
                                   f"{exc})")
-            fallback = Mode.LAND if self.mode is not Mode.LAND else (
-                Mode.HOLD if self.has_position else Mode.ALT_ATT)
+            fallback = (Mode.LAND if self.mode is not Mode.LAND
+                        else initial_mode(self.has_position))
             self._enter(fallback)
             try:
                 out = self._mode_obj.on_step(self._context())
@@ -530,7 +530,7 @@ class Vehicle:
         self.armed = False
         self.reference = None
         self._emit(SEV_INFO, f"Disarmed ({why})")
-        self.mode = Mode.HOLD if self.has_position else Mode.ALT_ATT
+        self.mode = initial_mode(self.has_position)
         self._mode_obj = None
 
     def disarm(self, force: bool = False) -> tuple[int, str]:

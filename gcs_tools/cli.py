@@ -158,17 +158,33 @@ def cmd_params(v: Vehicle, args) -> int:
         for name, old, new in changes:
             _say(f"{name:16s} {old if old is None else f'{old:g}'} -> {new:g}")
         if args.action == "load":
-            refused = 0
-            for name, old, new in changes:
-                try:
-                    v.set_param(name, new)
-                except ParamError as exc:
-                    refused += 1
-                    print(f"heli-gcs: {exc}", file=sys.stderr)
-            _say(f"set {len(changes) - refused} of {len(changes)} changed parameters")
+            refused = _load_changes(v, changes)
+            for exc in refused:
+                print(f"heli-gcs: {exc}", file=sys.stderr)
+            _say(f"set {len(changes) - len(refused)} of {len(changes)} changed parameters")
             if refused:
                 return EXIT_REFUSED
     return EXIT_OK
+
+
+def _load_changes(v: Vehicle, changes) -> list[ParamError]:
+    """Set ``changes`` (name, old, new), again and again while a pass sets any: a cross-field
+    rule checks each PARAM_SET against the values already there, so a file whose new values
+    only agree together (a filter gain and the loop gain below it, both raised) goes in over
+    two passes in whatever order. The refusals of the last pass."""
+    pending, refused = list(changes), []
+    while pending:
+        refused, left = [], []
+        for change in pending:
+            try:
+                v.set_param(change[0], change[2])
+            except ParamError as exc:
+                refused.append(exc)
+                left.append(change)
+        if len(left) == len(pending):
+            break
+        pending = left
+    return refused
 
 
 def cmd_arm(v: Vehicle, args) -> int:

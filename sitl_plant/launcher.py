@@ -40,6 +40,7 @@ from pathlib import Path
 # only light modules here: ``heli-sitl --help`` and the spawn of the two processes wait for
 # nothing else (numpy, the models and numba are the processes' own; the launcher loads them
 # only for the few options and scenario files that need them)
+from autopilot.mavlink.conventions import IDENTITIES
 from autopilot.mavlink.ports import instances, table_of
 from autopilot.mavlink.scenario_file import (ScenarioError, ScenarioFile, find_scenario,
                                              read_scenario_file)
@@ -221,7 +222,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--scenario", help="scenario name or TOML path (default: the model's "
                                        "ground-start SITL scenario)")
     ap.add_argument("--controller", help="controller name (default: the autopilot's for the model)")
-    ap.add_argument("--identity", choices=("generic", "px4", "ardupilot"), default="generic")
+    ap.add_argument("--identity", choices=IDENTITIES, default="generic")
     ap.add_argument("--seed", type=int)
     ap.add_argument("--control-rate-hz", type=float,
                     help="control rate of both processes (default: the scenario's)")

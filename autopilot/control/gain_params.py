@@ -222,8 +222,9 @@ class LiveGains:
 
     A change is applied as a ramp (bumpless transfer, OURS; K. J. Astrom and T. Hagglund,
     "Advanced PID Control", ISA 2006, section 13.5 on bumpless parameter changes): over
-    ``CTL_GAIN_RAMP_T`` seconds of controller time each tick gets the view's values moved
-    linearly from the gains in use to the new ones, the last tick exactly the new ones. Why:
+    ``CTL_GAIN_RAMP_T`` seconds (its value when the ramp starts) of controller time each tick
+    gets the view's values moved along a quintic smoothstep from the gains in use to the new
+    ones, the last tick exactly the new ones. Why:
     in a dynamic-surface or command-filtered cascade a step of a gain is a step of a virtual
     control, which the next filter differentiates into a spike down the chain (measured on
     the cave, safe_sodo_nospa at 10 s: a step of SSODO_KLAM1 5 -> 15 diverged, the ramp flies
@@ -235,6 +236,7 @@ class LiveGains:
         self.view_type = getattr(controller, "gain_view", None)
         self._seen = self._applied = self._start = self._from = self._target = None
         self._t0_s: float | None = None
+        self._ramp_s = 0.0
         if self.view_type is not None:
             self._start = params.view(self.view_type)
             problem = self.refresh(params, 0.0)
@@ -252,10 +254,15 @@ class LiveGains:
             target = replace(view, **{f: getattr(self._start, f)
                                       for f in self.view_type.reboot_fields()})
             if target != self._target:
+                # the ramp's time is the one set when it starts: a CTL_GAIN_RAMP_T set during
+                # a ramp would otherwise move the blend, a step of the gains
                 self._from, self._target, self._t0_s = self._applied, target, t_s
+                self._ramp_s = params["CTL_GAIN_RAMP_T"]
         if self._applied == self._target:
             return None
-        ramp_s = params["CTL_GAIN_RAMP_T"]
+        if t_s < self._t0_s:  # the controller's time went back (a restart): the ramp too
+            self._from, self._t0_s = self._applied, t_s
+        ramp_s = self._ramp_s
         w = 1.0 if self._from is None or ramp_s <= 0.0 else (t_s - self._t0_s) / ramp_s
         live = self._target if w >= 1.0 else _blend(self._from, self._target, _smooth(w))
         ctrl = self.controller

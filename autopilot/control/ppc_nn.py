@@ -82,6 +82,7 @@ the cascade; its blocks live in ``blocks/``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -501,10 +502,12 @@ ppc_member = make_ppc_member(paper_bound, ignore_saturation)
 def check_positive(who: str, gains, names: tuple[str, ...], allow_zero: tuple[str, ...] = ()):
     """ValueError unless each named gains field (a number or tuple) is finite and > 0 (>= 0 for
     the names in ``allow_zero``)."""
-    for name in names:
-        v = np.asarray(getattr(gains, name), dtype=float)
-        ok = np.all(np.isfinite(v)) and np.all(v >= 0.0 if name in allow_zero else v > 0.0)
-        if not ok:
+    for name in names:  # plain floats: a live gain ramp builds a record every tick
+        raw = getattr(gains, name)
+        v = (float(raw),) if isinstance(raw, (int, float)) else tuple(map(float, np.ravel(raw)))
+        lo_ok = (lambda e: e >= 0.0) if name in allow_zero else (lambda e: e > 0.0)
+        if not all(math.isfinite(e) and lo_ok(e) for e in v):
+            v = np.asarray(raw, dtype=float)
             rule = ">= 0" if name in allow_zero else "> 0"
             raise ValueError(f"{who}: {name} must be finite and {rule}, got {v!r}")
 

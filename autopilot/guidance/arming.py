@@ -34,7 +34,7 @@ import numpy as np
 
 from autopilot.control.base import ActuatorCmd, VehicleState
 from autopilot.control.nominal import FlappingNominalModel, SixDofNominalModel
-from autopilot.mavlink.modes import Mode
+from autopilot.mavlink.modes import Mode, initial_mode
 
 GROUND_TOL_M = 1.0  # pre-arm: within this height of the ground under home ...
 GROUND_SPEED_TOL_MPS = 0.5  # ... and slower than this
@@ -141,7 +141,7 @@ def mode_after_arming(mode: Mode, forced: bool, mode_problem: Callable[[Mode], s
     without horizontal position); OFFBOARD without fresh setpoints (``offboard_problem``)
     holds."""
     if (forced and mode_problem(mode)) or mode in (Mode.LAND, Mode.RTL):
-        return (Mode.HOLD if has_position else Mode.ALT_ATT), ""
+        return initial_mode(has_position), ""
     if mode is Mode.OFFBOARD and offboard_problem:
         return Mode.HOLD, "no offboard setpoints yet: holding"
     return mode, ""

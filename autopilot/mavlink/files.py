@@ -5,8 +5,9 @@ The content goes to a temporary file beside the target (same folder, so the rena
 file systems), is flushed and fsynced, and is renamed over the target (``os.replace``); the new
 file keeps the mode of the one it replaces (``mkstemp`` would make it private). ``durable``
 also fsyncs the folder, so the rename itself survives a power failure (where the system allows
-it). It lives in the published ``autopilot.mavlink`` because the ground tools, which load
-nothing else of ours, write plan and parameter files with it too.
+it). Used by the parameter store, the dialect cache, the simulator's run files, campaign chunks
+and figures (``sitl_plant/files.py``), and the ground tools' plan and parameter files; it lives
+in the published ``autopilot.mavlink`` because the ground tools load nothing else of ours.
 """
 
 from __future__ import annotations

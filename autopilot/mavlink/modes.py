@@ -26,10 +26,10 @@ from dataclasses import dataclass
 from enum import Enum
 
 from .codec import dialect as d
+from .conventions import IDENTITIES
 
-IDENTITIES = ("generic", "px4", "ardupilot")
-"""The flight-stack identities (``--identity``): the heartbeat's ``autopilot`` field below, and
-the custom_mode layout, ArduCopter's for ``ardupilot`` and PX4's otherwise (``custom_mode``)."""
+# the flight-stack identities (conventions.IDENTITIES): the heartbeat's ``autopilot`` field
+# below, and the custom_mode layout, ArduCopter's for ``ardupilot`` and PX4's otherwise
 AUTOPILOT_FIELD = {"generic": d.MAV_AUTOPILOT_GENERIC, "px4": d.MAV_AUTOPILOT_PX4,
                    "ardupilot": d.MAV_AUTOPILOT_ARDUPILOTMEGA}
 
@@ -79,8 +79,9 @@ def model_has_position(model_name: str) -> bool:
 
 
 def initial_mode(has_position: bool) -> Mode:
-    """The mode a vehicle is in from boot until a command changes it (its heartbeats say so
-    while it still loads, ``autopilot/boot.py``): HOLD, or ALT_ATT without a position."""
+    """The mode a vehicle rests in: from boot until a command changes it (its heartbeats say so
+    while it still loads, ``autopilot/boot.py``), after a disarm, and where a mode cannot be
+    entered: HOLD, or ALT_ATT without a position."""
     return Mode.HOLD if has_position else Mode.ALT_ATT
 
 

@@ -10,7 +10,7 @@ mavlink-devguide services/parameter.md).
   ``broadcast`` on every link (the spec's rule, so every GCS stays current; a controller gain
   then reaches the running controller at the next tick, ``control/gain_params.py``); a
   parameter the table marks ``reboot_required`` (read only at start: CTL_CONTROLLER, the 2018
-  funnel PPC_RHO*) is also announced on
+  funnels PPC_RHO* and PPC6_RHO*) is also announced on
   every link as a WARNING STATUSTEXT "<NAME>: reboot required to apply" (just before the
   PARAM_VALUE) when its value changed, since nothing changes in flight (PX4 flags such
   parameters ``reboot_required`` in its metadata; QGroundControl and MAVProxy show the

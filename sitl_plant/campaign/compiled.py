@@ -16,6 +16,8 @@ test compares the two paths' rows for equality.
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -78,6 +80,13 @@ def _fmax(a, b):  # np.fmax: the other if one is NaN
 
 
 @jit
+def _divide(a, b):  # numpy's a / b: inf or NaN for b == 0 (numba's default would raise)
+    if b == 0.0:
+        return np.nan if (a == 0.0 or a != a) else math.copysign(np.inf, a) * math.copysign(1.0, b)
+    return a / b
+
+
+@jit
 def _metrics_update(t_s, dt, transient_s, xin, ref, bnd, u, d, bidx, ridx, rref, band,
                     u_trim, err_idx, rho_idx, row):
     """``Metrics.update`` of one active member at control instant ``t_s`` (state ``xin``,
@@ -101,7 +110,7 @@ def _metrics_update(t_s, dt, transient_s, xin, ref, bnd, u, d, bidx, ridx, rref,
             out = margin < 0.0
             any_out = any_out or out
             row[o_viol_ch + j] += dt * (1.0 if out else 0.0)
-            ratio = abs(v - 0.5 * (lo + hi)) / (0.5 * (hi - lo))
+            ratio = _divide(abs(v - 0.5 * (lo + hi)), 0.5 * (hi - lo))
             worst = ratio if j == 0 else _maximum(worst, ratio)
         row[o_viol] += dt * (1.0 if any_out else 0.0)
         row[o_ratio] = _maximum(row[o_ratio], worst)
@@ -127,7 +136,7 @@ def _metrics_update(t_s, dt, transient_s, xin, ref, bnd, u, d, bidx, ridx, rref,
     if err_idx.size:
         r = 0.0
         for j in range(err_idx.size):
-            ratio = abs(d[err_idx[j]]) / d[rho_idx[j]]
+            ratio = _divide(abs(d[err_idx[j]]), d[rho_idx[j]])
             r = ratio if j == 0 else _maximum(r, ratio)
         row[o_rho] = _fmax(row[o_rho], r)
 

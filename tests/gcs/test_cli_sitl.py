@@ -107,6 +107,17 @@ def test_params_list_get_set_save_load(sitl, tmp_path):
     assert "set 1 of 1 changed parameters" in loaded
     assert ok(sitl.gcs("params", "get", "RTL_RETURN_ALT"), sitl).strip() == "RTL_RETURN_ALT = 15"
 
+    # values that only agree together: SSODO_K5 150 alone breaks "KLAM5 exceeds K5" (120),
+    # and comes first in name order; the load sets it on a second pass
+    together = tmp_path / "together.params"
+    together.write_text("SSODO_K5 150\nSSODO_KLAM5 160\n")
+    assert "set 2 of 2 changed parameters" in ok(sitl.gcs("params", "load", str(together)), sitl)
+    assert ok(sitl.gcs("params", "get", "SSODO_K5"), sitl).strip() == "SSODO_K5 = 150"
+    never = tmp_path / "never.params"
+    never.write_text("SSODO_K5 170\n")  # above KLAM5 160 whatever the order
+    r = sitl.gcs("params", "load", str(never))
+    assert r.returncode == 1 and "set 0 of 1" in r.stdout and "SSODO_K5" in r.stderr
+
     bad = tmp_path / "bad.params"
     bad.write_text("RTL_RETURN_ALT 15\nMIS_TAKEOFF_ALT ten\n")
     r = sitl.gcs("params", "load", str(bad))

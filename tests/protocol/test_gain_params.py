@@ -215,6 +215,34 @@ def test_a_gain_change_ramps_over_the_ramp_time_to_exactly_the_new_value():
     assert np.all(steps >= 0.0) and steps.max() < 1.9 * 40.0 / 500 and steps[0] < 1e-3
 
 
+def test_a_ramp_keeps_its_time_when_the_ramp_time_changes_and_restarts_with_the_clock():
+    store = ParamStore(model="six_dof")
+    reader = ParamReader(store)
+    ctrl = make_controller("safe_sodo", "six_dof", store)
+    live = LiveGains(ctrl, reader)
+    ramp_s = store.get("CTL_GAIN_RAMP_T")
+    store.set("SSODO_K5", 80.0)
+    ts = np.arange(0.0, ramp_s + 0.1, 0.004)
+    seen = []
+    for k, t in enumerate(ts):
+        if k == len(ts) // 2:
+            store.set("CTL_GAIN_RAMP_T", 30.0)  # mid-ramp: this ramp keeps its 2 s
+        assert live.refresh(reader, float(t)) is None
+        seen.append(ctrl.gains.k5_ps[0])
+    steps = np.diff(seen)
+    assert np.all(steps >= 0.0) and steps.max() < 1.9 * 40.0 / 500 and seen[-1] == 80.0
+    # a new change ramps over the new 30 s; the controller's clock going back (a restart)
+    # restarts the ramp from the gains in use instead of freezing it
+    store.set("SSODO_K5", 60.0)
+    live.refresh(reader, 10.0)
+    live.refresh(reader, 25.0)
+    mid = ctrl.gains.k5_ps[0]
+    assert 60.0 < mid < 80.0
+    live.refresh(reader, 0.0)
+    live.refresh(reader, 15.0)
+    assert 60.0 < ctrl.gains.k5_ps[0] < mid
+
+
 def test_a_reboot_required_funnel_parameter_waits_for_the_next_start(link):
     store = ParamStore(model="flapping_attitude")
     reader = ParamReader(store)
