@@ -28,7 +28,7 @@ Exit codes: 0 done; 1 refused by the vehicle (the MAV_RESULT or error code is pr
 2 bad usage or a malformed file (line and field printed); 3 timeout (no vehicle, or it did not
 get there); 4 the link could not be opened; 130 interrupted.
 
-One file (about 610 lines): one small function per subcommand and the one parser; the work is in
+One file (about 630 lines): one small function per subcommand and the one parser; the work is in
 the client, missions and bridge modules.
 """
 
