@@ -197,13 +197,18 @@ def test_a_set_gain_reaches_the_running_compiled_record_in_place_without_recompi
     assert len(spec.kernels.one.signatures) == n_signatures
 
 
-def test_a_gain_change_ramps_over_the_ramp_time_to_exactly_the_new_value():
+def _safe_sodo_k5_raised_to_80():
+    """A safe_sodo with live gains on a fresh store, SSODO_K5 just set 40 -> 80."""
     store = ParamStore(model="six_dof")
     reader = ParamReader(store)
     ctrl = make_controller("safe_sodo", "six_dof", store)
     live = LiveGains(ctrl, reader)
-    ramp_s = store.get("CTL_GAIN_RAMP_T")
     store.set("SSODO_K5", 80.0)
+    return store, reader, ctrl, live, store.get("CTL_GAIN_RAMP_T")
+
+
+def test_a_gain_change_ramps_over_the_ramp_time_to_exactly_the_new_value():
+    store, reader, ctrl, live, ramp_s = _safe_sodo_k5_raised_to_80()
     seen = []
     for t in np.arange(0.0, ramp_s + 0.1, 0.004):
         assert live.refresh(reader, float(t)) is None
@@ -216,12 +221,7 @@ def test_a_gain_change_ramps_over_the_ramp_time_to_exactly_the_new_value():
 
 
 def test_a_ramp_keeps_its_time_when_the_ramp_time_changes_and_restarts_with_the_clock():
-    store = ParamStore(model="six_dof")
-    reader = ParamReader(store)
-    ctrl = make_controller("safe_sodo", "six_dof", store)
-    live = LiveGains(ctrl, reader)
-    ramp_s = store.get("CTL_GAIN_RAMP_T")
-    store.set("SSODO_K5", 80.0)
+    store, reader, ctrl, live, ramp_s = _safe_sodo_k5_raised_to_80()
     ts = np.arange(0.0, ramp_s + 0.1, 0.004)
     seen = []
     for k, t in enumerate(ts):
