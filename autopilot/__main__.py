@@ -34,9 +34,9 @@ from pathlib import Path
 # only what the option parser and the boot beacon need: the controllers (numba), the guidance
 # and the node load in ``_start``, while the beacon already answers (autopilot/boot.py)
 from .boot import BootBeacon
-from .mavlink.ports import Ports
 from .mavlink.conventions import IDENTITIES
 from .mavlink.modes import initial_mode, model_has_position
+from .mavlink.ports import Ports
 from .mavlink.scenario_file import ScenarioFile, read_scenario_file
 from .mavlink.signing import load_key
 from .params import CONTROLLERS, ParamStore, controller_index, controller_name

@@ -10,10 +10,10 @@ limit, with a subsystem prefix), default, range ``[lo, hi]``, unit, group, descr
 (``"float"`` or ``"int"``), a stable index and ``reboot_required`` (as PX4's metadata flag:
 the value is read once, at start; a change applies at the next start and the parameter server
 says so in a STATUSTEXT). The controllers' main gains are rows like any other, with a prefix
-per controller (``PPC_``, ``BS_``, ``SSODO_``, ``PPC6_``), declared in ``params_gains.py`` (``GAIN_TABLE``,
-``GAIN_RULES``: the papers' stability conditions between gains) and read through the views of
-``control/gain_params.py``, which also apply them live. ``P`` and ``Rule`` are declared in
-``param_rows.py`` (so that file can declare rows without importing this one).
+per controller (``PPC_``, ``BS_``, ``SSODO_``, ``PPC6_``), declared in ``params_gains.py``
+(``GAIN_TABLE``, ``GAIN_RULES``: the papers' stability conditions between gains) and read
+through the views of ``control/gain_params.py``, which also apply them live. ``P`` and ``Rule``
+are declared in ``param_rows.py`` (so that file can declare rows without importing this one).
 
 Stable indices are never reused: a retired parameter moves to ``RETIRED`` with its index. On
 the wire every parameter travels as MAV_PARAM_TYPE_REAL32 (the one encoding every client reads

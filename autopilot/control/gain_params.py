@@ -2,8 +2,8 @@
 the mixin that changes a running controller's gains live, and the follower the vehicle ticks.
 
 * One view per controller family (``PpcNnGainParams``, ``BacksteppingGainParams``,
-  ``SafeSodoGainParams``, ``PpcNn6DofGainParams``): ``param(...)`` fields, and ``changes()``, the gains-dataclass fields
-  they set. The gains dataclasses take their defaults from ``changes()`` of the default view,
+  ``SafeSodoGainParams``, ``PpcNn6DofGainParams``): ``param(...)`` fields, and ``changes()``,
+  the gains-dataclass fields they set. The gains dataclasses take their defaults from ``changes()`` of the default view,
   so the papers' values are written once, in the table.
 * ``Retunable`` (OURS): ``set_gains(gains)`` builds the new gains record (the compiled kernels
   read it per call, as an argument: no recompilation, the same compiled code) and writes it into

@@ -80,8 +80,8 @@ class Framing:
         good CRC, else None (the caller then takes ``codec.parse``'s path, which counts what
         is wrong). Updates the codec's receive counters as ``parse`` does."""
         n = len(data)
-        if (codec.signing.secret_key is not None or n < _HEADER_LEN + 3 or data[0] != _V2_MARKER or data[2] != 0
-                or n != _HEADER_LEN + 2 + data[1]
+        if (codec.signing.secret_key is not None or n < _HEADER_LEN + 3
+                or data[0] != _V2_MARKER or data[2] != 0 or n != _HEADER_LEN + 2 + data[1]
                 or (data[7], data[8], data[9]) != self._id):
             return None
         if _CRC.unpack_from(data, n - 2)[0] != dialect.x25crc(data[1:n - 2] + self._extra).crc:
