@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import socket
 import statistics
 import subprocess
@@ -40,10 +39,10 @@ from autopilot.mavlink.codec import make_codec, parse
 from autopilot.mavlink.ports import Ports
 
 try:
-    from .procmem import memory_mb, sitl_children_mb
+    from .procmem import memory_mb, sitl_children_mb, stop
     from .report import print_table, write_json
 except ImportError:  # run as a script
-    from procmem import memory_mb, sitl_children_mb
+    from procmem import memory_mb, sitl_children_mb, stop
     from report import print_table, write_json
 
 CACHED_KERNEL = """from numba import njit
@@ -138,12 +137,7 @@ def launch_once(instance: int, settle_s: float, timeout_s: float, state_dir: Pat
         mem = {"launcher": memory_mb(proc.pid), **sitl_children_mb(proc.pid)}
     finally:
         sock.close()
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop(proc)
     return {"first_heartbeat_s": first, "standby_s": ready, "memory_mb": mem}
 
 

@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import signal
 import subprocess
 import sys
 import tempfile
@@ -40,8 +39,10 @@ from sitl_plant.figures import PAPERS
 from sitl_plant.via_sitl import free_instance
 
 try:
+    from .procmem import stop
     from .report import print_table, write_json
 except ImportError:  # run as a script
+    from procmem import stop
     from report import print_table, write_json
 
 CASES = [("2018", "cja2018_flapping", "ppc_nn"), ("2023", "ma2023_cave", "safe_sodo")]
@@ -53,15 +54,6 @@ def _launch(n: int, state: str, *args: str) -> tuple[subprocess.Popen, Path]:
                              "--lockstep", *args], stdout=open(log, "w"),
                             stderr=subprocess.STDOUT, env=dict(os.environ, HELI_SITL_STATE=state))
     return proc, log
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
 
 
 def lockstep_rtf(scenario: str, controller: str, seconds: float) -> float:
@@ -77,7 +69,7 @@ def lockstep_rtf(scenario: str, controller: str, seconds: float) -> float:
                 t1, w1 = v.wait_message("SYSTEM_TIME").time_boot_ms, time.monotonic()
             return (t1 - t0) * 1e-3 / (w1 - w0)
         finally:
-            _stop(proc)
+            stop(proc, timeout_s=20.0)
 
 
 def experiment(paper: str, scenario: str, controller: str, sim_s: float) -> dict:
@@ -91,7 +83,7 @@ def experiment(paper: str, scenario: str, controller: str, sim_s: float) -> dict
                 res = run_experiment(v, load_reference(scenario), duration_s=sim_s,
                                      messages=PAPERS[paper].recorded or ())
         finally:
-            _stop(proc)
+            stop(proc, timeout_s=20.0)
         text = log.read_text()
     waits = re.search(r"ticks that waited for the reference stream (\d+)", text)
     return {"rtf": res.realtime_factor, "wall_s": res.wall_s, "instants": res.instants,
