@@ -228,11 +228,9 @@ class Vehicle:
         return alt_amsl_m - (self.origin.alt_amsl_m - self.home_ned_m[2])
 
     def _context(self) -> ModeContext:
-        ref = self.reference if self.reference is not None else self.shaper.reference()
         return ModeContext(t_s=self.t_s, state=self.state, home_ned_m=self.home_ned_m,
                            params=self.params.view(ModeParams), mission=self.plans.sequencer,
-                           setpoints=self.setpoints,
-                           reference=ref, stopping_point_ned_m=self.shaper.stopping_point_ned_m(),
+                           setpoints=self.setpoints, shaper=self.shaper, current=self.reference,
                            has_position=self.has_position, emit=self._emit,
                            reached=self._reached.append,
                            attitude_reference=self.attitude_reference,

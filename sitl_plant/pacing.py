@@ -5,13 +5,15 @@
   shift the steps after it. It waits with a coarse sleep to ``spin_s`` before the deadline, then
   a short busy wait to the deadline itself (a sleep overshoots by 0.05-0.2 ms on an idle
   Linux machine with the default 50 us timer slack; the plant process tightens its slack to
-  1 us, ``autopilot.clock.tighten_timer_slack``, and the 0.1 ms spin absorbs the rest: a
-  spin of 0.3 ms at 250 Hz was 7.5 % of a core by itself). A step late by up to ``max_lag_s``
-  is caught up: the next steps run back to back until the schedule is met again, so simulated time stays locked
-  to wall time; a step later than that re-anchors the schedule at its own time instead (an
-  overrun: the lag is slipped, counted and never caught up, so a long stall is not followed by
-  a burst of unpaced steps). Periods shorter than a sleep (high speed factors) need no special
-  case: the pacer then only spins, and the deadlines keep the speed exact.
+  1 us, ``autopilot.clock.tighten_timer_slack``, and the 0.05 ms spin absorbs the rest: a
+  spin of 0.3 ms at 250 Hz was 7.5 % of a core by itself, 0.1 ms 2.5 %; measured idle at x1,
+  0.05 ms kept the lateness p50 at 0.002 ms where no spin gave 0.02 ms). A step late by up
+  to ``max_lag_s`` is caught up: the next steps run back to back until the schedule is met
+  again, so simulated time stays locked to wall time; a step later than that re-anchors the
+  schedule at its own time instead (an overrun: the lag is slipped, counted and never caught
+  up, so a long stall is not followed by a burst of unpaced steps). Periods shorter than a
+  sleep (high speed factors) need no special case: the pacer then only spins, and the
+  deadlines keep the speed exact.
   (It replaced ArduPilot's sleep-debt scheme, which released steps early by up to 1.3 ms at
   p99 rather than sleep less than its minimum, let sleeps overshoot unchecked, and after a
   long stall stayed behind and won the lag back in a burst.)
@@ -53,7 +55,7 @@ class DeadlinePacer:
     ``slipped_s`` the wall time they gave up (simulated time fell behind by that much).
     """
 
-    def __init__(self, clock: Clock, speed: float = 1.0, spin_s: float = 0.0001,
+    def __init__(self, clock: Clock, speed: float = 1.0, spin_s: float = 0.00005,
                  max_lag_s: float = 0.1):
         self.clock = clock
         if not (math.isfinite(speed) and speed > 0):

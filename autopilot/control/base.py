@@ -8,6 +8,7 @@ Every record is batch-aware: each field may carry leading batch axes, ``(..., 3)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
@@ -37,7 +38,11 @@ class VehicleState:
     def is_finite(self) -> bool:
         fields = (self.pos_ned_m, self.vel_ned_mps, self.euler_rad, self.omega_frd_radps,
                   self.flap_rad)
-        try:  # one ufunc call over all channels (checked every control tick)
+        try:  # one helicopter (checked every control tick): plain floats, cheaper than ufuncs
+            return all(map(math.isfinite, [v for a in fields for v in a.tolist()]))
+        except (AttributeError, TypeError):  # a batch (nested lists), or not arrays
+            pass
+        try:  # one ufunc call over all channels
             return bool(np.isfinite(np.concatenate(fields, axis=-1)).all())
         except ValueError:  # channels of different batch shapes
             return all(bool(np.isfinite(v).all()) for v in fields)

@@ -60,7 +60,7 @@ from autopilot.guidance.mission import MissionSequencer
 from autopilot.mavlink.modes import Mode
 from autopilot.guidance.reference import Trajectory
 from autopilot.guidance.reference_stream import ReferenceStream
-from autopilot.guidance.setpoint_filter import Target
+from autopilot.guidance.setpoint_filter import SetpointShaper, Target
 from autopilot.mavlink.codec import dialect as _d
 from autopilot.param_views import TypedView, param
 
@@ -138,13 +138,24 @@ class ModeContext:
     params: ModeParams
     mission: MissionSequencer | None
     setpoints: SetpointSource
-    reference: Reference                 # the shaper's reference now
-    stopping_point_ned_m: np.ndarray     # where the reference would brake to
+    shaper: SetpointShaper               # read through the two properties below
+    current: Reference | None            # the tick's last reference, None before the first
     has_position: bool                   # False for the altitude/attitude model
     emit: Callable[[int, str], None]
     reached: Callable[[int], None]       # report a mission item reached
     attitude_reference: Trajectory | None = None
     landed: bool = False                 # the land detector's flag (armed, on the ground)
+
+    # (computed when a mode reads them: most modes' steps read neither)
+    @property
+    def reference(self) -> Reference:
+        """The reference now: the tick's last, else the shaper's."""
+        return self.current if self.current is not None else self.shaper.reference()
+
+    @property
+    def stopping_point_ned_m(self) -> np.ndarray:
+        """Where the reference would brake to (``SetpointShaper.stopping_point_ned_m``)."""
+        return self.shaper.stopping_point_ned_m()
 
 
 @dataclass

@@ -31,14 +31,16 @@ on the wrapped heading error, unwrapped internally; the reference yaw is wrapped
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
+from numba.extending import register_jitable
 
 from autopilot.control.base import Bounds, Reference
 from autopilot.param_views import TypedView, param
 
 
+@register_jitable
 def wrap_pi(angle_rad: float) -> float:
     """Wrap an angle to (-pi, pi]."""
     return math.pi - (math.pi - angle_rad) % (2.0 * math.pi)
@@ -94,10 +96,92 @@ class Target:
     descent_mps: float | None = None
 
 
-def _limit_norm(v: list[float], limit: float) -> list[float]:
-    """``v`` scaled (all three axes) so that its horizontal norm is at most ``limit``."""
-    n = math.hypot(v[0], v[1])
-    return [c * (limit / n) for c in v] if n > limit else v
+# the shaper's state vector: position, velocity, acceleration (NED), heading, yaw rate, yaw
+# acceleration; its limits vector: ShaperLimits' fields in declaration order
+N_STATE = 12
+_YAW, _YAW_RATE, _YAW_ACC = 9, 10, 11
+_LIMIT_FIELDS = tuple(f.name for f in fields(ShaperLimits))
+(_CRUISE, _CLIMB, _DESCENT, _ACC_HOR, _ACC_VER, _JERK, _YAW_RATE_MAX, _YAW_ACC_MAX, _K_P, _K_V,
+ _K_A, _K_P_YAW, _K_V_YAW, _K_A_YAW, _LEASH) = range(len(_LIMIT_FIELDS))
+_ZERO3 = np.zeros(3)
+
+
+def _step_math(x, dt, tgt, v_ff, speed, climb, descent, yaw_tgt, yaw_rate_ff, vehicle, lim):
+    """Advance the state ``x`` (N_STATE,) in place by ``dt`` > 0 towards the target: ``tgt``
+    (3,) (NaN: that axis velocity-controlled), feed-forward ``v_ff`` (3,), the speed limits,
+    the heading ``yaw_tgt`` (NaN: follow ``yaw_rate_ff``) and, unless its first component is
+    NaN, the ``vehicle`` position (3,) for the leash. Scalar code: compiled (numba) as it is,
+    and tested equal, bit for bit, to itself run as Python."""
+    v_des = np.empty(3)
+    for i in range(3):
+        v_des[i] = v_ff[i] + lim[_K_P] * (0.0 if math.isnan(tgt[i]) else tgt[i] - x[i])
+    _limit_norm(v_des, max(speed, 0.0))
+    v_des[2] = min(max(v_des[2], -climb), descent)
+    if not math.isnan(vehicle[0]):
+        _leash(v_des, x, vehicle, lim[_LEASH])
+    a_des = np.empty(3)
+    for i in range(3):
+        a_des[i] = lim[_K_V] * (v_des[i] - x[3 + i])
+    _limit_norm(a_des, lim[_ACC_HOR])
+    a_des[2] = min(max(a_des[2], -lim[_ACC_VER]), lim[_ACC_VER])
+    jmax = lim[_JERK]
+    # exact integration of the chain under a jerk held over the step
+    h2, h3 = dt * dt / 2.0, dt * dt * dt / 6.0
+    for i in range(3):
+        p, v, a = x[i], x[3 + i], x[6 + i]
+        jerk = min(max(lim[_K_A] * (a_des[i] - a), -jmax), jmax)
+        x[i] = p + v * dt + a * h2 + jerk * h3
+        x[3 + i] = v + a * dt + jerk * h2
+        x[6 + i] = a + jerk * dt
+    yaw, rate, acc = x[_YAW], x[_YAW_RATE], x[_YAW_ACC]
+    r_des = yaw_rate_ff if math.isnan(yaw_tgt) else lim[_K_P_YAW] * wrap_pi(yaw_tgt - yaw)
+    r_des = min(max(r_des, -lim[_YAW_RATE_MAX]), lim[_YAW_RATE_MAX])
+    ra_des = min(max(lim[_K_V_YAW] * (r_des - rate), -lim[_YAW_ACC_MAX]), lim[_YAW_ACC_MAX])
+    yjerk = lim[_K_A_YAW] * (ra_des - acc)
+    # the internal heading kept near (-pi, pi] without a jump in its derivatives
+    x[_YAW] = wrap_pi(yaw + rate * dt + acc * h2 + yjerk * h3)
+    x[_YAW_RATE] = rate + acc * dt + yjerk * h2
+    x[_YAW_ACC] = acc + yjerk * dt
+
+
+@register_jitable
+def _limit_norm(v, limit):
+    """``v`` (3,) scaled in place (all three axes) so that its horizontal norm is at most
+    ``limit``."""
+    # (not math.hypot: Python's and the C library's differ in the last bit)
+    n = math.sqrt(v[0] * v[0] + v[1] * v[1])
+    if n > limit:
+        for i in range(3):
+            v[i] = v[i] * (limit / n)
+
+
+@register_jitable
+def _leash(v_des, pos, vehicle, leash):
+    """Fade out the horizontal part of ``v_des`` (in place) along the lead of the reference
+    ``pos`` over the ``vehicle`` beyond the leash."""
+    lead_n, lead_e = pos[0] - vehicle[0], pos[1] - vehicle[1]
+    dist = math.sqrt(lead_n * lead_n + lead_e * lead_e)
+    if not dist > leash or not (math.isfinite(lead_n) and math.isfinite(lead_e)):
+        return
+    u_n, u_e = lead_n / dist, lead_e / dist
+    ahead = v_des[0] * u_n + v_des[1] * u_e
+    if ahead <= 0.0:
+        return  # already coming back towards the vehicle
+    keep = min(max((2.0 * leash - dist) / leash, 0.0), 1.0)
+    v_des[0] -= (1.0 - keep) * ahead * u_n
+    v_des[1] -= (1.0 - keep) * ahead * u_e
+
+
+_step_compiled = None
+
+
+def _compiled_step():
+    """``_step_math`` compiled (on first use: numba loads only in a process that shapes)."""
+    global _step_compiled
+    if _step_compiled is None:
+        from autopilot.control.kernels import jit
+        _step_compiled = jit(_step_math)
+    return _step_compiled
 
 
 class SetpointShaper:
@@ -106,110 +190,92 @@ class SetpointShaper:
     ``reset(pos, yaw)`` starts at rest; ``sync(ref)`` takes over a reference from elsewhere
     (continuity when a mode produced a Reference directly); ``step(dt_s, target)`` advances and
     returns the reference. State: position, velocity, acceleration (NED) and yaw, yaw rate, yaw
-    acceleration.
+    acceleration (one vector, ``N_STATE``, stepped by ``_step_math``).
     """
 
     def __init__(self, limits: ShaperLimits | None = None):
         self.limits = limits or ShaperLimits()
-        self.reset(np.zeros(3), 0.0)
+        self._x = np.zeros(N_STATE)
+        self._step = _compiled_step()
+
+    @property
+    def limits(self) -> ShaperLimits:
+        return self._limits
+
+    @limits.setter
+    def limits(self, limits: ShaperLimits) -> None:
+        if limits is not getattr(self, "_limits", None):  # (the vehicle sets it every tick)
+            self._limits = limits
+            self._lim = np.array([getattr(limits, f) for f in _LIMIT_FIELDS], dtype=float)
+
+    pos_ned_m = property(lambda self: self._x[0:3].copy())
+    vel_ned_mps = property(lambda self: self._x[3:6].copy())
+    acc_ned_mps2 = property(lambda self: self._x[6:9].copy())
+    yaw_rad = property(lambda self: float(self._x[_YAW]))
+    yaw_rate_radps = property(lambda self: float(self._x[_YAW_RATE]))
+    yaw_acc_radps2 = property(lambda self: float(self._x[_YAW_ACC]))
 
     def reset(self, pos_ned_m, yaw_rad: float, vel_ned_mps=None) -> None:
-        self.pos_ned_m = np.array(pos_ned_m, dtype=float).reshape(3)
-        self.vel_ned_mps = (np.zeros(3) if vel_ned_mps is None
-                            else np.array(vel_ned_mps, dtype=float).reshape(3))
-        self.acc_ned_mps2 = np.zeros(3)
-        self.yaw_rad = float(yaw_rad)
-        self.yaw_rate_radps = 0.0
-        self.yaw_acc_radps2 = 0.0
+        x = np.zeros(N_STATE)
+        x[0:3] = np.asarray(pos_ned_m, dtype=float).reshape(3)
+        if vel_ned_mps is not None:
+            x[3:6] = np.asarray(vel_ned_mps, dtype=float).reshape(3)
+        x[_YAW] = float(yaw_rad)
+        self._x = x
 
     def sync(self, ref: Reference) -> None:
         """Continue from ``ref`` (position, velocity, acceleration, heading and its rates)."""
-        self.pos_ned_m = np.array(ref.pos_ned_m, dtype=float).reshape(3)
-        self.vel_ned_mps = np.array(ref.vel_ned_mps, dtype=float).reshape(3)
-        self.acc_ned_mps2 = np.array(ref.acc_ned_mps2, dtype=float).reshape(3)
-        self.yaw_rad = float(ref.euler_rad[2])
-        self.yaw_rate_radps = float(ref.euler_rate_radps[2])
-        self.yaw_acc_radps2 = float(ref.euler_acc_radps2[2])
+        x = np.empty(N_STATE)
+        x[0:3] = np.asarray(ref.pos_ned_m, dtype=float).reshape(3)
+        x[3:6] = np.asarray(ref.vel_ned_mps, dtype=float).reshape(3)
+        x[6:9] = np.asarray(ref.acc_ned_mps2, dtype=float).reshape(3)
+        x[_YAW] = float(ref.euler_rad[2])
+        x[_YAW_RATE] = float(ref.euler_rate_radps[2])
+        x[_YAW_ACC] = float(ref.euler_acc_radps2[2])
+        self._x = x
 
     def stopping_point_ned_m(self) -> np.ndarray:
         """Where the reference would come to rest braking at the acceleration limits: HOLD's
         target when entered at speed (so the reference does not turn back abruptly)."""
         lim = self.limits
-        v = self.vel_ned_mps
+        v = self._x[3:6]
         acc = np.array([lim.acc_hor_mps2, lim.acc_hor_mps2, lim.acc_ver_mps2])
-        return self.pos_ned_m + v * np.abs(v) / (2.0 * acc)
+        return self._x[0:3] + v * np.abs(v) / (2.0 * acc)
 
     def step(self, dt_s: float, target: Target, bounds: Bounds | None = None,
              vehicle_pos_ned_m=None) -> Reference:
         """Advance ``dt_s`` towards ``target``; the returned reference carries ``bounds``.
         With ``vehicle_pos_ned_m`` the leash holds the reference near the vehicle."""
-        lim = self.limits
         dt = float(dt_s)
         if dt > 0.0:
-            # plain floats per axis: this runs once per control period, where numpy's per-call
-            # cost on 3-vectors was most of the shaper's time
-            p, v, a = self.pos_ned_m.tolist(), self.vel_ned_mps.tolist(), self.acc_ned_mps2.tolist()
-            tgt = np.asarray(target.pos_ned_m, dtype=float).reshape(3).tolist()
-            v_ff = ([0.0, 0.0, 0.0] if target.vel_ned_mps is None
-                    else np.asarray(target.vel_ned_mps, dtype=float).reshape(3).tolist())
-            v_des = [v_ff[i] + lim.k_p_ps * (0.0 if math.isnan(tgt[i]) else tgt[i] - p[i])
-                     for i in range(3)]
+            lim = self._limits
             speed = lim.cruise_mps if target.speed_mps is None else target.speed_mps
             climb = lim.climb_mps if target.climb_mps is None else target.climb_mps
             descent = lim.descent_mps if target.descent_mps is None else target.descent_mps
-            v_des = _limit_norm(v_des, max(speed, 0.0))
-            v_des[2] = min(max(v_des[2], -climb), descent)
-            if vehicle_pos_ned_m is not None:
-                self._leash(v_des, p, np.asarray(vehicle_pos_ned_m, dtype=float).tolist())
-            a_des = _limit_norm([lim.k_v_ps * (v_des[i] - v[i]) for i in range(3)],
-                                lim.acc_hor_mps2)
-            a_des[2] = min(max(a_des[2], -lim.acc_ver_mps2), lim.acc_ver_mps2)
-            jmax = lim.jerk_mps3
-            jerk = [min(max(lim.k_a_ps * (a_des[i] - a[i]), -jmax), jmax) for i in range(3)]
-            # exact integration of the chain under a jerk held over the step
-            h2, h3 = dt * dt / 2.0, dt ** 3 / 6.0
-            self.pos_ned_m = np.array([p[i] + v[i] * dt + a[i] * h2 + jerk[i] * h3
-                                       for i in range(3)])
-            self.vel_ned_mps = np.array([v[i] + a[i] * dt + jerk[i] * h2 for i in range(3)])
-            self.acc_ned_mps2 = np.array([a[i] + jerk[i] * dt for i in range(3)])
-
-            if target.yaw_rad is None:
-                r_des = target.yaw_rate_radps
-            else:
-                r_des = lim.k_p_yaw_ps * wrap_pi(target.yaw_rad - self.yaw_rad)
-            r_des = min(max(r_des, -lim.yaw_rate_radps), lim.yaw_rate_radps)
-            ra_des = min(max(lim.k_v_yaw_ps * (r_des - self.yaw_rate_radps),
-                             -lim.yaw_acc_radps2), lim.yaw_acc_radps2)
-            yjerk = lim.k_a_yaw_ps * (ra_des - self.yaw_acc_radps2)
-            self.yaw_rad += (self.yaw_rate_radps * dt + self.yaw_acc_radps2 * dt * dt / 2.0
-                             + yjerk * dt ** 3 / 6.0)
-            self.yaw_rate_radps += self.yaw_acc_radps2 * dt + yjerk * dt * dt / 2.0
-            self.yaw_acc_radps2 += yjerk * dt
-            # keep the internal heading near (-pi, pi] without a jump in its derivatives
-            self.yaw_rad = wrap_pi(self.yaw_rad)
+            self._step(self._x, dt, _vec3(target.pos_ned_m),
+                       _ZERO3 if target.vel_ned_mps is None else _vec3(target.vel_ned_mps),
+                       float(speed), float(climb), float(descent),
+                       math.nan if target.yaw_rad is None else float(target.yaw_rad),
+                       float(target.yaw_rate_radps),
+                       _NO_VEHICLE if vehicle_pos_ned_m is None else _vec3(vehicle_pos_ned_m),
+                       self._lim)
         return self.reference(bounds)
 
-    def _leash(self, v_des: list[float], pos: list[float], vehicle: list[float]) -> None:
-        """Fade out the horizontal part of ``v_des`` (in place) along the lead of the
-        reference ``pos`` over the ``vehicle`` beyond the leash."""
-        lead_n, lead_e = pos[0] - vehicle[0], pos[1] - vehicle[1]
-        dist = math.hypot(lead_n, lead_e)
-        leash = self.limits.leash_m
-        if not dist > leash or not (math.isfinite(lead_n) and math.isfinite(lead_e)):
-            return
-        u_n, u_e = lead_n / dist, lead_e / dist
-        ahead = v_des[0] * u_n + v_des[1] * u_e
-        if ahead <= 0.0:
-            return  # already coming back towards the vehicle
-        keep = min(max((2.0 * leash - dist) / leash, 0.0), 1.0)
-        v_des[0] -= (1.0 - keep) * ahead * u_n
-        v_des[1] -= (1.0 - keep) * ahead * u_e
-
     def reference(self, bounds: Bounds | None = None) -> Reference:
-        """The current reference (roll and pitch zero: a position controller makes its own)."""
-        return Reference(pos_ned_m=self.pos_ned_m.copy(), vel_ned_mps=self.vel_ned_mps.copy(),
-                         acc_ned_mps2=self.acc_ned_mps2.copy(),
-                         euler_rad=np.array([0.0, 0.0, self.yaw_rad]),
-                         euler_rate_radps=np.array([0.0, 0.0, self.yaw_rate_radps]),
-                         euler_acc_radps2=np.array([0.0, 0.0, self.yaw_acc_radps2]),
-                         bounds=bounds)
+        """The current reference (roll and pitch zero: a position controller makes its own):
+        six views of one new array."""
+        x = self._x
+        r = np.zeros(18)
+        r[0:9] = x[0:9]
+        r[11], r[14], r[17] = x[_YAW], x[_YAW_RATE], x[_YAW_ACC]
+        return Reference(pos_ned_m=r[0:3], vel_ned_mps=r[3:6], acc_ned_mps2=r[6:9],
+                         euler_rad=r[9:12], euler_rate_radps=r[12:15],
+                         euler_acc_radps2=r[15:18], bounds=bounds)
+
+
+_NO_VEHICLE = np.full(3, math.nan)
+
+
+def _vec3(v) -> np.ndarray:
+    """``v`` as the contiguous float (3,) array the compiled step takes."""
+    return np.ascontiguousarray(v, dtype=float).reshape(3)

@@ -1,5 +1,5 @@
 """MAVLink 2 framing of one message type with its precompiled payload struct: the HIL link's
-fast path (OURS; the wire format is MAVLink 2's, https://mavlink.io/en/guide/serialization.html).
+fast path, and the packing of every telemetry message without char fields (OURS; the wire format is MAVLink 2's, https://mavlink.io/en/guide/serialization.html).
 
 Why: pymavlink's generic ``pack`` and ``decode`` build header objects, copy byte arrays several
 times and regroup the payload's fields in Python loops on every message; on the HIL link they
@@ -106,13 +106,26 @@ class Framing:
 
 HIL_STATE = Framing(dialect.MAVLink_heli_hil_state_message)
 ACTUATOR_CONTROLS = Framing(dialect.MAVLink_hil_actuator_controls_message)
-FAST = {f.msgid: f for f in (HIL_STATE, ACTUATOR_CONTROLS)}
-"""The message types that take the fast path, by id."""
+_PACKING: dict[int, Framing | None] = {}  # by message id; None: a type with char fields
+
+
+def packing(msgtype: type) -> Framing | None:
+    """The ``Framing`` that packs ``msgtype`` (made on first use), or None for a type with
+    char fields (pymavlink packs those)."""
+    framing = _PACKING.get(msgtype.id, False)
+    if framing is False:
+        try:
+            framing = Framing(msgtype)
+        except ValueError:
+            framing = None
+        _PACKING[msgtype.id] = framing
+    return framing
 
 
 def pack(msg, codec) -> bytes:
-    """``msg.pack(codec)``: through ``Framing`` for the HIL link's two messages."""
-    framing = FAST.get(msg.id)
+    """``msg.pack(codec)``'s bytes: through ``Framing`` for every message type without char
+    fields (the HIL link's two and most telemetry), else pymavlink's ``pack``."""
+    framing = packing(type(msg))
     return msg.pack(codec) if framing is None else framing.pack(msg, codec)
 
 

@@ -89,9 +89,9 @@ def vehicle_state_from(msg: Msg) -> VehicleState:
     norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     if not 0.9 < norm < 1.1:
         raise HilDecodeError(f"HELI_HIL_STATE quaternion {list(q)} is not a unit quaternion")
-    return VehicleState(pos_ned_m=np.array(p), vel_ned_mps=np.array(v),
-                        euler_rad=np.array(euler_from_unit_quat(*(c / norm for c in q))),
-                        omega_frd_radps=np.array(w), flap_rad=np.array(flap))
+    x = np.array([*p, *v, *euler_from_unit_quat(*(c / norm for c in q)), *w, *flap])
+    return VehicleState(pos_ned_m=x[0:3], vel_ned_mps=x[3:6], euler_rad=x[6:9],
+                        omega_frd_radps=x[9:12], flap_rad=x[12:14])  # (views of one array)
 
 
 def actuator_controls_message(codec, answers_t_us: int, u: np.ndarray | ActuatorCmd,

@@ -99,3 +99,28 @@ def test_leash_does_not_touch_a_vehicle_that_keeps_up():
         a = free.step(DT, target)
         b = leashed.step(DT, target, vehicle_pos_ned_m=a.pos_ned_m - 0.5)  # 0.7 m behind
         assert np.array_equal(a.pos_ned_m, b.pos_ned_m)
+
+
+def test_the_compiled_step_is_its_python_bit_for_bit():
+    # GIVEN random shaper states, targets (some axes velocity-controlled, some headings free)
+    # and vehicle positions (some far enough for the leash), under the default limits
+    from autopilot.guidance.setpoint_filter import N_STATE, _compiled_step, _step_math
+    rng = np.random.default_rng(17)
+    lim = SetpointShaper()._lim
+    compiled = _compiled_step()
+    for _ in range(400):
+        x = rng.normal(0.0, 5.0, N_STATE)
+        tgt = rng.normal(0.0, 30.0, 3)
+        tgt[rng.random(3) < 0.2] = math.nan
+        v_ff = rng.normal(0.0, 2.0, 3)
+        vehicle = x[:3] + rng.normal(0.0, 6.0, 3) if rng.random() < 0.7 else np.full(3, math.nan)
+        yaw = math.nan if rng.random() < 0.3 else rng.uniform(-4.0, 4.0)
+        args = (rng.uniform(1e-4, 0.05), tgt, v_ff, rng.uniform(0.0, 12.0),
+                rng.uniform(0.5, 4.0), rng.uniform(0.5, 4.0), yaw, rng.normal(), vehicle, lim)
+        a, b = x.copy(), x.copy()
+        for _ in range(5):
+            # WHEN both paths take the same steps
+            _step_math(a, *args)
+            compiled(b, *args)
+        # THEN they agree to the last bit
+        assert a.tobytes() == b.tobytes()

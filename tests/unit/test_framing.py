@@ -82,3 +82,47 @@ def test_char_fields_are_refused():
     with pytest.raises(ValueError):
         from autopilot.mavlink.framing import Framing
         Framing(dialect.MAVLink_statustext_message)
+
+
+_RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-2 ** 15, 2 ** 15 - 1),
+           "uint16_t": (0, 2 ** 16 - 1), "int32_t": (-2 ** 31, 2 ** 31 - 1),
+           "uint32_t": (0, 2 ** 32 - 1), "int64_t": (-2 ** 63, 2 ** 63 - 1),
+           "uint64_t": (0, 2 ** 64 - 1)}
+
+
+def _random_field(rng, ftype):
+    if rng.random() < 0.3:
+        return 0.0 if ftype in ("float", "double") else 0  # (truncated trailing zeros)
+    if ftype == "float":
+        return _f32(rng, 0.0)
+    if ftype == "double":
+        return rng.uniform(-1e9, 1e9)
+    lo, hi = _RANGES[ftype]
+    return rng.randint(lo, hi)
+
+
+def test_every_message_type_without_char_fields_packs_to_pymavlinks_bytes():
+    # GIVEN every message type of the dialect (telemetry takes framing.pack for those without
+    # char fields), each with random field values (extensions included)
+    from autopilot.mavlink.framing import pack, packing
+    rng = random.Random(5)
+    tx = make_codec(7, 1)
+    fast_types = 0
+    for msgtype in dialect.mavlink_map.values():
+        if packing(msgtype) is None:
+            assert "s" in msgtype.unpacker.format or "c" in msgtype.unpacker.format
+            continue
+        fast_types += 1
+        for i in range(20):
+            values = []
+            for ftype, wire in zip(msgtype.fieldtypes, msgtype.orders):
+                n = msgtype.array_lengths[wire]  # (array lengths are in wire order)
+                field = [_random_field(rng, ftype) for _ in range(max(n, 1))]
+                values.append(field if n else field[0])
+            msg = msgtype(*values)
+            tx.seq = (tx.seq + 1) % 256
+            # THEN the fast bytes are pymavlink's, and pymavlink decodes them to the values
+            fast = pack(msg, tx)
+            assert fast == msg.pack(tx)
+            assert make_codec(7, 2).decode(bytearray(fast)).to_dict() == msg.to_dict()
+    assert fast_types > 150
