@@ -5,7 +5,8 @@ processes, and on a Dask LocalCluster with 1 and 2 workers (the scaling); and th
 the workers' time spent outside the simulation (process start-up, scheduling, serialisation,
 Parquet writing). Each worker process loads (or compiles) the plant and controller kernels
 once, in its first chunk: that time is in the wall time (short runs understate the workers'
-speed) and counts as simulation time in the fraction. The floor, measured in the same run: the
+speed) and counts as simulation time in the fraction. A Dask cluster, which outlives a
+campaign, is warmed first by a tiny campaign, as this process is for the in-process case. The floor, measured in the same run: the
 cave's plant alone in one compiled loop on both cores (``floors.plant_floor``), a batch of one
 chunk, in helicopter-seconds per wall second.
 
@@ -62,6 +63,12 @@ def main(argv=None) -> list[dict]:
             for n in sorted({1, args.workers}):
                 with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                   dashboard_address=None, silence_logs=50) as cluster:
+                    # warm, as this process is above: a cluster outlives one campaign, so
+                    # its workers' kernel loading is not a campaign's cost
+                    run_campaign(dataclasses.replace(c, samples=2 * n, chunk_size=1,
+                                                     duration_s=0.1),
+                                 Path(tmp) / f"dask{n}-warm",
+                                 scheduler=cluster.scheduler_address, progress=False)
                     s = run_campaign(c, Path(tmp) / f"dask{n}",
                                      scheduler=cluster.scheduler_address, progress=False)
                 rows.append(_row(f"Dask LocalCluster, {n} worker{'s' if n > 1 else ''}", c, s))

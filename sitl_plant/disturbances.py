@@ -12,6 +12,7 @@ The papers' profiles (both RECONSTRUCTED, the papers' own functions were lost):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -125,9 +126,33 @@ class RandomGusts:
         return len(self.rms)
 
     def sample(self, t_s):
-        t = np.asarray(t_s, dtype=float)[:, None, None]
-        modes = self.weight * np.sin(self.freq_radps * t + self.phase_rad)
-        return self.rms * modes.sum(axis=1)
+        t = np.ascontiguousarray(t_s, dtype=float).reshape(-1)
+        out = np.empty((t.size, self.dim))
+        _gusts()(t, self.freq_radps, self.phase_rad, self.weight, self.rms, out)
+        return out
+
+
+def _gusts_math(t_s, freq, phase, weight, rms, out):
+    """``out[k, j] = rms[j] sum_i weight[i, j] sin(freq[i, j] t_s[k] + phase[i, j])``, the
+    modes summed in order (numpy's sum over the modes' axis, bit for bit: tested). Compiled:
+    on numpy, one step's nine substep times cost 28 us, most of the plant's step."""
+    for k in range(t_s.size):
+        for j in range(rms.size):
+            acc = weight[0, j] * math.sin(freq[0, j] * t_s[k] + phase[0, j])
+            for i in range(1, freq.shape[0]):
+                acc += weight[i, j] * math.sin(freq[i, j] * t_s[k] + phase[i, j])
+            out[k, j] = rms[j] * acc
+
+
+_GUSTS = []
+
+
+def _gusts():
+    """``_gusts_math`` compiled (on first use)."""
+    if not _GUSTS:
+        from autopilot.control.kernels import jit
+        _GUSTS.append(jit(_gusts_math))
+    return _GUSTS[0]
 
 
 @dataclass(frozen=True)

@@ -90,6 +90,7 @@ class GroundContact:
         self.at_rest = False
         self.airborne = False  # higher than hop_m above the ground since the last contact
         self._rest_pose: np.ndarray | None = None
+        self._rates = None  # the compiled rates, on first use
 
     @classmethod
     def for_start(cls, model: Model, kernel_params, x0: np.ndarray, ground_d_m: float = 0.0):
@@ -102,8 +103,11 @@ class GroundContact:
         """Whether the applied inputs accelerate the levelled, resting body upward."""
         xr = np.array(x, dtype=float)
         xr[self._zero] = 0.0
-        # the model's one source of math, component-first on one helicopter
-        acc_d = self.model.rates(0.0, xr, u_applied, self._no_dist, self.kernel_params)[self._vd]
+        if self._rates is None:  # the model's one source of math, compiled as the plant's
+            from .integrate import compile_stepper  # stepper runs it (every resting step)
+            self._rates = compile_stepper(self.model.rates).rates
+        acc_d = self._rates(0.0, xr, np.asarray(u_applied, dtype=float), self._no_dist,
+                            self.kernel_params)[self._vd]
         return bool(acc_d < 0.0)
 
     def apply(self, t_us: int, x: np.ndarray, u_applied: np.ndarray

@@ -41,11 +41,14 @@ class Stepper:
     x (n,), inputs (m,), d_samples (2 n_sub + 1, nd).
     ``batch(...)``: the same with x (B, n), inputs (B, m), d_samples (2 n_sub + 1, B, nd).
     ``py_one``: the uncompiled ``one`` (same source), for checking the compiled path.
+    ``rates``: the model's rates compiled, as ``one`` evaluates them (one call from Python
+    costs a few microseconds where the Python source on numpy takes 15).
     """
 
     one: Callable
     batch: Callable
     py_one: Callable
+    rates: Callable
 
 
 _STEPPERS: dict[Callable, Stepper] = {}
@@ -100,6 +103,6 @@ def compile_stepper(rates: Callable) -> Stepper:
             u_out[i] = ui
         return x_out, u_out
 
-    stepper = Stepper(one=one_c, batch=jit(batch, parallel=True), py_one=one)
+    stepper = Stepper(one=one_c, batch=jit(batch, parallel=True), py_one=one, rates=f)
     _STEPPERS[rates] = stepper
     return stepper

@@ -54,3 +54,14 @@ def test_bad_profile_parameters_are_refused_clearly(name, params, message):
     dim = 8 if name == "cja2018" else 2
     with pytest.raises(ValueError, match=message):
         make_profile(name, dim, np.random.default_rng(0), **params)
+
+
+def test_compiled_gusts_are_numpys_sum_of_modes_bit_for_bit():
+    # GIVEN seeded gusts, sampled at one plant step's substep times and over a long run
+    g = make_profile("gusts", 3, np.random.default_rng(11), rms=[0.5, 1.0, 0.2],
+                     corner_radps=2.0)
+    for t in (np.array([1.0, 1.0005, 1.001]), np.linspace(0.0, 300.0, 30001)):
+        # WHEN the compiled sum is compared with numpy's array form of the same formula
+        ref = g.rms * (g.weight * np.sin(g.freq_radps * t[:, None, None] + g.phase_rad)).sum(1)
+        # THEN they agree to the last bit
+        assert g.sample(t).tobytes() == ref.tobytes()

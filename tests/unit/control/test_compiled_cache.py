@@ -36,9 +36,8 @@ print(json.dumps({"out": out, "hits": hits}))
 """
 
 
-def _run(cache_dir, enabled=True):
-    env = dict(os.environ, HELI_SITL_CACHE=str(cache_dir),
-               HELI_SITL_NUMBA_CACHE="1" if enabled else "0")
+def _run(cache_dir):
+    env = dict(os.environ, HELI_SITL_CACHE=str(cache_dir), HELI_SITL_NUMBA_CACHE="1")
     done = subprocess.run([sys.executable, "-c", SCRIPT], cwd=ROOT, env=env, check=True,
                           capture_output=True, text=True, timeout=600)
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -50,10 +49,10 @@ def test_kernels_of_one_factory_load_their_own_code_from_the_cache_in_a_fresh_pr
     assert all(h == [0, 0] for h in first["hits"].values())
     # WHEN a fresh process runs the same
     second = _run(tmp_path)
-    # THEN every kernel came from the cache, and each gives its own result: that of a compile
+    # THEN every kernel came from the cache, and each gives its own result: that of the
+    # compile (the first run's, which found nothing cached)
     assert all(h[0] > 0 and h[1] > 0 for h in second["hits"].values()), second["hits"]
-    uncached = _run(tmp_path / "unused", enabled=False)
-    assert second["out"] == first["out"] == uncached["out"]
+    assert second["out"] == first["out"]
     assert second["out"]["ppc_nn"] != second["out"]["backstepping"]
 
 
