@@ -98,6 +98,7 @@ from autopilot.failsafe import constraint_breach
 from autopilot.guidance import mission as msn
 from autopilot.guidance import arming
 from autopilot.guidance.arming import INPUT_NAMES, ground_idle_command, idle_command
+from autopilot.guidance.compiled_reference import CompiledTrajectory
 from autopilot.guidance.land_detector import GROUND_CONTACT_M, LandDetector
 from autopilot.guidance.mission_commands import MissionPlans
 from autopilot.mavlink.codec import dialect as d
@@ -161,8 +162,11 @@ class Vehicle:
         self.controller = make_controller(controller_name, model_name)
         self.live_gains = LiveGains(self.controller, self.params)  # follows the gain params
         self.origin = origin
-        self.bounds = bounds if bounds is not None and bounds.bounds else None
-        self.attitude_reference = attitude_reference
+        # evaluated every tick: through the compiled reference (bit for bit the trajectory's)
+        self.bounds = (CompiledTrajectory(bounds) if bounds is not None and bounds.bounds
+                       else None)
+        self.attitude_reference = (None if attitude_reference is None
+                                   else CompiledTrajectory(attitude_reference))
         self.has_position = model_has_position(model_name)
         self.armed = False
         self.state: VehicleState | None = None

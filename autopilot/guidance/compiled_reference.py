@@ -15,6 +15,7 @@ from dataclasses import fields
 
 import numpy as np
 
+from autopilot.control.base import Bounds, Reference
 from autopilot.control.kernels import (N_REF, R_ACC, R_EUL, R_EUL_ACC, R_EUL_RATE, R_POS,
                                        R_VEL, jit)
 from autopilot.mavlink.signals import REF_CHANNELS, TERM_MATH, SignalSum
@@ -117,3 +118,41 @@ def pack_trajectories(trajs: list[Trajectory]) -> tuple[np.ndarray, np.ndarray]:
             for tr in trajs)
     packed = [pack_trajectory(tr, t) for tr in trajs]
     return (np.stack([c for c, _ in packed]), np.stack([p for _, p in packed]))
+
+
+class CompiledTrajectory:
+    """A ``Trajectory`` whose ``at`` and ``bounds_at`` run through ``fill_reference`` (one
+    compiled call in place of a Python sum per channel): what the vehicle evaluates every
+    tick, its bounds and the ALT_ATT attitude reference. Same values as the trajectory's own,
+    bit for bit (tested); ``trajectory`` is the one it packs."""
+
+    def __init__(self, trajectory: Trajectory):
+        self.trajectory = trajectory
+        self.channels, self.bounds = trajectory.channels, trajectory.bounds
+        self._codes, self._params = pack_trajectory(trajectory)
+        self._names = tuple(trajectory.bounds)
+
+    def _fill(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        ref, bnd = np.empty(N_REF), np.empty(4 * len(self._names))
+        fill_reference(self._codes, self._params, float(t_s), ref, bnd)
+        return ref, bnd
+
+    def _bounds(self, bnd: np.ndarray) -> Bounds | None:
+        nb = len(self._names)
+        if nb == 0:
+            return None
+        return Bounds(names=self._names, lo=bnd[:nb], hi=bnd[nb:2 * nb],
+                      lo_rate=bnd[2 * nb:3 * nb], hi_rate=bnd[3 * nb:])
+
+    def at(self, t_s: float) -> Reference:
+        """``Trajectory.at``."""
+        ref, bnd = self._fill(t_s)
+        return Reference(pos_ned_m=ref[R_POS:R_POS + 3], vel_ned_mps=ref[R_VEL:R_VEL + 3],
+                         acc_ned_mps2=ref[R_ACC:R_ACC + 3], euler_rad=ref[R_EUL:R_EUL + 3],
+                         euler_rate_radps=ref[R_EUL_RATE:R_EUL_RATE + 3],
+                         euler_acc_radps2=ref[R_EUL_ACC:R_EUL_ACC + 3],
+                         bounds=self._bounds(bnd))
+
+    def bounds_at(self, t_s: float) -> Bounds | None:
+        """``Trajectory.bounds_at``."""
+        return self._bounds(self._fill(t_s)[1]) if self._names else None

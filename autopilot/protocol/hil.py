@@ -234,9 +234,9 @@ class HilClient:
     def on_tick(self, now_s: float) -> None:
         """After ``silence_s`` without a state: resend the last answer (the plant may have lost
         it), or a kick-off HEARTBEAT when there is nothing to answer yet."""
-        quiet_since = max(t for t in (self._last_rx_s, self._last_tx_s, -math.inf)
-                          if t is not None)
-        if now_s - quiet_since < self.silence_s:
+        rx, tx = self._last_rx_s, self._last_tx_s  # (every loop pass: plain comparisons)
+        if (rx is not None and now_s - rx < self.silence_s) or (
+                tx is not None and now_s - tx < self.silence_s):
             return
         if self._last_answer is not None and self.last_t_us is not None \
                 and self._last_answer.time_usec == self.last_t_us:

@@ -54,3 +54,24 @@ def test_every_term_kind_and_stacked_trajectories_match():
             want_ref, want_bnd = _packed_at(traj, float(t))
             np.testing.assert_array_equal(ref, want_ref)
             np.testing.assert_array_equal(bnd, want_bnd)
+
+
+@pytest.mark.parametrize("name", scenario_names())
+def test_a_compiled_trajectory_gives_the_trajectorys_references_and_bounds(name):
+    # GIVEN a scenario's trajectory and the vehicle's compiled view of it
+    from autopilot.guidance.compiled_reference import CompiledTrajectory
+    traj = load_scenario(name).trajectory
+    fast = CompiledTrajectory(traj)
+    for t in TIMES[::7]:
+        # WHEN both are evaluated THEN every array and the bounds' names are the same
+        want, got = traj.at(float(t)), fast.at(float(t))
+        for f in ("pos_ned_m", "vel_ned_mps", "acc_ned_mps2", "euler_rad", "euler_rate_radps",
+                  "euler_acc_radps2"):
+            assert getattr(got, f).tobytes() == getattr(want, f).tobytes()
+        for b_want, b_got in ((want.bounds, got.bounds), (traj.bounds_at(float(t)),
+                                                          fast.bounds_at(float(t)))):
+            assert (b_got is None) == (b_want is None)
+            if b_want is not None:
+                assert b_got.names == b_want.names
+                for f in ("lo", "hi", "lo_rate", "hi_rate"):
+                    assert getattr(b_got, f).tobytes() == getattr(b_want, f).tobytes()
