@@ -12,6 +12,7 @@ The papers' profiles (both RECONSTRUCTED, the papers' own functions were lost):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -144,15 +145,11 @@ def _gusts_math(t_s, freq, phase, weight, rms, out):
             out[k, j] = rms[j] * acc
 
 
-_GUSTS = []
-
-
+@functools.cache
 def _gusts():
     """``_gusts_math`` compiled (on first use)."""
-    if not _GUSTS:
-        from autopilot.control.kernels import jit
-        _GUSTS.append(jit(_gusts_math))
-    return _GUSTS[0]
+    from autopilot.control.kernels import jit
+    return jit(_gusts_math)
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ on the wrapped heading error, unwrapped internally; the reference yaw is wrapped
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 
@@ -103,7 +104,8 @@ _YAW, _YAW_RATE, _YAW_ACC = 9, 10, 11
 _LIMIT_FIELDS = tuple(f.name for f in fields(ShaperLimits))
 (_CRUISE, _CLIMB, _DESCENT, _ACC_HOR, _ACC_VER, _JERK, _YAW_RATE_MAX, _YAW_ACC_MAX, _K_P, _K_V,
  _K_A, _K_P_YAW, _K_V_YAW, _K_A_YAW, _LEASH) = range(len(_LIMIT_FIELDS))
-_ZERO3 = np.zeros(3)
+_ZERO3 = np.zeros(3)  # (no feed-forward velocity)
+_NO_VEHICLE = np.full(3, math.nan)  # (no leash)
 
 
 def _step_math(x, dt, tgt, v_ff, speed, climb, descent, yaw_tgt, yaw_rate_ff, vehicle, lim):
@@ -172,16 +174,11 @@ def _leash(v_des, pos, vehicle, leash):
     v_des[1] -= (1.0 - keep) * ahead * u_e
 
 
-_step_compiled = None
-
-
+@functools.cache
 def _compiled_step():
     """``_step_math`` compiled (on first use: numba loads only in a process that shapes)."""
-    global _step_compiled
-    if _step_compiled is None:
-        from autopilot.control.kernels import jit
-        _step_compiled = jit(_step_math)
-    return _step_compiled
+    from autopilot.control.kernels import jit
+    return jit(_step_math)
 
 
 class SetpointShaper:
@@ -271,9 +268,6 @@ class SetpointShaper:
         return Reference(pos_ned_m=r[0:3], vel_ned_mps=r[3:6], acc_ned_mps2=r[6:9],
                          euler_rad=r[9:12], euler_rate_radps=r[12:15],
                          euler_acc_radps2=r[15:18], bounds=bounds)
-
-
-_NO_VEHICLE = np.full(3, math.nan)
 
 
 def _vec3(v) -> np.ndarray:
