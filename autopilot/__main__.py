@@ -92,14 +92,18 @@ def scenario_settings(path: str | None, model: str | None,
 
 
 def warm_up(model_name: str, controller: str) -> float:
-    """Run a throwaway controller once so that compiled kernels are built before the HIL link
-    starts (a first-call compile in flight would stall the lockstep); returns the seconds."""
+    """Run a throwaway controller, reference shaper and compiled trajectory once so that their
+    compiled kernels are built before the HIL link starts (a first-call compile in flight
+    would stall the lockstep); returns the seconds."""
     import time
 
     import numpy as np
 
     from .control.base import Reference, VehicleState
     from .control.registry import make_controller
+    from .guidance.compiled_reference import CompiledTrajectory
+    from .guidance.reference import Trajectory
+    from .guidance.setpoint_filter import SetpointShaper, Target
 
     t0 = time.perf_counter()
     ctrl = make_controller(controller, model_name)
@@ -109,6 +113,8 @@ def warm_up(model_name: str, controller: str) -> float:
     ref = Reference(np.array([0.0, 0.0, -10.0]), z3, z3, z3, z3, z3)
     ctrl.reset(0.0, state)
     ctrl.update(0.004, state, ref)
+    SetpointShaper().step(0.004, Target(np.zeros(3)), vehicle_pos_ned_m=z3)
+    CompiledTrajectory(Trajectory({}, {})).at(0.0)
     return time.perf_counter() - t0
 
 

@@ -194,10 +194,12 @@ class PlantNode:
 
     # ---- set-up
     def _warm_up(self) -> None:
-        """Compile the stepping kernel now (numba, about 2 s) rather than on the first answer,
-        then put the plant back exactly as it was."""
+        """Compile the stepping kernels (numba, about 2 s: the stepper, the disturbance's, the
+        ground's contact check) now rather than on the first answer, then put the plant back
+        exactly as it was."""
         p = self.plant
         x, u, t = p.x.copy(), p.u_applied.copy(), p.t_us
+        self.ground.can_lift(x, u)  # (pure: changes nothing)
         p.step(u, self.period_us)
         p.x, p.u_applied, p.t_us, p.last_disturbance = x, u, t, None
 
