@@ -208,17 +208,18 @@ def constraint_breach(state, bounds) -> str | None:
     ``control.base.Bounds`` at this instant), in words; None when within or unbounded."""
     if bounds is None or state is None:
         return None
-    values = {"pos_n_m": state.pos_ned_m[0], "pos_e_m": state.pos_ned_m[1],
-              "pos_d_m": state.pos_ned_m[2], "phi_rad": state.euler_rad[0],
-              "theta_rad": state.euler_rad[1], "psi_rad": state.euler_rad[2],
-              "flap_a_rad": state.flap_rad[0], "flap_b_rad": state.flap_rad[1]}
-    lo = np.asarray(bounds.lo, dtype=float).reshape(-1)
-    hi = np.asarray(bounds.hi, dtype=float).reshape(-1)
+    # plain floats: checked every control tick of a bounded scenario
+    (n, e, dn), eul, flap = state.pos_ned_m.tolist(), state.euler_rad.tolist(), \
+        state.flap_rad.tolist()
+    values = {"pos_n_m": n, "pos_e_m": e, "pos_d_m": dn, "phi_rad": eul[0],
+              "theta_rad": eul[1], "psi_rad": eul[2], "flap_a_rad": flap[0],
+              "flap_b_rad": flap[1]}
+    lo = np.asarray(bounds.lo, dtype=float).reshape(-1).tolist()
+    hi = np.asarray(bounds.hi, dtype=float).reshape(-1).tolist()
     for j, name in enumerate(bounds.names):
         v = values.get(name)
         if v is None:
             continue
-        v = float(v)
         if v < lo[j] or v > hi[j]:
             return f"{name} {v:.3g} outside [{lo[j]:.3g}, {hi[j]:.3g}]"
     return None

@@ -463,21 +463,26 @@ class AltAtt(FlightMode):
         self.north_east = ctx.state.pos_ned_m[:2].copy()
         self._t_last_s = ctx.t_s
         self._airborne_since_s: float | None = None if on_ground else ctx.t_s
-        self._rp = np.array(ctx.reference.euler_rad[:2], dtype=float)
-        self._rp_rate = np.zeros(2)
-        self._rp_acc = np.zeros(2)
+        self._rp = tuple(float(a) for a in ctx.reference.euler_rad[:2])  # roll, pitch
+        self._rp_rate = self._rp_acc = (0.0, 0.0)
 
     PREFILTER_RADPS = 10.0
 
-    def _prefilter(self, target_rad: np.ndarray, dt_s: float) -> None:
+    def _prefilter(self, target_rad, dt_s: float) -> None:
+        """One control period of the roll/pitch prefilter towards ``target_rad`` (2,), in
+        plain floats (every tick of the 1 kHz case; numpy on 2-vectors cost more to call)."""
         w = self.PREFILTER_RADPS
+        ww, w2 = w * w, 2.0 * w
         n = max(1, int(math.ceil(dt_s / 0.002)))  # sub-steps keep the explicit step stable
         h = dt_s / n
+        t0, t1 = float(target_rad[0]), float(target_rad[1])
+        (r0, r1), (v0, v1) = self._rp, self._rp_rate
         for _ in range(n):
-            self._rp_acc = w * w * (target_rad - self._rp) - 2.0 * w * self._rp_rate
-            self._rp = self._rp + h * self._rp_rate
-            self._rp_rate = self._rp_rate + h * self._rp_acc
-        self._rp_acc = w * w * (target_rad - self._rp) - 2.0 * w * self._rp_rate
+            a0, a1 = ww * (t0 - r0) - w2 * v0, ww * (t1 - r1) - w2 * v1
+            r0, r1 = r0 + h * v0, r1 + h * v1
+            v0, v1 = v0 + h * a0, v1 + h * a1
+        self._rp, self._rp_rate = (r0, r1), (v0, v1)
+        self._rp_acc = (ww * (t0 - r0) - w2 * v0, ww * (t1 - r1) - w2 * v1)
 
     def on_step(self, ctx):
         dt = max(ctx.t_s - self._t_last_s, 0.0)
@@ -502,12 +507,12 @@ class AltAtt(FlightMode):
             # a setpoint is a step: smooth roll/pitch through a critically damped 2nd-order
             # prefilter (the 2018 paper's omega_f), yaw through the shaper
             self.yaw_rad = float(sp.euler_rad[2])
-            self._prefilter(np.asarray(sp.euler_rad[:2], dtype=float), dt)
+            self._prefilter(sp.euler_rad[:2], dt)
             euler = np.array([self._rp[0], self._rp[1], ctx.reference.euler_rad[2]])
             rate = np.array([self._rp_rate[0], self._rp_rate[1], ctx.reference.euler_rate_radps[2]])
             acc = np.array([self._rp_acc[0], self._rp_acc[1], ctx.reference.euler_acc_radps2[2]])
             return ModeOutput(Target(pos, yaw_rad=self.yaw_rad), attitude=(euler, rate, acc))
-        self._prefilter(np.zeros(2), dt)
+        self._prefilter((0.0, 0.0), dt)
         traj = ctx.attitude_reference
         if traj is not None and self._airborne_since_s is not None:
             r = traj.at(ctx.t_s - self._airborne_since_s)
