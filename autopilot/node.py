@@ -231,8 +231,7 @@ class AutopilotNode:
         ground = codec is None
         codec = codec or self.gcs_codec
         with self._tx_lock:  # one sequence counter for the loop and the heartbeat watchdog
-            data = framing.pack(msg, codec)  # (the HIL link's messages: a precompiled path)
-            codec.seq = (codec.seq + 1) % 256  # pack() alone never advances it
+            data = framing.pack_next(msg, codec)
             if ground and self.tlog is not None:
                 self.tlog.record(data)  # under the lock: the watchdog logs too
             return data

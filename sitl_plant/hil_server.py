@@ -135,10 +135,10 @@ class HilServer:
             msgs.append(origin_message(c, self.home, t_us))
         msgs += [statustext_message(c, text, sev) for text, sev in texts]
         self.latest_sent_t_us = int(t_us)
-        return b"".join(framing.pack(m, c) for m in msgs)
+        return b"".join(framing.pack_next(m, c) for m in msgs)
 
     def origin_datagram(self) -> bytes:
-        return origin_message(self.codec, self.home).pack(self.codec)
+        return framing.pack_next(origin_message(self.codec, self.home), self.codec)
 
     def on_actuator_controls(self, msg: Msg) -> tuple[Verdict, ActuatorAnswer]:
         """Classify an answer by the state it names (see the module docstring)."""

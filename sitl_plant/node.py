@@ -61,7 +61,7 @@ from autopilot.snapshot import GeoOrigin
 from autopilot.udp import wait_readable
 
 from .ground import GroundContact, GroundEvent
-from .hil_server import HilServer, Verdict
+from .hil_server import HilServer, Verdict, statustext_message
 from .pacing import DeadlinePacer, LockstepAction, LockstepPacer
 from .scenario import Scenario, load_scenario
 from .state_log import StateLog
@@ -426,8 +426,8 @@ class PlantNode:
 
     def _flush_texts(self) -> None:
         if self._texts:
-            self._send(b"".join(self.tx.statustext_encode(sev, text[:50].encode()).pack(self.tx)
-                                for text, sev in self._texts))
+            self._send(b"".join(framing.pack_next(statustext_message(self.tx, text, sev),
+                                                  self.tx) for text, sev in self._texts))
             self._texts = []
 
     def _resend(self, count: bool = True) -> None:

@@ -129,6 +129,14 @@ def pack(msg, codec) -> bytes:
     return msg.pack(codec) if framing is None else framing.pack(msg, codec)
 
 
+def pack_next(msg, codec) -> bytes:
+    """``pack``, then the codec's sequence number advances (as pymavlink's ``send`` does;
+    ``pack`` alone never advances it): consecutive frames of a sender count up."""
+    data = pack(msg, codec)
+    codec.seq = (codec.seq + 1) % 256
+    return data
+
+
 def parse(codec, data: bytes, framing: Framing) -> tuple[list, int]:
     """``codec.parse`` (the good messages and the bad frames' count), through
     ``framing`` when ``data`` is one good frame of its type."""

@@ -311,3 +311,17 @@ def test_the_small_helicopter_climbs_from_the_ground_on_more_than_hover_collecti
     events = _step(plant, ground, [0.0, 0.0, 1.3 * u_trim[2], u_trim[3]], n=500)
     assert [e.kind for e in events] == ["liftoff"]
     assert plant.x[0] < -2.0 and plant.x[1] < -1.0  # pos_d_m, vel_d_mps: up
+
+
+def test_the_plants_frames_count_their_sequence_numbers_up():
+    # GIVEN the plant's server sending its home and then a state per period
+    link = Link()
+    seqs = []
+    for k in range(3):
+        data = link.server.state_datagram(k * PERIOD_US, _state(), np.zeros(4), np.zeros(3),
+                                          with_origin=k == 0, texts=[("hello", 6)] * (k == 1))
+        msgs, bad = parse(link.ap_codec, data)
+        assert bad == 0
+        seqs += [m.get_seq() for m in msgs]
+    # THEN every frame carries the next sequence number, as a MAVLink sender's must
+    assert seqs == list(range(len(seqs))) and len(seqs) == 5
