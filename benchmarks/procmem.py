@@ -1,24 +1,11 @@
 """The ``heli-sitl`` launchers a benchmark starts: the resident memory of a process and of the
 plant and autopilot a launcher started, from the kernel's own accounting
-(``/proc/<pid>/status``: VmRSS now, VmHWM its high-water mark), in MB (2**20 bytes); and
-stopping a launcher as a user does (Ctrl-C, then a kill if it hangs)."""
+(``/proc/<pid>/status``: VmRSS now, VmHWM its high-water mark), in MB (2**20 bytes). (A
+launcher is stopped with ``sitl_plant.launcher.stop_process``.)"""
 
 from __future__ import annotations
 
 import os
-import signal
-import subprocess
-
-
-def stop(proc: subprocess.Popen, timeout_s: float = 30.0) -> None:
-    """SIGINT (the launcher stops both processes and prints their summaries), then SIGKILL
-    if it has not exited within ``timeout_s``."""
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
 
 
 def memory_mb(pid: int) -> dict[str, float]:

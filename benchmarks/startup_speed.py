@@ -37,12 +37,13 @@ from pathlib import Path
 from autopilot.mavlink.codec import dialect as d
 from autopilot.mavlink.codec import make_codec, parse
 from autopilot.mavlink.ports import Ports
+from sitl_plant.launcher import stop_process
 
 try:
-    from .procmem import memory_mb, sitl_children_mb, stop
+    from .procmem import memory_mb, sitl_children_mb
     from .report import print_table, write_json
 except ImportError:  # run as a script
-    from procmem import memory_mb, sitl_children_mb, stop
+    from procmem import memory_mb, sitl_children_mb
     from report import print_table, write_json
 
 CACHED_KERNEL = """from numba import njit
@@ -137,7 +138,7 @@ def launch_once(instance: int, settle_s: float, timeout_s: float, state_dir: Pat
         mem = {"launcher": memory_mb(proc.pid), **sitl_children_mb(proc.pid)}
     finally:
         sock.close()
-        stop(proc)
+        stop_process(proc, grace_s=30.0)
     return {"first_heartbeat_s": first, "standby_s": ready, "memory_mb": mem}
 
 

@@ -36,13 +36,12 @@ from gcs_tools.client import Vehicle
 from gcs_tools.link import instance_url
 from gcs_tools.scenario_flight import load_reference, run_experiment
 from sitl_plant.figures import PAPERS
+from sitl_plant.launcher import stop_process
 from sitl_plant.via_sitl import free_instance
 
 try:
-    from .procmem import stop
     from .report import print_table, write_json
 except ImportError:  # run as a script
-    from procmem import stop
     from report import print_table, write_json
 
 CASES = [("2018", "cja2018_flapping", "ppc_nn"), ("2023", "ma2023_cave", "safe_sodo")]
@@ -69,7 +68,7 @@ def lockstep_rtf(scenario: str, controller: str, seconds: float) -> float:
                 t1, w1 = v.wait_message("SYSTEM_TIME").time_boot_ms, time.monotonic()
             return (t1 - t0) * 1e-3 / (w1 - w0)
         finally:
-            stop(proc, timeout_s=20.0)
+            stop_process(proc, grace_s=20.0)
 
 
 def experiment(paper: str, scenario: str, controller: str, sim_s: float) -> dict:
@@ -83,7 +82,7 @@ def experiment(paper: str, scenario: str, controller: str, sim_s: float) -> dict
                 res = run_experiment(v, load_reference(scenario), duration_s=sim_s,
                                      messages=PAPERS[paper].recorded or ())
         finally:
-            stop(proc, timeout_s=20.0)
+            stop_process(proc, grace_s=20.0)
         text = log.read_text()
     waits = re.search(r"ticks that waited for the reference stream (\d+)", text)
     return {"rtf": res.realtime_factor, "wall_s": res.wall_s, "instants": res.instants,

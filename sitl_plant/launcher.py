@@ -148,6 +148,20 @@ def starts_in_flight(sf: ScenarioFile) -> bool:
     return load_scenario(sf.source).starts_in_flight
 
 
+def stop_process(proc: subprocess.Popen, sig: int = signal.SIGINT,
+                 grace_s: float = 15.0) -> None:
+    """Stop ``proc`` as a user does: ``sig`` (Ctrl-C by default: a launcher then stops its
+    processes and prints their summaries), then a kill if it has not exited within
+    ``grace_s``. Nothing if it has exited already."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def _first_exit(procs: dict) -> tuple:
     while True:
         for name, p in procs.items():

@@ -19,7 +19,6 @@ integrated state (``x``) and the commanded inputs are not on any ground link: Na
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -32,6 +31,7 @@ import numpy as np
 from autopilot.mavlink.ports import Ports
 
 from .closed_loop import ExitStatus, RunResult
+from .launcher import stop_process
 from .scenario import Scenario, load_scenario
 
 GCS_TIMEOUT_S = 120.0  # heli-gcs waits this long for the vehicle's heartbeat
@@ -44,16 +44,6 @@ def free_instance(first: int = 40, last: int = 99) -> int:
         if Ports(n).free():
             return n
     raise RuntimeError(f"no SITL instance in {first}-{last} has all its UDP ports free")
-
-
-def _stop(proc: subprocess.Popen, grace_s: float = 20.0) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=grace_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def fly_recorded(scenario: str, controller: str, record: Path, *, instance: int | None = None,
@@ -85,7 +75,7 @@ def fly_recorded(scenario: str, controller: str, record: Path, *, instance: int 
                 gcs = subprocess.run(cmd, capture_output=True, text=True, env=env,
                                      timeout=FLIGHT_TIMEOUT_S)
             finally:
-                _stop(sitl)
+                stop_process(sitl, grace_s=20.0)
         wall_s = time.monotonic() - t0
     if gcs.returncode != 0 or not record.is_file():
         raise RuntimeError(f"{scenario} / {controller} through the SITL (instance {n}) failed "

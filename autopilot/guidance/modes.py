@@ -44,7 +44,7 @@ Behaviour (numbers are parameters, declared with defaults in ``autopilot/params.
   from a fresh SET_ATTITUDE_TARGET or else the scenario's attitude reference (time counted from
   lift-off, so the paper's signals start in the air), else level at the entry heading.
 
-One file (about 500 lines): one class per mode of the one mode table, each small.
+One file (about 530 lines): one class per mode of the one mode table, each small.
 """
 
 from __future__ import annotations

@@ -33,6 +33,7 @@ from autopilot.mavlink.codec import dialect, make_codec, parse
 from autopilot.mavlink.ports import Ports
 from autopilot.mavlink.signals import BOUND_CHANNELS
 
+from ..launcher import stop_process
 from ..scenario import scenario_from_data
 from .runner import evaluate_samples
 from .sampling import draw_sample, sample_scenario, to_toml
@@ -124,16 +125,6 @@ class _Listener:
         self.sock.close()
 
 
-def _stop(proc: subprocess.Popen, sig=signal.SIGINT, grace_s: float = 15.0) -> None:
-    if proc.poll() is None:
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout=grace_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
 def _sitl_metrics(listener: _Listener, sc, transient_s: float, duration_s: float,
                   bound_names) -> dict:
     """The listener's metrics over the flight's window, [0, duration_s] of simulated time:
@@ -203,8 +194,8 @@ def compare_sitl(c: Campaign, samples: list[int], controller: str, out_dir: str 
             r[3].poll()
     finally:
         for _, _, _, listener, sitl, flight, log, _ in runs:
-            _stop(flight, signal.SIGTERM)
-            _stop(sitl)
+            stop_process(flight, signal.SIGTERM)
+            stop_process(sitl)
             listener.close()
             log.close()
     in_process, _ = evaluate_samples(c, samples, [controller])
