@@ -12,6 +12,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from autopilot.mavlink.ports import Ports
+from sitl_plant.launcher import stop_process  # noqa: F401 - the tests' stop, re-exported
 
 # instances other test files use by fixed number (40-41 armed on the ground, 42 LAND, 43-45
 # heli-sitl --count, 46 the dialect in other tools, 47 the web viewer, 60-65 ground tools, 71-74
@@ -50,19 +51,8 @@ def sitl_process(instance: int, tmp_path: Path, *extra: str):
     try:
         yield proc
     finally:
-        stop_process(proc, signal.SIGINT)
+        stop_process(proc, signal.SIGINT, grace_s=20.0)
         log.close()
-
-
-def stop_process(proc: subprocess.Popen, sig: int = signal.SIGTERM, grace_s: float = 20.0):
-    """Stop one process we started: ``sig``, then kill after ``grace_s``."""
-    if proc.poll() is None:
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout=grace_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def log_tail(path: Path, n: int = 40) -> str:

@@ -15,6 +15,7 @@ import math
 import os
 import queue
 import re
+import signal
 import subprocess
 import sys
 import threading
@@ -100,7 +101,7 @@ class MavProxy:
             self.proc.stdin.close()
         except OSError:
             pass
-        stop_process(self.proc, grace_s=10.0)
+        stop_process(self.proc, signal.SIGTERM, grace_s=10.0)
 
 
 class Observer:

@@ -104,7 +104,7 @@ def web_flight(tmp_path_factory):
         finally:
             conn.close()
             if record is not None:
-                stop_process(record, signal.SIGINT)
+                stop_process(record, signal.SIGINT, grace_s=20.0)
             record_log.close()
             print(Path(record_log.name).read_text())
     # --save beside --web: the same recording in the file
@@ -133,7 +133,7 @@ def test_record_web_serves_the_viewer_and_the_live_recording(web_flight, tmp_pat
     try:
         time.sleep(6.0)
     finally:
-        stop_process(client, signal.SIGINT)
+        stop_process(client, signal.SIGINT, grace_s=20.0)
     assert saved.exists() and saved.stat().st_size > 0, client.stderr.read()
     reader = RrdReader(saved)
     assert reader.recordings(), reader.recordings()

@@ -44,7 +44,7 @@ def process(args: list[str], tmp_path: Path, name: str):
                 proc.send_signal(signal.SIGCONT)  # a frozen process cannot stop itself
             except ProcessLookupError:
                 pass
-        stop_process(proc, signal.SIGINT)
+        stop_process(proc, signal.SIGINT, grace_s=20.0)
         log.close()
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import queue
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -72,7 +73,7 @@ class _Plant:
 
     def close(self):
         self.sock.close()
-        stop_process(self.proc)
+        stop_process(self.proc, signal.SIGTERM, grace_s=20.0)
 
 
 @pytest.fixture
